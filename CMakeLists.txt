@@ -1,0 +1,51 @@
+cmake_minimum_required(VERSION 3.25)
+project(endodepth VERSION 0.1.0 LANGUAGES CXX
+        DESCRIPTION "Stereo endoscopic depth estimation with STTR-light and the Oriented Point loss, in OpenCL")
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(ENDODEPTH_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(ENDODEPTH_BUILD_BENCHMARKS "Build the Google Benchmark binary endodepth_bench" ON)
+option(ENDODEPTH_WERROR "Treat warnings in our code as errors" OFF)
+
+include(GNUInstallDirs)
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+# OpenCL 1.2 API through the Khronos C++ bindings; the ICD loader picks the driver (PoCL, NVIDIA, ...).
+find_package(OpenCL REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(fmt REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(Threads REQUIRED)
+
+# Warnings for our own targets only.
+add_library(endodepth_warnings INTERFACE)
+target_compile_options(endodepth_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wno-missing-field-initializers)
+if(ENDODEPTH_WERROR)
+  target_compile_options(endodepth_warnings INTERFACE -Werror)
+endif()
+
+# Where the kernels are found at run time: ENDODEPTH_KERNELS, next to the binary (installed layout
+# <prefix>/bin/../share/endodepth/kernels), or this source tree.
+set(ENDODEPTH_SOURCE_KERNELS_DIR ${CMAKE_SOURCE_DIR}/kernels)
+set(ENDODEPTH_INSTALL_KERNELS_REL ${CMAKE_INSTALL_DATADIR}/endodepth/kernels)
+
+add_subdirectory(runtime)
+add_subdirectory(cli)
+
+if(ENDODEPTH_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(ENDODEPTH_BUILD_BENCHMARKS)
+  add_subdirectory(benchmarks)
+endif()
+
+install(DIRECTORY kernels/ DESTINATION ${ENDODEPTH_INSTALL_KERNELS_REL} FILES_MATCHING PATTERN "*.cl" PATTERN "*.h")

@@ -1,0 +1,27 @@
+// Options shared by every subcommand, and the helpers the subcommands use.
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <string>
+
+namespace endodepth::cli {
+
+struct DeviceFlags {
+  std::string device;   // --device; empty = ENDODEPTH_DEVICE or the default
+  bool profile = false; // --profile
+};
+
+// Adds --device and --profile to a subcommand.
+void addDeviceFlags(CLI::App& app, DeviceFlags& flags);
+
+// Configures the global device context from the flags (call before the first tensor op).
+void applyDeviceFlags(const DeviceFlags& flags);
+
+// Prints the per-kernel profile table to stderr when --profile was given.
+void printProfileIfEnabled(const DeviceFlags& flags);
+
+// Subcommand registration; each lives in its own cmd_*.cpp.
+void registerDevices(CLI::App& app);
+void registerDemo(CLI::App& app);
+
+}  // namespace endodepth::cli

@@ -1,0 +1,24 @@
+// Batched GEMM: C[b] = alpha * op(A[b]) * op(B[b]) + beta * C[b], op = identity or transpose.
+//
+// Operands are addressed by strides, so one kernel serves both transposes and broadcast operands (batch stride 0):
+//   op(A)[m][k] = A[oa + b * sab + m * sam + k * sak],  op(B)[k][n] = B[ob + b * sbb + k * sbk + n * sbn],
+//   C[m][n]     = C[oc + b * scb + m * N + n].
+// This is the straightforward version (one output per work-item, 8x8 work-groups); the tuned register-blocked and
+// local-memory versions replace it in the kernel-library work.
+#include "common.h"
+
+__kernel void gemm_naive(const int M, const int N, const int K, const float alpha, __global const float* A,
+                         const int oa, const int sab, const int sam, const int sak, __global const float* B,
+                         const int ob, const int sbb, const int sbk, const int sbn, const float beta,
+                         __global float* C, const int oc, const int scb) {
+  const int n = get_global_id(0);
+  const int m = get_global_id(1);
+  const int b = get_global_id(2);
+  if (n >= N || m >= M) return;
+  __global const float* a = A + oa + b * sab + m * sam;
+  __global const float* bb = B + ob + b * sbb + n * sbn;
+  float acc = 0.0f;
+  for (int k = 0; k < K; ++k) acc = fma(a[k * sak], bb[k * sbk], acc);
+  __global float* c = C + oc + b * scb + m * N + n;
+  ACCUMULATE(*c, beta, alpha * acc);
+}

@@ -1,0 +1,119 @@
+// Element-wise ops: kernels/elementwise.cl.
+#include <fmt/format.h>
+
+#include "runtime/autograd.h"
+#include "runtime/context.h"
+#include "runtime/error.h"
+#include "runtime/ops.h"
+
+namespace endodepth {
+namespace {
+
+constexpr std::size_t kLocal = 64;  // fixed 1-D work-group size of element-wise kernels (PoCL recompiles per size)
+constexpr const char* kFile = "elementwise.cl";
+
+void requireDefined(const char* op, const Tensor& t, const char* which) {
+  if (!t.defined()) throw Error(fmt::format("{}: operand {} is undefined", op, which));
+}
+
+void requireSameShape(const char* op, const Tensor& a, const Tensor& b) {
+  requireDefined(op, a, "a");
+  requireDefined(op, b, "b");
+  if (a.shape() != b.shape()) {
+    throw Error(fmt::format("{}: operands have different shapes {} and {}", op, a.shapeStr(), b.shapeStr()));
+  }
+}
+
+void launch1d(const char* name, std::int64_t n, auto&&... args) {
+  auto& ctx = Context::global();
+  cl::Kernel k = ctx.kernel(kFile, name);
+  ctx.launch(name, k, cl::NDRange(static_cast<std::size_t>(n)), cl::NDRange(kLocal), args...);
+}
+
+}  // namespace
+
+namespace detail {
+int toInt(std::int64_t v, const char* op) {
+  if (v < 0 || v > 0x7fffffff) throw Error(fmt::format("{}: size {} does not fit the kernels' int range", op, v));
+  return static_cast<int>(v);
+}
+}  // namespace detail
+
+void fillInto(const Tensor& y, float value) {
+  requireDefined("fill", y, "y");
+  const int n = detail::toInt(y.numel(), "fill");
+  launch1d("fill", n, y.buffer(), n, value);
+}
+
+void axpbyInto(float alpha, const Tensor& x, float beta, const Tensor& y) {
+  requireSameShape("axpby", x, y);
+  const int n = detail::toInt(x.numel(), "axpby");
+  launch1d("axpby", n, alpha, x.buffer(), beta, y.buffer(), n);
+}
+
+Tensor add(const Tensor& a, const Tensor& b) {
+  requireSameShape("add", a, b);
+  const int n = detail::toInt(a.numel(), "add");
+  Tensor y = Tensor::empty(a.shape());
+  launch1d("add_fwd", n, a.buffer(), b.buffer(), y.buffer(), n);
+  if (needsGrad({a, b})) {
+    record("add", {a, b}, {y}, [a, b](const std::vector<Tensor>& g) {
+      for (const Tensor& in : {a, b}) {
+        if (!in.requiresGrad()) continue;
+        GradSlot s = gradSlot(in);
+        axpbyInto(1.0f, g[0], s.beta, s.grad);
+      }
+    });
+  }
+  return y;
+}
+
+Tensor mul(const Tensor& a, const Tensor& b) {
+  requireSameShape("mul", a, b);
+  const int n = detail::toInt(a.numel(), "mul");
+  Tensor y = Tensor::empty(a.shape());
+  launch1d("mul_fwd", n, a.buffer(), b.buffer(), y.buffer(), n);
+  if (needsGrad({a, b})) {
+    record("mul", {a, b}, {y}, [a, b, n](const std::vector<Tensor>& g) {
+      if (a.requiresGrad()) {
+        GradSlot s = gradSlot(a);
+        launch1d("mul_bwd", n, g[0].buffer(), b.buffer(), s.beta, s.grad.buffer(), n);
+      }
+      if (b.requiresGrad()) {
+        GradSlot s = gradSlot(b);
+        launch1d("mul_bwd", n, g[0].buffer(), a.buffer(), s.beta, s.grad.buffer(), n);
+      }
+    });
+  }
+  return y;
+}
+
+Tensor scale(const Tensor& x, float s) {
+  requireDefined("scale", x, "x");
+  const int n = detail::toInt(x.numel(), "scale");
+  Tensor y = Tensor::empty(x.shape());
+  launch1d("scale_fwd", n, x.buffer(), s, y.buffer(), n);
+  if (needsGrad({x})) {
+    record("scale", {x}, {y}, [x, s](const std::vector<Tensor>& g) {
+      GradSlot slot = gradSlot(x);
+      axpbyInto(s, g[0], slot.beta, slot.grad);
+    });
+  }
+  return y;
+}
+
+Tensor relu(const Tensor& x) {
+  requireDefined("relu", x, "x");
+  const int n = detail::toInt(x.numel(), "relu");
+  Tensor y = Tensor::empty(x.shape());
+  launch1d("relu_fwd", n, x.buffer(), y.buffer(), n);
+  if (needsGrad({x})) {
+    record("relu", {x}, {y}, [x, n](const std::vector<Tensor>& g) {
+      GradSlot s = gradSlot(x);
+      launch1d("relu_bwd", n, g[0].buffer(), x.buffer(), s.beta, s.grad.buffer(), n);
+    });
+  }
+  return y;
+}
+
+}  // namespace endodepth
