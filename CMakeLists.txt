@@ -24,6 +24,9 @@ find_package(CLI11 REQUIRED)
 find_package(fmt REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Threads REQUIRED)
+# data/: image and depth I/O, rectification, feature matching (OpenCV); float EXR depth maps (OpenEXR).
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
+find_package(OpenEXR 3 REQUIRED)
 
 # Warnings for our own targets only.
 add_library(endodepth_warnings INTERFACE)

@@ -1,6 +1,6 @@
-// `endodepth demo`: a short end-to-end exercise of the runtime - device choice, kernel loading, autograd through
-// matmul/ReLU/element-wise ops/mean, gradient clipping and AdamW - fitting a small two-layer network to a random
-// teacher network. It prints progress and checks that the loss fell.
+// `endodepth demo`: a short end-to-end exercise of the runtime - device choice, kernel loading, autograd
+// through matmul/ReLU/element-wise ops/mean, gradient clipping and AdamW - fitting a small two-layer network
+// to a random teacher network. It prints progress and checks that the loss fell.
 #include <fmt/core.h>
 
 #include <chrono>
@@ -46,8 +46,10 @@ void runDemo(const DemoOptions& o) {
     const Tensor B = Tensor::fromHost(randn(rng, 32 * out, 0.5f), {32, out});
     target = matmul(relu(matmul(X, A)), B);
   }
-  Tensor W1 = Tensor::fromHost(randn(rng, static_cast<std::size_t>(in) * o.hidden, 0.25f), {in, o.hidden}, true);
-  Tensor W2 = Tensor::fromHost(randn(rng, static_cast<std::size_t>(o.hidden) * out, 0.1f), {o.hidden, out}, true);
+  Tensor W1 =
+      Tensor::fromHost(randn(rng, static_cast<std::size_t>(in) * o.hidden, 0.25f), {in, o.hidden}, true);
+  Tensor W2 =
+      Tensor::fromHost(randn(rng, static_cast<std::size_t>(o.hidden) * out, 0.1f), {o.hidden, out}, true);
   AdamW opt({W1, W2}, AdamWOptions{.lr = 1e-2f, .weight_decay = 1e-4f});
   const Tensor neg_target = scale(target, -1.0f);
 
@@ -72,13 +74,15 @@ void runDemo(const DemoOptions& o) {
     }
   }
   const auto stats = ctx.pool()->stats();
-  fmt::print("loss {:.6f} -> {:.6f} ({:.1f}x lower); {} program builds; device memory peak {:.2f} MiB, {} driver "
-             "allocations, {} pool reuses\n",
-             first, last, first / std::max(last, 1e-30f), ctx.programBuilds(),
-             static_cast<double>(stats.peak_bytes_in_use) / (1 << 20), stats.driver_allocations, stats.reuses);
+  fmt::print(
+      "loss {:.6f} -> {:.6f} ({:.1f}x lower); {} program builds; device memory peak {:.2f} MiB, {} driver "
+      "allocations, {} pool reuses\n",
+      first, last, first / std::max(last, 1e-30f), ctx.programBuilds(),
+      static_cast<double>(stats.peak_bytes_in_use) / (1 << 20), stats.driver_allocations, stats.reuses);
   printProfileIfEnabled(o.dev);
   if (!(last < 0.5f * first)) {
-    throw Error(fmt::format("demo: the loss did not fall ({} -> {}); the device's kernels may be broken", first, last));
+    throw Error(fmt::format("demo: the loss did not fall ({} -> {}); the device's kernels may be broken",
+                            first, last));
   }
   fmt::print("demo OK\n");
 }
@@ -87,8 +91,9 @@ void runDemo(const DemoOptions& o) {
 
 void registerDemo(CLI::App& app) {
   static DemoOptions o;
-  auto* cmd = app.add_subcommand("demo", "Exercise the runtime end to end: fit a small network with autograd and "
-                                         "AdamW on the chosen device");
+  auto* cmd = app.add_subcommand("demo",
+                                 "Exercise the runtime end to end: fit a small network with autograd and "
+                                 "AdamW on the chosen device");
   addDeviceFlags(*cmd, o.dev);
   cmd->add_option("--steps", o.steps, "Optimizer steps")->check(CLI::PositiveNumber)->capture_default_str();
   cmd->add_option("--batch", o.batch, "Samples")->check(CLI::PositiveNumber)->capture_default_str();

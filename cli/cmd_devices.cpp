@@ -7,9 +7,11 @@
 namespace endodepth::cli {
 
 void registerDevices(CLI::App& app) {
-  auto* cmd = app.add_subcommand("devices", "List the OpenCL platforms and devices, and which one would be chosen");
+  auto* cmd =
+      app.add_subcommand("devices", "List the OpenCL platforms and devices, and which one would be chosen");
   static std::string spec;  // lives as long as the app; each subcommand is registered once
-  cmd->add_option("--device", spec, "Also show which device this choice selects (cpu, gpu, pocl, nvidia or P:D)");
+  cmd->add_option("--device", spec,
+                  "Also show which device this choice selects (cpu, gpu, pocl, nvidia or P:D)");
   cmd->callback([] {
     const auto devices = listDevices();
     const std::string eff = effectiveDeviceSpec(spec);

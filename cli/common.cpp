@@ -9,9 +9,10 @@
 namespace endodepth::cli {
 
 void addDeviceFlags(CLI::App& app, DeviceFlags& flags) {
-  app.add_option("--device", flags.device,
-                 "OpenCL device: cpu, gpu, pocl, nvidia or P:D (see `endodepth devices`); default: $ENDODEPTH_DEVICE, "
-                 "else the first GPU, else the first device");
+  app.add_option(
+      "--device", flags.device,
+      "OpenCL device: cpu, gpu, pocl, nvidia or P:D (see `endodepth devices`); default: $ENDODEPTH_DEVICE, "
+      "else the first GPU, else the first device");
   app.add_flag("--profile", flags.profile, "Print per-kernel device times (from OpenCL events) at the end");
 }
 

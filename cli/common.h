@@ -7,8 +7,8 @@
 namespace endodepth::cli {
 
 struct DeviceFlags {
-  std::string device;   // --device; empty = ENDODEPTH_DEVICE or the default
-  bool profile = false; // --profile
+  std::string device;    // --device; empty = ENDODEPTH_DEVICE or the default
+  bool profile = false;  // --profile
 };
 
 // Adds --device and --profile to a subcommand.

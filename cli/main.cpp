@@ -12,12 +12,14 @@
 #endif
 
 int main(int argc, char** argv) {
-  CLI::App app{"endodepth: stereo endoscopic depth estimation (STTR-light + Oriented Point loss) on OpenCL devices",
-               "endodepth"};
+  CLI::App app{
+      "endodepth: stereo endoscopic depth estimation (STTR-light + Oriented Point loss) on OpenCL devices",
+      "endodepth"};
   app.set_version_flag("--version", std::string("endodepth ") + ENDODEPTH_VERSION);
   app.require_subcommand(1);
-  app.footer("Run `endodepth <command> --help` for a command's options. Environment: ENDODEPTH_DEVICE (device "
-             "choice), ENDODEPTH_KERNELS (kernel folder), POCL_CACHE_DIR (PoCL's compiled-kernel cache).");
+  app.footer(
+      "Run `endodepth <command> --help` for a command's options. Environment: ENDODEPTH_DEVICE (device "
+      "choice), ENDODEPTH_KERNELS (kernel folder), POCL_CACHE_DIR (PoCL's compiled-kernel cache).");
   endodepth::cli::registerDevices(app);
   endodepth::cli::registerDemo(app);
   try {
@@ -25,7 +27,8 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
   } catch (const cl::Error& e) {
-    fmt::print(stderr, "endodepth: error: OpenCL call {} failed: {}\n", e.what(), endodepth::clErrorName(e.err()));
+    fmt::print(stderr, "endodepth: error: OpenCL call {} failed: {}\n", e.what(),
+               endodepth::clErrorName(e.err()));
     return 1;
   } catch (const std::exception& e) {
     fmt::print(stderr, "endodepth: error: {}\n", e.what());

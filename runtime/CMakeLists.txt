@@ -1,18 +1,6 @@
-add_library(endodepth_runtime STATIC
-  autograd.cpp
-  buffer_pool.cpp
-  context.cpp
-  device.cpp
-  error.cpp
-  kernel_source.cpp
-  ops_elementwise.cpp
-  ops_gemm.cpp
-  ops_reduce.cpp
-  optim.cpp
-  profiler.cpp
-  safetensors.cpp
-  tensor.cpp
-)
+# Every .cpp in this folder (one file per concern: ops_<family>.cpp for each op family's host wrappers).
+file(GLOB ENDODEPTH_RUNTIME_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+add_library(endodepth_runtime STATIC ${ENDODEPTH_RUNTIME_SOURCES})
 target_include_directories(endodepth_runtime PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endodepth_runtime PUBLIC OpenCL::OpenCL fmt::fmt PRIVATE nlohmann_json::nlohmann_json
                       endodepth_warnings)

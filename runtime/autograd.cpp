@@ -13,10 +13,16 @@ thread_local bool t_grad_enabled = true;
 
 }  // namespace
 
-bool gradEnabled() { return t_grad_enabled; }
+bool gradEnabled() {
+  return t_grad_enabled;
+}
 
-NoGradGuard::NoGradGuard() : previous_(t_grad_enabled) { t_grad_enabled = false; }
-NoGradGuard::~NoGradGuard() { t_grad_enabled = previous_; }
+NoGradGuard::NoGradGuard() : previous_(t_grad_enabled) {
+  t_grad_enabled = false;
+}
+NoGradGuard::~NoGradGuard() {
+  t_grad_enabled = previous_;
+}
 
 bool needsGrad(const std::vector<Tensor>& inputs) {
   if (!t_grad_enabled) return false;
@@ -34,9 +40,13 @@ void record(std::string op, std::vector<Tensor> inputs, std::vector<Tensor> outp
   t_tape.push_back(Node{std::move(op), std::move(inputs), std::move(outputs), std::move(backward)});
 }
 
-std::size_t tapeSize() { return t_tape.size(); }
+std::size_t tapeSize() {
+  return t_tape.size();
+}
 
-void clearTape() { t_tape.clear(); }
+void clearTape() {
+  t_tape.clear();
+}
 
 GradSlot gradSlot(const Tensor& input) {
   TensorImpl* impl = input.impl();
@@ -49,20 +59,20 @@ GradSlot gradSlot(const Tensor& input) {
 void runBackward(const Tensor& root, const Tensor& grad_root) {
   if (!root.defined()) throw Error("backward: called on an undefined tensor");
   if (!root.requiresGrad()) {
-    throw Error(fmt::format("backward: tensor {} does not require grad (no input of the ops that made it did)",
-                            root.shapeStr()));
+    throw Error(fmt::format(
+        "backward: tensor {} does not require grad (no input of the ops that made it did)", root.shapeStr()));
   }
   if (grad_root.shape() != root.shape()) {
-    throw Error(fmt::format("backward: gradient shape {} differs from the tensor's shape {}", grad_root.shapeStr(),
-                            root.shapeStr()));
+    throw Error(fmt::format("backward: gradient shape {} differs from the tensor's shape {}",
+                            grad_root.shapeStr(), root.shapeStr()));
   }
   {
     NoGradGuard guard;
     GradSlot slot = gradSlot(root);
     axpbyInto(1.0f, grad_root, slot.beta, slot.grad);
   }
-  // Backward functions run with recording off; nodes are moved out so that the tape can be cleared at the end even if
-  // a backward throws.
+  // Backward functions run with recording off; nodes are moved out so that the tape can be cleared at the end
+  // even if a backward throws.
   std::vector<Node> tape;
   tape.swap(t_tape);
   NoGradGuard guard;

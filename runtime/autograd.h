@@ -1,10 +1,11 @@
 // The autograd tape.
 //
-// Each differentiable op that produces an output requiring grad records a Node: the op's name, its inputs, its outputs
-// and a backward function that queues backward kernels. Tensor::backward() walks the tape in reverse. Backward
-// functions write input gradients through gradSlot(): the first contribution overwrites (beta = 0), later ones
-// accumulate (beta = 1), so backward kernels take a beta and no extra buffers or atomics are needed. The order of
-// accumulation is the tape order, so a run is reproducible bit for bit on one device.
+// Each differentiable op that produces an output requiring grad records a Node: the op's name, its inputs,
+// its outputs and a backward function that queues backward kernels. Tensor::backward() walks the tape in
+// reverse. Backward functions write input gradients through gradSlot(): the first contribution overwrites
+// (beta = 0), later ones accumulate (beta = 1), so backward kernels take a beta and no extra buffers or
+// atomics are needed. The order of accumulation is the tape order, so a run is reproducible bit for bit on
+// one device.
 #pragma once
 
 #include <functional>
@@ -24,8 +25,9 @@ struct Node {
   std::function<void(const std::vector<Tensor>& grad_outputs)> backward;
 };
 
-// Where a backward function writes the gradient of `input`: `grad` has input's shape; `beta` is 0 when this is the
-// first contribution (grad's contents are undefined and must be overwritten) and 1 when it must be accumulated.
+// Where a backward function writes the gradient of `input`: `grad` has input's shape; `beta` is 0 when this
+// is the first contribution (grad's contents are undefined and must be overwritten) and 1 when it must be
+// accumulated.
 struct GradSlot {
   Tensor grad;
   float beta = 0.0f;
@@ -45,7 +47,8 @@ class NoGradGuard {
   bool previous_;
 };
 
-// True when any input requires grad and recording is on: the op's output must then require grad and be recorded.
+// True when any input requires grad and recording is on: the op's output must then require grad and be
+// recorded.
 bool needsGrad(const std::vector<Tensor>& inputs);
 
 // Records a node; marks outputs as non-leaf, requiring grad.

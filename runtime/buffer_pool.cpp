@@ -80,7 +80,8 @@ PoolStats BufferPool::stats() const {
   return stats_;
 }
 
-Storage::Storage(std::shared_ptr<BufferPool> pool, std::size_t bytes) : pool_(std::move(pool)), bytes_(bytes) {
+Storage::Storage(std::shared_ptr<BufferPool> pool, std::size_t bytes)
+    : pool_(std::move(pool)), bytes_(bytes) {
   buffer_ = pool_->acquire(bytes, &capacity_);
 }
 

@@ -76,7 +76,8 @@ Context::Program& Context::program(const std::string& file, const std::string& o
     } catch (const cl::Error&) {
       log = "(no build log available)";
     }
-    if (e.err() != CL_BUILD_PROGRAM_FAILURE) log = fmt::format("{} ({})\n{}", clErrorName(e.err()), e.what(), log);
+    if (e.err() != CL_BUILD_PROGRAM_FAILURE)
+      log = fmt::format("{} ({})\n{}", clErrorName(e.err()), e.what(), log);
     throw BuildError(path.string(), kernel_for_error, device_.name, opts, log);
   }
   Program p;
@@ -98,7 +99,8 @@ cl::Kernel Context::kernel(const std::string& file, const std::string& name, con
   }
 }
 
-void Context::enqueue(const char* name, cl::Kernel& kernel, const cl::NDRange& global, const cl::NDRange& local) {
+void Context::enqueue(const char* name, cl::Kernel& kernel, const cl::NDRange& global,
+                      const cl::NDRange& local) {
   for (cl_uint i = 0; i < global.dimensions(); ++i) {
     if (global[i] == 0) return;  // nothing to do; OpenCL rejects empty ranges
   }

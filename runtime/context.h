@@ -1,7 +1,8 @@
-// The device context: one OpenCL device, one in-order queue, the program cache, the buffer pool and the profiler.
+// The device context: one OpenCL device, one in-order queue, the program cache, the buffer pool and the
+// profiler.
 //
-// Programs are built once per process per (file, options) and kept; across processes the driver's own cache is
-// relied on (PoCL: POCL_CACHE_DIR, default ~/.cache/pocl; NVIDIA: ~/.nv/ComputeCache). We never read back
+// Programs are built once per process per (file, options) and kept; across processes the driver's own cache
+// is relied on (PoCL: POCL_CACHE_DIR, default ~/.cache/pocl; NVIDIA: ~/.nv/ComputeCache). We never read back
 // CL_PROGRAM_BINARIES, which on PoCL triggers a second compile.
 #pragma once
 
@@ -29,8 +30,8 @@ class Context {
  public:
   // The process-wide context, created on first use with the options given to configure() (or the defaults).
   static Context& global();
-  // Sets the options of the global context. Must be called before its first use; a later call with different options
-  // throws.
+  // Sets the options of the global context. Must be called before its first use; a later call with different
+  // options throws.
   static void configure(const ContextOptions& options);
   // True once global() has created the context.
   static bool created();
@@ -48,13 +49,14 @@ class Context {
   // The options every program is built with: -cl-std from the device's OpenCL C version, then `extra`.
   std::string buildOptions(const std::string& extra) const;
 
-  // A kernel of kernels/<file>, building the program on first use. A build failure throws BuildError naming the
-  // file, the kernel, the device and carrying the whole log.
+  // A kernel of kernels/<file>, building the program on first use. A build failure throws BuildError naming
+  // the file, the kernel, the device and carrying the whole log.
   cl::Kernel kernel(const std::string& file, const std::string& name, const std::string& options = "");
 
   // Queues `kernel` with `args` over `global` (rounded up to multiples of `local`). No synchronisation.
   template <typename... Args>
-  void launch(const char* name, cl::Kernel& kernel, cl::NDRange global, cl::NDRange local, const Args&... args);
+  void launch(const char* name, cl::Kernel& kernel, cl::NDRange global, cl::NDRange local,
+              const Args&... args);
 
   void finish() { queue_.finish(); }
 
@@ -88,7 +90,9 @@ void setArg(cl::Kernel& k, cl_uint index, const T& value) {
 }  // namespace detail
 
 // Rounds n up to a multiple of m.
-inline std::size_t roundUp(std::size_t n, std::size_t m) { return (n + m - 1) / m * m; }
+inline std::size_t roundUp(std::size_t n, std::size_t m) {
+  return (n + m - 1) / m * m;
+}
 
 template <typename... Args>
 void Context::launch(const char* name, cl::Kernel& kernel, cl::NDRange global, cl::NDRange local,
@@ -97,7 +101,8 @@ void Context::launch(const char* name, cl::Kernel& kernel, cl::NDRange global, c
   try {
     (detail::setArg(kernel, index++, args), ...);
   } catch (const cl::Error& e) {
-    throw ClError(std::string("setting argument ") + std::to_string(index - 1) + " of kernel " + name, e.err());
+    throw ClError(std::string("setting argument ") + std::to_string(index - 1) + " of kernel " + name,
+                  e.err());
   }
   enqueue(name, kernel, global, local);
 }

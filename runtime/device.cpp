@@ -27,7 +27,8 @@ std::string trim(std::string s) {
 std::string listing(const std::vector<DeviceInfo>& devices) {
   std::string out;
   for (const auto& d : devices) {
-    out += fmt::format("\n  {}  {} ({}, {}, {})", d.id(), d.name, d.typeName(), d.platform_name, d.driver_version);
+    out += fmt::format("\n  {}  {} ({}, {}, {})", d.id(), d.name, d.typeName(), d.platform_name,
+                       d.driver_version);
   }
   if (devices.empty()) out = "\n  (none)";
   return out;
@@ -35,9 +36,13 @@ std::string listing(const std::vector<DeviceInfo>& devices) {
 
 }  // namespace
 
-std::string DeviceInfo::id() const { return fmt::format("{}:{}", platform_index, device_index); }
+std::string DeviceInfo::id() const {
+  return fmt::format("{}:{}", platform_index, device_index);
+}
 
-std::string DeviceInfo::typeName() const { return is_gpu ? "GPU" : (is_cpu ? "CPU" : "other"); }
+std::string DeviceInfo::typeName() const {
+  return is_gpu ? "GPU" : (is_cpu ? "CPU" : "other");
+}
 
 bool DeviceInfo::isPocl() const {
   const std::string p = lower(platform_name + " " + platform_vendor + " " + platform_version);
@@ -53,9 +58,10 @@ std::vector<DeviceInfo> listDevices() {
   try {
     cl::Platform::get(&platforms);
   } catch (const cl::Error& e) {
-    throw Error(fmt::format(
-        "no OpenCL platform found ({} from {}); install an OpenCL driver, e.g. `apt-get install pocl-opencl-icd`",
-        clErrorName(e.err()), e.what()));
+    throw Error(
+        fmt::format("no OpenCL platform found ({} from {}); install an OpenCL driver, e.g. `apt-get install "
+                    "pocl-opencl-icd`",
+                    clErrorName(e.err()), e.what()));
   }
   if (platforms.empty()) {
     throw Error("no OpenCL platform found; install an OpenCL driver, e.g. `apt-get install pocl-opencl-icd`");
@@ -105,11 +111,13 @@ std::string effectiveDeviceSpec(const std::string& explicit_spec) {
 
 const DeviceInfo& selectFrom(const std::vector<DeviceInfo>& devices, const std::string& raw_spec) {
   const std::string spec = lower(trim(raw_spec));
-  if (devices.empty()) throw Error("no OpenCL device found; install an OpenCL driver such as pocl-opencl-icd");
+  if (devices.empty())
+    throw Error("no OpenCL device found; install an OpenCL driver such as pocl-opencl-icd");
   auto fail = [&](const std::string& why) -> const DeviceInfo& {
-    throw Error(fmt::format("device '{}' {}; available devices (use --device or ENDODEPTH_DEVICE with cpu, gpu, pocl, "
-                            "nvidia or P:D):{}",
-                            raw_spec, why, listing(devices)));
+    throw Error(fmt::format(
+        "device '{}' {}; available devices (use --device or ENDODEPTH_DEVICE with cpu, gpu, pocl, "
+        "nvidia or P:D):{}",
+        raw_spec, why, listing(devices)));
   };
   auto first = [&](auto pred) -> const DeviceInfo* {
     for (const auto& d : devices)
@@ -168,9 +176,11 @@ std::string formatDeviceTable(const std::vector<DeviceInfo>& devices) {
     out += fmt::format("    OpenCL C        {}\n", d.opencl_c_version);
     out += fmt::format("    compute units   {}\n", d.compute_units);
     out += fmt::format("    clock           {} MHz\n", d.max_clock_mhz);
-    out += fmt::format("    global memory   {:.1f} MiB\n", static_cast<double>(d.global_mem_bytes) / (1 << 20));
+    out +=
+        fmt::format("    global memory   {:.1f} MiB\n", static_cast<double>(d.global_mem_bytes) / (1 << 20));
     out += fmt::format("    local memory    {:.1f} KiB\n", static_cast<double>(d.local_mem_bytes) / 1024.0);
-    out += fmt::format("    max allocation  {:.1f} MiB\n", static_cast<double>(d.max_alloc_bytes) / (1 << 20));
+    out +=
+        fmt::format("    max allocation  {:.1f} MiB\n", static_cast<double>(d.max_alloc_bytes) / (1 << 20));
     out += fmt::format("    max work-group  {}\n", d.max_work_group_size);
   }
   return out;

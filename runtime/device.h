@@ -24,8 +24,8 @@ struct DeviceInfo {
   std::string name;
   std::string vendor;
   std::string driver_version;
-  std::string device_version;     // "OpenCL 3.0 PoCL ..."
-  std::string opencl_c_version;   // "OpenCL C 1.2 PoCL"
+  std::string device_version;    // "OpenCL 3.0 PoCL ..."
+  std::string opencl_c_version;  // "OpenCL C 1.2 PoCL"
   bool is_cpu = false;
   bool is_gpu = false;
   std::uint32_t compute_units = 0;
@@ -49,8 +49,8 @@ struct DeviceInfo {
 // Every device of every platform the ICD loader sees. Throws endodepth::Error if no platform exists.
 std::vector<DeviceInfo> listDevices();
 
-// Picks one device by spec (see above). Throws endodepth::Error naming the spec and listing what exists when the spec
-// matches nothing or is malformed.
+// Picks one device by spec (see above). Throws endodepth::Error naming the spec and listing what exists when
+// the spec matches nothing or is malformed.
 DeviceInfo selectDevice(const std::string& spec);
 
 // Pure selection logic over a given list (used by selectDevice and by tests).

@@ -1,4 +1,5 @@
-// Errors raised by the runtime. Every message names what failed (op, file, device) so that a user can act on it.
+// Errors raised by the runtime. Every message names what failed (op, file, device) so that a user can act on
+// it.
 #pragma once
 
 #include <stdexcept>
@@ -22,7 +23,8 @@ class ClError : public Error {
   int code_;
 };
 
-// A kernel program failed to build: carries the file, the kernel asked for, the device and the whole build log.
+// A kernel program failed to build: carries the file, the kernel asked for, the device and the whole build
+// log.
 class BuildError : public Error {
  public:
   BuildError(const std::string& file, const std::string& kernel, const std::string& device,

@@ -57,8 +57,8 @@ void expand(const fs::path& path, std::set<fs::path>& done, std::vector<fs::path
     if (std::regex_match(line, m, inc)) {
       const fs::path target = canon.parent_path() / m[1].str();
       if (!fs::exists(target)) {
-        throw Error(fmt::format("{}:{}: included file '{}' not found (looked for '{}')", canon.string(), lineno,
-                                m[1].str(), target.string()));
+        throw Error(fmt::format("{}:{}: included file '{}' not found (looked for '{}')", canon.string(),
+                                lineno, m[1].str(), target.string()));
       }
       expand(target, done, stack, out);
       out.text += fmt::format("#line {} \"{}\"\n", lineno + 1, canon.filename().string());
@@ -108,15 +108,6 @@ KernelSource loadKernelSource(const fs::path& path) {
   std::vector<fs::path> stack;
   expand(path, done, stack, out);
   return out;
-}
-
-std::uint64_t fnv1a64(const std::string& data, std::uint64_t seed) {
-  std::uint64_t h = seed;
-  for (unsigned char c : data) {
-    h ^= c;
-    h *= 0x100000001b3ULL;
-  }
-  return h;
 }
 
 }  // namespace endodepth

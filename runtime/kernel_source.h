@@ -18,19 +18,17 @@ std::vector<std::filesystem::path> kernelSearchPath();
 // The first directory of kernelSearchPath() holding `file`. Throws endodepth::Error listing the search path.
 std::filesystem::path findKernelFile(const std::string& file);
 
-// A kernel file with its `#include "..."` lines expanded recursively (each header once, like #pragma once), and
+// A kernel file with its `#include "..."` lines expanded recursively (each header once, like #pragma once),
+// and
 // `#line` directives so that build-log line numbers point into the original files.
 struct KernelSource {
-  std::filesystem::path path;   // the top-level .cl file
-  std::string text;             // the expanded source given to clCreateProgramWithSource
+  std::filesystem::path path;                // the top-level .cl file
+  std::string text;                          // the expanded source given to clCreateProgramWithSource
   std::vector<std::filesystem::path> files;  // every file read (top-level first)
 };
 
-// Reads and expands `path`. Includes are resolved relative to the including file's directory. A missing or cyclic
-// include is an error naming the including file and line.
+// Reads and expands `path`. Includes are resolved relative to the including file's directory. A missing or
+// cyclic include is an error naming the including file and line.
 KernelSource loadKernelSource(const std::filesystem::path& path);
-
-// 64-bit FNV-1a hash, used for program cache keys.
-std::uint64_t fnv1a64(const std::string& data, std::uint64_t seed = 0xcbf29ce484222325ULL);
 
 }  // namespace endodepth

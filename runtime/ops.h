@@ -1,5 +1,6 @@
-// Tensor ops. Each differentiable op queues its forward kernel and, when an input requires grad, records a tape node
-// whose backward queues the backward kernels. Every op checks its operands and names itself in the error.
+// Tensor ops. Each differentiable op queues its forward kernel and, when an input requires grad, records a
+// tape node whose backward queues the backward kernels. Every op checks its operands and names itself in the
+// error.
 #pragma once
 
 #include <vector>
@@ -8,23 +9,27 @@
 
 namespace endodepth {
 
-// --- In-place helpers (not recorded on the tape) -------------------------------------------------------------------
+// --- In-place helpers (not recorded on the tape)
+// -------------------------------------------------------------------
 void fillInto(const Tensor& y, float value);
 // y = alpha * x + beta * y (beta == 0 overwrites y, whatever it held).
 void axpbyInto(float alpha, const Tensor& x, float beta, const Tensor& y);
 
-// --- Element-wise (operands of equal shape) -------------------------------------------------------------------------
+// --- Element-wise (operands of equal shape)
+// -------------------------------------------------------------------------
 Tensor add(const Tensor& a, const Tensor& b);
 Tensor mul(const Tensor& a, const Tensor& b);
 Tensor scale(const Tensor& x, float s);
 Tensor relu(const Tensor& x);
 
-// --- Reductions to a scalar (shape []) -----------------------------------------------------------------------------
+// --- Reductions to a scalar (shape [])
+// -----------------------------------------------------------------------------
 Tensor sum(const Tensor& x);
 Tensor mean(const Tensor& x);
 
-// --- Matrix products -----------------------------------------------------------------------------------------------
-// op(a) * op(b) with op = transpose when ta / tb. Operands are 2-D [rows, cols] or batched 3-D [B, rows, cols]; a 2-D
+// --- Matrix products
+// ----------------------------------------------------------------------------------------------- op(a) *
+// op(b) with op = transpose when ta / tb. Operands are 2-D [rows, cols] or batched 3-D [B, rows, cols]; a 2-D
 // operand next to a 3-D one is shared by every batch entry. Result: [M, N] or [B, M, N].
 Tensor matmul(const Tensor& a, const Tensor& b, bool ta = false, bool tb = false);
 

@@ -9,7 +9,8 @@
 namespace endodepth {
 namespace {
 
-constexpr std::size_t kLocal = 64;  // fixed 1-D work-group size of element-wise kernels (PoCL recompiles per size)
+constexpr std::size_t kLocal =
+    64;  // fixed 1-D work-group size of element-wise kernels (PoCL recompiles per size)
 constexpr const char* kFile = "elementwise.cl";
 
 void requireDefined(const char* op, const Tensor& t, const char* which) {
@@ -34,7 +35,8 @@ void launch1d(const char* name, std::int64_t n, auto&&... args) {
 
 namespace detail {
 int toInt(std::int64_t v, const char* op) {
-  if (v < 0 || v > 0x7fffffff) throw Error(fmt::format("{}: size {} does not fit the kernels' int range", op, v));
+  if (v < 0 || v > 0x7fffffff)
+    throw Error(fmt::format("{}: size {} does not fit the kernels' int range", op, v));
   return static_cast<int>(v);
 }
 }  // namespace detail

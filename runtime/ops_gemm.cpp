@@ -1,7 +1,7 @@
 // Matrix products: kernels/gemm.cl.
 //
-// Every product is expressed through strided operand views, so transposes and the backward pass need no copies:
-// with G = dL/dC,
+// Every product is expressed through strided operand views, so transposes and the backward pass need no
+// copies: with G = dL/dC,
 //   d op(A) = G * op(B)^T      (M x K)    and    d op(B) = op(A)^T * G   (K x N),
 // and a transposed operand receives the transpose of that, computed directly as the transposed product.
 #include <fmt/format.h>
@@ -9,59 +9,78 @@
 #include "runtime/autograd.h"
 #include "runtime/context.h"
 #include "runtime/error.h"
+#include "runtime/gemm.h"
 #include "runtime/ops.h"
 
 namespace endodepth {
+
+GemmOperand GemmOperand::rowMajor(const cl::Buffer& buf, int rows, int cols, bool transposed, bool batched,
+                                  int offset) {
+  // Stored row-major as [rows, cols]; the transposed view reads it as [cols, rows].
+  const int sb = batched ? rows * cols : 0;
+  return transposed ? GemmOperand{&buf, offset, sb, 1, cols} : GemmOperand{&buf, offset, sb, cols, 1};
+}
+
+GemmOperand GemmOperand::transposed() const {
+  GemmOperand t = *this;
+  std::swap(t.row_stride, t.col_stride);
+  return t;
+}
+
 namespace {
 
 constexpr const char* kFile = "gemm.cl";
 constexpr std::size_t kTile = 8;  // 8x8 work-groups for the naive kernel
 
-// A matrix operand: element (r, c) of batch b is at buffer[offset + b * sb + r * sr + c * sc].
-struct View {
-  const cl::Buffer* buf;
-  int offset;
-  int sb, sr, sc;
-};
-
-View viewOf(const Tensor& t, int rows, int cols, bool transposed, bool batched) {
-  // Stored row-major as [rows, cols] (or [cols, rows] when transposed).
-  const int sb = batched ? rows * cols : 0;
-  return transposed ? View{&t.buffer(), 0, sb, 1, rows} : View{&t.buffer(), 0, sb, cols, 1};
-}
-
-View swapped(View v) {  // the transpose of a view
-  std::swap(v.sr, v.sc);
-  return v;
-}
-
-// C[b] (M x N, contiguous, batch stride M*N) = alpha * A[b] * B[b] + beta * C[b]. When a gradient goes to an operand
-// shared by all batch entries (C batch stride 0), the batches are accumulated one launch after the other, in order.
-void gemmInto(int batch, int M, int N, int K, float alpha, const View& a, const View& b, float beta, const Tensor& c,
-              bool c_shared) {
+void launchNaive(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b,
+                 float beta, const cl::Buffer& c, int c_offset, int c_batch_stride, int ldc) {
   auto& ctx = Context::global();
   cl::Kernel k = ctx.kernel(kFile, "gemm_naive");
-  const cl::NDRange local(kTile, kTile, 1);
-  if (!c_shared || batch == 1) {
-    ctx.launch("gemm_naive", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M),
-                                            static_cast<std::size_t>(batch)),
-               local, M, N, K, alpha, *a.buf, a.offset, a.sb, a.sr, a.sc, *b.buf, b.offset, b.sb, b.sr, b.sc, beta,
-               c.buffer(), 0, c_shared ? 0 : M * N);
-    return;
-  }
-  for (int i = 0; i < batch; ++i) {
-    ctx.launch("gemm_naive", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M), 1), local, M, N,
-               K, alpha, *a.buf, a.offset + i * a.sb, 0, a.sr, a.sc, *b.buf, b.offset + i * b.sb, 0, b.sr, b.sc,
-               i == 0 ? beta : 1.0f, c.buffer(), 0, 0);
-  }
+  ctx.launch(
+      "gemm_naive", k,
+      cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M), static_cast<std::size_t>(batch)),
+      cl::NDRange(kTile, kTile, 1), M, N, K, alpha, *a.buf, a.offset, a.batch_stride, a.row_stride,
+      a.col_stride, *b.buf, b.offset, b.batch_stride, b.row_stride, b.col_stride, beta, c, c_offset,
+      c_batch_stride, ldc);
 }
 
 }  // namespace
 
+void gemm(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b, float beta,
+          const GemmOutput& c) {
+  if (M <= 0 || N <= 0 || batch <= 0) return;
+  auto& ctx = Context::global();
+  if (K == 0) {  // an empty sum: C = beta * C
+    cl::Kernel k = ctx.kernel(kFile, "scale_matrix");
+    for (int i = 0; i < (c.batch_stride != 0 ? batch : 1); ++i) {
+      ctx.launch("scale_matrix", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
+                 cl::NDRange(kTile, kTile), M, N, beta, *c.buf, c.offset + i * c.batch_stride, c.ldc);
+    }
+    return;
+  }
+  if (c.batch_stride != 0 || batch == 1) {
+    launchNaive(batch, M, N, K, alpha, a, b, beta, *c.buf, c.offset, c.batch_stride, c.ldc);
+    return;
+  }
+  // Summed over the batch: entry by entry into a temporary, which is then added to C in one rounding (two
+  // identical backward passes then give exactly twice the gradient).
+  const Tensor sum = Tensor::empty({M, N});
+  for (int i = 0; i < batch; ++i) {
+    GemmOperand ai = a, bi = b;
+    ai.offset += i * a.batch_stride;
+    bi.offset += i * b.batch_stride;
+    launchNaive(1, M, N, K, alpha, ai, bi, i == 0 ? 0.0f : 1.0f, sum.buffer(), 0, 0, N);
+  }
+  cl::Kernel k = ctx.kernel(kFile, "add_matrix");
+  ctx.launch("add_matrix", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
+             cl::NDRange(kTile, kTile), M, N, sum.buffer(), beta, *c.buf, c.offset, c.ldc);
+}
+
 Tensor matmul(const Tensor& a, const Tensor& b, bool ta, bool tb) {
   if (!a.defined() || !b.defined()) throw Error("matmul: an operand is undefined");
   if (a.ndim() < 2 || a.ndim() > 3 || b.ndim() < 2 || b.ndim() > 3) {
-    throw Error(fmt::format("matmul: operands must be 2-D or 3-D, got {} and {}", a.shapeStr(), b.shapeStr()));
+    throw Error(
+        fmt::format("matmul: operands must be 2-D or 3-D, got {} and {}", a.shapeStr(), b.shapeStr()));
   }
   const bool a3 = a.ndim() == 3;
   const bool b3 = b.ndim() == 3;
@@ -74,41 +93,39 @@ Tensor matmul(const Tensor& a, const Tensor& b, bool ta, bool tb) {
   const int M = ta ? ac : ar, K = ta ? ar : ac;
   const int Kb = tb ? bc : br, N = tb ? br : bc;
   if (K != Kb) {
-    throw Error(fmt::format("matmul: inner dimensions differ: op(a) is {}x{}{}, op(b) is {}x{}{} (shapes {} and {})", M,
-                            K, ta ? " (transposed)" : "", Kb, N, tb ? " (transposed)" : "", a.shapeStr(),
-                            b.shapeStr()));
+    throw Error(fmt::format(
+        "matmul: inner dimensions differ: op(a) is {}x{}{}, op(b) is {}x{}{} (shapes {} and {})", M, K,
+        ta ? " (transposed)" : "", Kb, N, tb ? " (transposed)" : "", a.shapeStr(), b.shapeStr()));
   }
   const Shape out_shape = (a3 || b3) ? Shape{batch, M, N} : Shape{M, N};
   Tensor c = Tensor::empty(out_shape);
-  const View va = viewOf(a, M, K, ta, a3);
-  const View vb = viewOf(b, K, N, tb, b3);
-  if (M > 0 && N > 0) {
-    if (K == 0) {
-      fillInto(c, 0.0f);
-    } else {
-      gemmInto(batch, M, N, K, 1.0f, va, vb, 0.0f, c, false);
-    }
-  }
+  const GemmOperand va = GemmOperand::rowMajor(a.buffer(), ar, ac, ta, a3);
+  const GemmOperand vb = GemmOperand::rowMajor(b.buffer(), br, bc, tb, b3);
+  gemm(batch, M, N, K, 1.0f, va, vb, 0.0f, GemmOutput{&c.buffer(), 0, M * N, N});
   if (needsGrad({a, b})) {
-    record("matmul", {a, b}, {c}, [a, b, ta, tb, a3, b3, batch, M, N, K, va, vb](const std::vector<Tensor>& g) {
-      const View vg{&g[0].buffer(), 0, M * N, N, 1};  // G as an M x N view
-      if (a.requiresGrad()) {
-        GradSlot s = gradSlot(a);
-        if (!ta) {  // dA (M x K) = G * op(B)^T
-          gemmInto(batch, M, K, N, 1.0f, vg, swapped(vb), s.beta, s.grad, !a3);
-        } else {  // dA (K x M) = op(B) * G^T
-          gemmInto(batch, K, M, N, 1.0f, vb, swapped(vg), s.beta, s.grad, !a3);
-        }
-      }
-      if (b.requiresGrad()) {
-        GradSlot s = gradSlot(b);
-        if (!tb) {  // dB (K x N) = op(A)^T * G
-          gemmInto(batch, K, N, M, 1.0f, swapped(va), vg, s.beta, s.grad, !b3);
-        } else {  // dB (N x K) = G^T * op(A)
-          gemmInto(batch, N, K, M, 1.0f, swapped(vg), va, s.beta, s.grad, !b3);
-        }
-      }
-    });
+    record("matmul", {a, b}, {c},
+           [a, b, ta, tb, a3, b3, batch, M, N, K, va, vb](const std::vector<Tensor>& g) {
+             const GemmOperand vg =
+                 GemmOperand::rowMajor(g[0].buffer(), M, N, false, true);  // G, M x N per batch
+             if (a.requiresGrad()) {
+               GradSlot s = gradSlot(a);
+               const GemmOutput out{&s.grad.buffer(), 0, a3 ? M * K : 0, ta ? M : K};
+               if (!ta) {  // dA (M x K) = G * op(B)^T
+                 gemm(batch, M, K, N, 1.0f, vg, vb.transposed(), s.beta, out);
+               } else {  // dA (K x M) = op(B) * G^T
+                 gemm(batch, K, M, N, 1.0f, vb, vg.transposed(), s.beta, out);
+               }
+             }
+             if (b.requiresGrad()) {
+               GradSlot s = gradSlot(b);
+               const GemmOutput out{&s.grad.buffer(), 0, b3 ? K * N : 0, tb ? K : N};
+               if (!tb) {  // dB (K x N) = op(A)^T * G
+                 gemm(batch, K, N, M, 1.0f, va.transposed(), vg, s.beta, out);
+               } else {  // dB (N x K) = G^T * op(A)
+                 gemm(batch, N, K, M, 1.0f, vg.transposed(), va, s.beta, out);
+               }
+             }
+           });
   }
   return c;
 }

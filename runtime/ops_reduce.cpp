@@ -22,7 +22,8 @@ Tensor reduceSum(const char* op, const Tensor& x, bool mean_of) {
   Tensor partials = Tensor::empty({kPartials});
   Tensor y = Tensor::empty({});
   cl::Kernel k1 = ctx.kernel(kFile, "sum_partial");
-  ctx.launch("sum_partial", k1, cl::NDRange(kPartials), cl::NDRange(kLocal), x.buffer(), n, partials.buffer(), 0);
+  ctx.launch("sum_partial", k1, cl::NDRange(kPartials), cl::NDRange(kLocal), x.buffer(), n, partials.buffer(),
+             0);
   cl::Kernel k2 = ctx.kernel(kFile, "sum_final");
   ctx.launch("sum_final", k2, cl::NDRange(1), cl::NDRange(1), partials.buffer(), kPartials, s, y.buffer());
   if (needsGrad({x})) {
@@ -39,7 +40,9 @@ Tensor reduceSum(const char* op, const Tensor& x, bool mean_of) {
 
 }  // namespace
 
-Tensor sum(const Tensor& x) { return reduceSum("sum", x, false); }
+Tensor sum(const Tensor& x) {
+  return reduceSum("sum", x, false);
+}
 
 Tensor mean(const Tensor& x) {
   if (x.defined() && x.numel() == 0) throw Error("mean: the tensor is empty");

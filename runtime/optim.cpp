@@ -23,7 +23,8 @@ AdamW::AdamW(std::vector<Tensor> params, AdamWOptions options)
       throw Error(fmt::format("AdamW: parameter {} ('{}') is not a leaf tensor", i, params_[i].name()));
     }
   }
-  if (!(options_.lr >= 0.0f) || !(options_.eps >= 0.0f) || !(options_.beta1 >= 0.0f && options_.beta1 < 1.0f) ||
+  if (!(options_.lr >= 0.0f) || !(options_.eps >= 0.0f) ||
+      !(options_.beta1 >= 0.0f && options_.beta1 < 1.0f) ||
       !(options_.beta2 >= 0.0f && options_.beta2 < 1.0f) || !(options_.weight_decay >= 0.0f)) {
     throw Error(fmt::format("AdamW: invalid options lr={} betas=({}, {}) eps={} weight_decay={}", options_.lr,
                             options_.beta1, options_.beta2, options_.eps, options_.weight_decay));
@@ -49,7 +50,8 @@ void AdamW::step(const Tensor& grad_scale) {
     st.step += 1;
     const double t = static_cast<double>(st.step);
     const float bc1 = static_cast<float>(1.0 - std::pow(static_cast<double>(options_.beta1), t));
-    const float sqrt_bc2 = static_cast<float>(std::sqrt(1.0 - std::pow(static_cast<double>(options_.beta2), t)));
+    const float sqrt_bc2 =
+        static_cast<float>(std::sqrt(1.0 - std::pow(static_cast<double>(options_.beta2), t)));
     const int n = detail::toInt(p.numel(), "AdamW");
     ctx.launch("adamw_step", k, cl::NDRange(static_cast<std::size_t>(n)), cl::NDRange(kLocal), p.buffer(),
                g.buffer(), st.m.buffer(), st.v.buffer(), n, options_.lr, options_.beta1, options_.beta2,
@@ -73,7 +75,8 @@ Tensor clipGradNorm(const std::vector<Tensor>& params, float max_norm, Tensor* n
   Tensor total = Tensor::empty({});
   auto& ctx = Context::global();
   cl::Kernel k = ctx.kernel(kFile, "clip_coef");
-  ctx.launch("clip_coef", k, cl::NDRange(1), cl::NDRange(1), sq.buffer(), max_norm, scale.buffer(), total.buffer());
+  ctx.launch("clip_coef", k, cl::NDRange(1), cl::NDRange(1), sq.buffer(), max_norm, scale.buffer(),
+             total.buffer());
   if (norm != nullptr) *norm = total;
   return scale;
 }

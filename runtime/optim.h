@@ -16,15 +16,15 @@ struct AdamWOptions {
   float weight_decay = 1e-2f;  // torch.optim.AdamW's default; STTR training uses 1e-4
 };
 
-// AdamW with decoupled weight decay and bias correction, matching torch.optim.AdamW (amsgrad off). As in PyTorch, each
-// parameter keeps its own step count, advanced only by steps at which it has a gradient; a parameter without a
-// gradient is left untouched.
+// AdamW with decoupled weight decay and bias correction, matching torch.optim.AdamW (amsgrad off). As in
+// PyTorch, each parameter keeps its own step count, advanced only by steps at which it has a gradient; a
+// parameter without a gradient is left untouched.
 class AdamW {
  public:
   AdamW(std::vector<Tensor> params, AdamWOptions options);
 
-  // One step over every parameter that has a gradient. `grad_scale`, if defined, is a device scalar multiplying every
-  // gradient (see clipGradNorm).
+  // One step over every parameter that has a gradient. `grad_scale`, if defined, is a device scalar
+  // multiplying every gradient (see clipGradNorm).
   void step(const Tensor& grad_scale = Tensor());
   void zeroGrad();
 
@@ -49,8 +49,8 @@ class AdamW {
 };
 
 // torch.nn.utils.clip_grad_norm_ without host synchronisation: returns a device scalar with the factor
-// min(1, max_norm / (norm + 1e-6)) to pass to AdamW::step, and writes the total L2 norm of all gradients into `norm`
-// (a device scalar) if given. Parameters without a gradient are ignored.
+// min(1, max_norm / (norm + 1e-6)) to pass to AdamW::step, and writes the total L2 norm of all gradients into
+// `norm` (a device scalar) if given. Parameters without a gradient are ignored.
 Tensor clipGradNorm(const std::vector<Tensor>& params, float max_norm, Tensor* norm = nullptr);
 
 }  // namespace endodepth

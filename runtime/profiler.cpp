@@ -36,10 +36,12 @@ std::string Profiler::report() {
   const auto rows = timings();
   double all = 0.0;
   for (const auto& r : rows) all += r.total_ms;
-  std::string out = fmt::format("{:<36} {:>8} {:>12} {:>12} {:>7}\n", "kernel", "calls", "total ms", "mean us", "share");
+  std::string out =
+      fmt::format("{:<36} {:>8} {:>12} {:>12} {:>7}\n", "kernel", "calls", "total ms", "mean us", "share");
   for (const auto& r : rows) {
     out += fmt::format("{:<36} {:>8} {:>12.3f} {:>12.1f} {:>6.1f}%\n", r.name, r.calls, r.total_ms,
-                       1e3 * r.total_ms / static_cast<double>(r.calls), all > 0 ? 100.0 * r.total_ms / all : 0.0);
+                       1e3 * r.total_ms / static_cast<double>(r.calls),
+                       all > 0 ? 100.0 * r.total_ms / all : 0.0);
   }
   out += fmt::format("{:<36} {:>8} {:>12.3f}\n", "all kernels", "", all);
   return out;

@@ -35,19 +35,29 @@ std::vector<Out> convert(const HostTensor& t) {
       out[i] = static_cast<Out>(v);
     }
   };
-  if (t.dtype == "F32") load(float{});
-  else if (t.dtype == "F64") load(double{});
-  else if (t.dtype == "I32") load(std::int32_t{});
-  else if (t.dtype == "I64") load(std::int64_t{});
-  else if (t.dtype == "U8" || t.dtype == "BOOL") load(std::uint8_t{});
-  else throw Error(fmt::format("safetensors: cannot convert dtype {} to a floating-point array", t.dtype));
+  if (t.dtype == "F32")
+    load(float{});
+  else if (t.dtype == "F64")
+    load(double{});
+  else if (t.dtype == "I32")
+    load(std::int32_t{});
+  else if (t.dtype == "I64")
+    load(std::int64_t{});
+  else if (t.dtype == "U8" || t.dtype == "BOOL")
+    load(std::uint8_t{});
+  else
+    throw Error(fmt::format("safetensors: cannot convert dtype {} to a floating-point array", t.dtype));
   return out;
 }
 
 }  // namespace
 
-std::vector<float> HostTensor::toFloat() const { return convert<float>(*this); }
-std::vector<double> HostTensor::toDouble() const { return convert<double>(*this); }
+std::vector<float> HostTensor::toFloat() const {
+  return convert<float>(*this);
+}
+std::vector<double> HostTensor::toDouble() const {
+  return convert<double>(*this);
+}
 
 HostTensor HostTensor::fromFloat(const std::vector<float>& v, const Shape& shape) {
   if (static_cast<std::int64_t>(v.size()) != shapeNumel(shape)) {
@@ -95,7 +105,8 @@ SafetensorsFile readSafetensors(const fs::path& path) {
   const std::uint64_t data_start = 8 + header_len;
   const std::uint64_t data_size = file_size - data_start;
   std::vector<std::uint8_t> blob(data_size);
-  if (data_size > 0 && !in.read(reinterpret_cast<char*>(blob.data()), static_cast<std::streamsize>(data_size))) {
+  if (data_size > 0 &&
+      !in.read(reinterpret_cast<char*>(blob.data()), static_cast<std::streamsize>(data_size))) {
     throw Error(fmt::format("{}: truncated safetensors data", p));
   }
   SafetensorsFile out;
@@ -117,7 +128,8 @@ SafetensorsFile readSafetensors(const fs::path& path) {
       if (e - b != static_cast<std::uint64_t>(shapeNumel(t.shape)) * es) {
         throw Error(fmt::format("{} bytes for shape {} of {}", e - b, shapeString(t.shape), t.dtype));
       }
-      t.data.assign(blob.begin() + static_cast<std::ptrdiff_t>(b), blob.begin() + static_cast<std::ptrdiff_t>(e));
+      t.data.assign(blob.begin() + static_cast<std::ptrdiff_t>(b),
+                    blob.begin() + static_cast<std::ptrdiff_t>(e));
       out.tensors.emplace(name, std::move(t));
     } catch (const std::exception& ex) {
       throw Error(fmt::format("{}: tensor '{}': {}", p, name, ex.what()));
@@ -130,11 +142,12 @@ void writeSafetensors(const fs::path& path, const SafetensorsFile& file) {
   nlohmann::json j = nlohmann::json::object();
   if (!file.metadata.empty()) j["__metadata__"] = file.metadata;
   std::uint64_t offset = 0;
-  for (const auto& [name, t] : file.tensors) {  // std::map: sorted names, as the reference implementation writes
+  for (const auto& [name, t] :
+       file.tensors) {  // std::map: sorted names, as the reference implementation writes
     const std::size_t expect = static_cast<std::size_t>(t.numel()) * dtypeSize(t.dtype);
     if (dtypeSize(t.dtype) == 0 || expect != t.data.size()) {
-      throw Error(fmt::format("{}: tensor '{}' has {} bytes for shape {} of {}", path.string(), name, t.data.size(),
-                              shapeString(t.shape), t.dtype));
+      throw Error(fmt::format("{}: tensor '{}' has {} bytes for shape {} of {}", path.string(), name,
+                              t.data.size(), shapeString(t.shape), t.dtype));
     }
     j[name] = {{"dtype", t.dtype}, {"shape", t.shape}, {"data_offsets", {offset, offset + t.data.size()}}};
     offset += t.data.size();
@@ -162,10 +175,13 @@ void writeSafetensors(const fs::path& path, const SafetensorsFile& file) {
   fs::rename(tmp, path, ec);
   if (ec) {
     fs::remove(tmp, ec);
-    throw Error(fmt::format("{}: cannot rename the temporary file into place: {}", path.string(), ec.message()));
+    throw Error(
+        fmt::format("{}: cannot rename the temporary file into place: {}", path.string(), ec.message()));
   }
 }
 
-HostTensor toHostTensor(const Tensor& t) { return HostTensor::fromFloat(t.toHost(), t.shape()); }
+HostTensor toHostTensor(const Tensor& t) {
+  return HostTensor::fromFloat(t.toHost(), t.shape());
+}
 
 }  // namespace endodepth

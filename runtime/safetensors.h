@@ -1,6 +1,6 @@
-// safetensors files (https://huggingface.co/docs/safetensors): an 8-byte little-endian header length, a JSON header
-// {name: {dtype, shape, data_offsets}, "__metadata__": {...}}, then the raw little-endian data. Used for weights,
-// checkpoints and the PyTorch-generated test fixtures. Host-side only.
+// safetensors files (https://huggingface.co/docs/safetensors): an 8-byte little-endian header length, a JSON
+// header {name: {dtype, shape, data_offsets}, "__metadata__": {...}}, then the raw little-endian data. Used
+// for weights, checkpoints and the PyTorch-generated test fixtures. Host-side only.
 #pragma once
 
 #include <cstdint>
@@ -38,7 +38,8 @@ struct SafetensorsFile {
 // Reads a whole file. Errors (missing file, truncated data, bad JSON, offsets out of range) name the file.
 SafetensorsFile readSafetensors(const std::filesystem::path& path);
 
-// Writes atomically: to `<path>.tmp.<pid>` then rename, so an interrupted write leaves any previous file intact.
+// Writes atomically: to `<path>.tmp.<pid>` then rename, so an interrupted write leaves any previous file
+// intact.
 void writeSafetensors(const std::filesystem::path& path, const SafetensorsFile& file);
 
 // Device tensor -> host F32 tensor (synchronises).

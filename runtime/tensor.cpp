@@ -45,7 +45,9 @@ Tensor Tensor::empty(const Shape& shape, bool requires_grad) {
   return Tensor(std::move(impl));
 }
 
-Tensor Tensor::zeros(const Shape& shape, bool requires_grad) { return full(shape, 0.0f, requires_grad); }
+Tensor Tensor::zeros(const Shape& shape, bool requires_grad) {
+  return full(shape, 0.0f, requires_grad);
+}
 
 Tensor Tensor::full(const Shape& shape, float value, bool requires_grad) {
   Tensor t = empty(shape, requires_grad);
@@ -64,16 +66,21 @@ Tensor Tensor::fromHost(const std::vector<float>& data, const Shape& shape, bool
   return t;
 }
 
-const Shape& Tensor::shape() const { return need(impl_, "Tensor::shape").shape; }
+const Shape& Tensor::shape() const {
+  return need(impl_, "Tensor::shape").shape;
+}
 
 std::int64_t Tensor::size(int i) const {
   const int n = ndim();
   const int j = i < 0 ? i + n : i;
-  if (j < 0 || j >= n) throw Error(fmt::format("Tensor::size: dimension {} out of range for shape {}", i, shapeStr()));
+  if (j < 0 || j >= n)
+    throw Error(fmt::format("Tensor::size: dimension {} out of range for shape {}", i, shapeStr()));
   return shape()[static_cast<std::size_t>(j)];
 }
 
-const cl::Buffer& Tensor::buffer() const { return need(impl_, "Tensor::buffer").storage->buffer(); }
+const cl::Buffer& Tensor::buffer() const {
+  return need(impl_, "Tensor::buffer").storage->buffer();
+}
 
 std::vector<float> Tensor::toHost() const {
   need(impl_, "Tensor::toHost");
@@ -90,7 +97,8 @@ void Tensor::copyFromHost(const std::vector<float>& data) {
     throw Error(fmt::format("Tensor::copyFromHost: {} values given for shape {}", data.size(), shapeStr()));
   }
   if (!data.empty()) {
-    Context::global().queue().enqueueWriteBuffer(buffer(), CL_TRUE, 0, data.size() * sizeof(float), data.data());
+    Context::global().queue().enqueueWriteBuffer(buffer(), CL_TRUE, 0, data.size() * sizeof(float),
+                                                 data.data());
   }
 }
 
@@ -101,7 +109,8 @@ float Tensor::item() const {
 
 Tensor& Tensor::setRequiresGrad(bool on) {
   need(impl_, "Tensor::setRequiresGrad");
-  if (!impl_->is_leaf && !on) throw Error("Tensor::setRequiresGrad: cannot turn off grad of a non-leaf; use detach()");
+  if (!impl_->is_leaf && !on)
+    throw Error("Tensor::setRequiresGrad: cannot turn off grad of a non-leaf; use detach()");
   impl_->requires_grad = on;
   return *this;
 }
@@ -111,7 +120,7 @@ Tensor Tensor::grad() const {
   return impl_->grad ? Tensor(impl_->grad) : Tensor();
 }
 
-void Tensor::zeroGrad() {
+void Tensor::zeroGrad() const {
   if (impl_) impl_->grad.reset();
 }
 
@@ -151,6 +160,8 @@ void Tensor::backward() const {
   runBackward(*this, one);
 }
 
-void Tensor::backward(const Tensor& grad_output) const { runBackward(*this, grad_output); }
+void Tensor::backward(const Tensor& grad_output) const {
+  runBackward(*this, grad_output);
+}
 
 }  // namespace endodepth

@@ -1,7 +1,8 @@
 // fp32 tensors in device memory (NCHW for images), with autograd bookkeeping.
 //
-// A Tensor is a cheap handle (shared ownership) to contiguous fp32 storage from the context's buffer pool. Every op
-// checks its operands' shapes and names itself in the error. Ops only queue kernels; toHost() synchronises.
+// A Tensor is a cheap handle (shared ownership) to contiguous fp32 storage from the context's buffer pool.
+// Every op checks its operands' shapes and names itself in the error. Ops only queue kernels; toHost()
+// synchronises.
 #pragma once
 
 #include <cstdint>
@@ -27,7 +28,7 @@ struct TensorImpl {
   bool is_leaf = true;       // created by the user, not by an op
   bool retain_grad = false;  // keep the gradient of a non-leaf after backward
   std::shared_ptr<TensorImpl> grad;
-  std::string name;          // optional, for messages (parameters carry their state_dict name)
+  std::string name;  // optional, for messages (parameters carry their state_dict name)
 };
 
 class Tensor {
@@ -61,11 +62,11 @@ class Tensor {
   bool requiresGrad() const { return impl_ && impl_->requires_grad; }
   Tensor& setRequiresGrad(bool on);
   bool isLeaf() const { return impl_ && impl_->is_leaf; }
-  void retainGrad() { impl_->retain_grad = true; }
+  void retainGrad() const { impl_->retain_grad = true; }
   // The accumulated gradient; undefined when none has been computed.
   Tensor grad() const;
   // Drops the accumulated gradient.
-  void zeroGrad();
+  void zeroGrad() const;
   // Same storage, no autograd history.
   Tensor detach() const;
   // A new tensor with copied contents (device to device), no history.
@@ -74,8 +75,9 @@ class Tensor {
   const std::string& name() const { return impl_->name; }
   Tensor& setName(std::string n);
 
-  // Reverse-mode autograd from this tensor: a scalar gets gradient 1, otherwise `grad_output` gives it. Runs every
-  // recorded op's backward kernels in reverse order, accumulates into leaves' grad(), then clears the tape.
+  // Reverse-mode autograd from this tensor: a scalar gets gradient 1, otherwise `grad_output` gives it. Runs
+  // every recorded op's backward kernels in reverse order, accumulates into leaves' grad(), then clears the
+  // tape.
   void backward() const;
   void backward(const Tensor& grad_output) const;
 

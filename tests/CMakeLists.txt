@@ -1,1 +1,36 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
 
+# The test toolkit every kernel test uses: finite-difference gradient checks in double precision, comparison helpers
+# that report the worst element, and the reader of PyTorch-generated fixtures (tests/reference/data/*.safetensors).
+add_library(endodepth_testing STATIC support/compare.cpp support/gradcheck.cpp support/fixtures.cpp)
+target_include_directories(endodepth_testing PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(endodepth_testing PUBLIC endodepth_runtime GTest::gtest Eigen3::Eigen PRIVATE endodepth_warnings)
+target_compile_definitions(endodepth_testing PUBLIC
+  ENDODEPTH_REFERENCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/reference/data"
+  ENDODEPTH_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
+
+# endodepth_add_test(<name> SOURCES <files...> [LIBS <targets...>] [LABELS <labels...>])
+# One GoogleTest executable; each TEST becomes its own CTest test (discovered when ctest runs).
+function(endodepth_add_test name)
+  cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_link_libraries(${name} PRIVATE endodepth_testing GTest::gtest_main endodepth_warnings ${T_LIBS})
+  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
+                       PROPERTIES LABELS "${T_LABELS}" TIMEOUT 600)
+endfunction()
+
+# --- runtime ---------------------------------------------------------------------------------------------------------
+endodepth_add_test(test_runtime SOURCES runtime/test_device.cpp runtime/test_kernel_source.cpp
+                   runtime/test_context.cpp runtime/test_tensor.cpp runtime/test_safetensors.cpp LABELS runtime)
+endodepth_add_test(test_autograd SOURCES runtime/test_autograd.cpp LABELS autograd)
+endodepth_add_test(test_toolkit SOURCES support/test_toolkit.cpp LABELS toolkit)
+
+# --- kernels ---------------------------------------------------------------------------------------------------------
+endodepth_add_test(test_kernels_basic SOURCES kernels/test_elementwise.cpp kernels/test_reduce.cpp
+                   kernels/test_gemm.cpp kernels/test_optim.cpp LABELS kernels)
+
+# --- command line ----------------------------------------------------------------------------------------------------
+endodepth_add_test(test_cli SOURCES cli/test_cli.cpp LABELS cli)
+target_compile_definitions(test_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_cli endodepth)

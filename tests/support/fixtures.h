@@ -1,0 +1,28 @@
+// Access to PyTorch-generated reference fixtures (tests/reference/data/*.safetensors, made by the scripts in
+// tests/reference/) and to the optional real-data fixtures (../shared/data or $ENDODEPTH_TEST_DATA).
+#pragma once
+
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "runtime/safetensors.h"
+
+namespace endodepth::testing {
+
+std::filesystem::path referenceDir();
+
+// A fixture file from referenceDir(), read once per process. Throws (failing the test) when it is missing:
+// fixtures are committed, so a missing one is a real error.
+const SafetensorsFile& fixture(const std::string& file);
+
+// Convenience: the float values and shape of one tensor of a fixture file.
+std::vector<float> fixtureValues(const std::string& file, const std::string& name);
+Shape fixtureShape(const std::string& file, const std::string& name);
+
+// The real-data folder: $ENDODEPTH_TEST_DATA if set, else ../shared/data beside the checkout; nullopt if
+// absent.
+std::optional<std::filesystem::path> sharedDataDir();
+
+}  // namespace endodepth::testing
