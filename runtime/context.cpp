@@ -48,6 +48,7 @@ Context::Context(const ContextOptions& options) : device_(selectDevice(options.d
   pool_ = std::make_shared<BufferPool>(context_);
   profiler_.setEnabled(options.profiling);
   cl_std_ = clStdOption(device_.opencl_c_version);
+  gemm_config_ = gemmConfigFor(device_);
 }
 
 std::string Context::buildOptions(const std::string& extra) const {

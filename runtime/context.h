@@ -17,6 +17,7 @@
 #include "runtime/cl.h"
 #include "runtime/device.h"
 #include "runtime/error.h"
+#include "runtime/gemm_tuning.h"
 #include "runtime/profiler.h"
 
 namespace endodepth {
@@ -60,6 +61,9 @@ class Context {
 
   void finish() { queue_.finish(); }
 
+  // The GEMM variant and tile parameters for this device (runtime/gemm_tuning.h).
+  const GemmConfig& gemmConfig() const { return gemm_config_; }
+
   // Number of clBuildProgram calls made by this context (a cache hit builds nothing).
   int programBuilds() const { return program_builds_; }
 
@@ -78,6 +82,7 @@ class Context {
   std::shared_ptr<BufferPool> pool_;
   Profiler profiler_;
   std::string cl_std_;
+  GemmConfig gemm_config_;
   std::map<std::pair<std::string, std::string>, Program> programs_;
   int program_builds_ = 0;
 };

@@ -10,6 +10,7 @@
 #include "runtime/context.h"
 #include "runtime/error.h"
 #include "runtime/gemm.h"
+#include "runtime/gemm_tuning.h"
 #include "runtime/ops.h"
 
 namespace endodepth {
@@ -30,6 +31,7 @@ GemmOperand GemmOperand::transposed() const {
 namespace {
 
 constexpr const char* kFile = "gemm.cl";
+constexpr const char* kPackedFile = "gemm_packed.cl";
 constexpr std::size_t kTile = 8;  // 8x8 work-groups for the naive kernel
 
 void launchNaive(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b,
@@ -42,6 +44,47 @@ void launchNaive(int batch, int M, int N, int K, float alpha, const GemmOperand&
       cl::NDRange(kTile, kTile, 1), M, N, K, alpha, *a.buf, a.offset, a.batch_stride, a.row_stride,
       a.col_stride, *b.buf, b.offset, b.batch_stride, b.row_stride, b.col_stride, beta, c, c_offset,
       c_batch_stride, ldc);
+}
+
+// The packed paths: pack both operands into zero-padded panels, then either one register tile per work-item
+// ("packed", CPUs) or 64 x 64 local-memory tiles per 16 x 16 work-group ("local", GPUs).
+void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float alpha, const GemmOperand& a,
+                  const GemmOperand& b, float beta, const cl::Buffer& c, int c_offset, int c_batch_stride,
+                  int ldc) {
+  auto& ctx = Context::global();
+  const bool local = cfg.variant == "local";
+  const std::string opts = cfg.buildOptions();
+  const int Mt = (M + cfg.mr - 1) / cfg.mr;
+  const int Nt = (N + cfg.nr - 1) / cfg.nr;
+  const int Kp = local ? (K + cfg.kb - 1) / cfg.kb * cfg.kb : K;
+  const Tensor ap = Tensor::empty({batch, Mt * cfg.mr, Kp});
+  const Tensor bp = Tensor::empty({batch, Nt * cfg.nr, Kp});
+  const auto sz = [](int v) { return static_cast<std::size_t>(v); };
+  cl::Kernel pa = ctx.kernel(kPackedFile, "gemm_pack_a", opts);
+  ctx.launch("gemm_pack_a", pa, cl::NDRange(sz(Mt * cfg.mr), sz(Kp), sz(batch)), cl::NDRange(8, 8, 1), M, K,
+             Kp, *a.buf, a.offset, a.batch_stride, a.row_stride, a.col_stride, ap.buffer(), Mt);
+  cl::Kernel pb = ctx.kernel(kPackedFile, "gemm_pack_b", opts);
+  ctx.launch("gemm_pack_b", pb, cl::NDRange(sz(Nt * cfg.nr), sz(Kp), sz(batch)), cl::NDRange(8, 8, 1), N, K,
+             Kp, *b.buf, b.offset, b.batch_stride, b.row_stride, b.col_stride, bp.buffer(), Nt);
+  if (local) {
+    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_local", opts);
+    ctx.launch("gemm_local", t, cl::NDRange(sz(Nt * 16), sz(Mt * 16), sz(batch)), cl::NDRange(16, 16, 1), M,
+               N, Kp, alpha, ap.buffer(), bp.buffer(), beta, c, c_offset, c_batch_stride, ldc, Mt, Nt);
+  } else {
+    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_tile", opts);
+    ctx.launch("gemm_tile", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N, K, alpha,
+               ap.buffer(), bp.buffer(), beta, c, c_offset, c_batch_stride, ldc, Mt, Nt);
+  }
+}
+
+void launchProduct(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b,
+                   float beta, const cl::Buffer& c, int c_offset, int c_batch_stride, int ldc) {
+  const GemmConfig& cfg = Context::global().gemmConfig();
+  if (cfg.variant == "packed" || cfg.variant == "local") {
+    launchPacked(cfg, batch, M, N, K, alpha, a, b, beta, c, c_offset, c_batch_stride, ldc);
+  } else {
+    launchNaive(batch, M, N, K, alpha, a, b, beta, c, c_offset, c_batch_stride, ldc);
+  }
 }
 
 }  // namespace
@@ -59,7 +102,7 @@ void gemm(int batch, int M, int N, int K, float alpha, const GemmOperand& a, con
     return;
   }
   if (c.batch_stride != 0 || batch == 1) {
-    launchNaive(batch, M, N, K, alpha, a, b, beta, *c.buf, c.offset, c.batch_stride, c.ldc);
+    launchProduct(batch, M, N, K, alpha, a, b, beta, *c.buf, c.offset, c.batch_stride, c.ldc);
     return;
   }
   // Summed over the batch: entry by entry into a temporary, which is then added to C in one rounding (two
@@ -69,7 +112,7 @@ void gemm(int batch, int M, int N, int K, float alpha, const GemmOperand& a, con
     GemmOperand ai = a, bi = b;
     ai.offset += i * a.batch_stride;
     bi.offset += i * b.batch_stride;
-    launchNaive(1, M, N, K, alpha, ai, bi, i == 0 ? 0.0f : 1.0f, sum.buffer(), 0, 0, N);
+    launchProduct(1, M, N, K, alpha, ai, bi, i == 0 ? 0.0f : 1.0f, sum.buffer(), 0, 0, N);
   }
   cl::Kernel k = ctx.kernel(kFile, "add_matrix");
   ctx.launch("add_matrix", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),

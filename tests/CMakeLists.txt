@@ -29,8 +29,16 @@ endodepth_add_test(test_toolkit SOURCES support/test_toolkit.cpp LABELS toolkit)
 # --- kernels ---------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_kernels_basic SOURCES kernels/test_elementwise.cpp kernels/test_reduce.cpp
                    kernels/test_gemm.cpp kernels/test_optim.cpp LABELS kernels)
+# Every GEMM variant on this device, not only the one its tuning entry picks (the GPU's local-memory kernel runs on
+# PoCL too): the GEMM tests again under ENDODEPTH_GEMM.
+foreach(variant naive local local:8 packed:8x32x4 packed:5x16x3)
+  string(REPLACE ":" "_" vname "${variant}")
+  add_test(NAME GemmVariant.${vname} COMMAND test_kernels_basic --gtest_filter=Gemm*:Shapes/Gemm*)
+  set_tests_properties(GemmVariant.${vname} PROPERTIES ENVIRONMENT "ENDODEPTH_GEMM=${variant}" LABELS kernels)
+endforeach()
 
 # --- command line ----------------------------------------------------------------------------------------------------
 endodepth_add_test(test_cli SOURCES cli/test_cli.cpp LABELS cli)
 target_compile_definitions(test_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_cli endodepth)
+

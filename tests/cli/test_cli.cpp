@@ -78,7 +78,7 @@ TEST(Cli, DemoTrainsAndProfiles) {
   ASSERT_EQ(r.status, 0) << r.out;
   EXPECT_NE(r.out.find("demo OK"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("ETA"), std::string::npos);
-  EXPECT_NE(r.out.find("gemm_naive"), std::string::npos) << "the profile table lists kernels: " << r.out;
+  EXPECT_NE(r.out.find("gemm_"), std::string::npos) << "the profile table lists kernels: " << r.out;
   EXPECT_NE(r.out.find("adamw_step"), std::string::npos);
 }
 

@@ -5,6 +5,7 @@
 
 #include "runtime/device.h"
 #include "runtime/error.h"
+#include "runtime/gemm_tuning.h"
 
 namespace endodepth {
 namespace {
@@ -88,6 +89,43 @@ TEST(DeviceDiscovery, SeesAtLeastOneRealDevice) {
   const std::string table = formatDeviceTable(devs);
   EXPECT_NE(table.find("OpenCL C"), std::string::npos);
   EXPECT_NE(table.find("compute units"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace endodepth
+
+namespace endodepth {
+namespace {
+
+TEST(GemmTuning, ParsesVariantsAndRejectsGarbage) {
+  EXPECT_EQ(parseGemmConfig("naive").variant, "naive");
+  const GemmConfig p = parseGemmConfig("packed:6x48x2");
+  EXPECT_EQ(p.variant, "packed");
+  EXPECT_EQ(p.mr, 6);
+  EXPECT_EQ(p.nr, 48);
+  EXPECT_EQ(p.ku, 2);
+  EXPECT_EQ(p.describe(), "packed:6x48x2");
+  EXPECT_NE(p.buildOptions().find("-DGEMM_NR=48"), std::string::npos);
+  EXPECT_EQ(parseGemmConfig("local").kb, 16);
+  EXPECT_EQ(parseGemmConfig("local:8").describe(), "local:8");
+  for (const char* bad : {"packed:8x20x4", "packed:0x32x4", "fast", "local:0", "packed:8x32"}) {
+    EXPECT_THROW(parseGemmConfig(bad), Error) << bad;
+  }
+}
+
+TEST(GemmTuning, DefaultsByDeviceType) {
+  DeviceInfo cpu;
+  cpu.is_cpu = true;
+  cpu.name = "some-cpu";
+  DeviceInfo gpu;
+  gpu.is_gpu = true;
+  gpu.name = "some-gpu";
+  ::unsetenv("ENDODEPTH_GEMM");
+  EXPECT_EQ(gemmConfigFor(cpu).variant, "packed");
+  EXPECT_EQ(gemmConfigFor(gpu).variant, "local");
+  ::setenv("ENDODEPTH_GEMM", "naive", 1);
+  EXPECT_EQ(gemmConfigFor(gpu).variant, "naive");
+  ::unsetenv("ENDODEPTH_GEMM");
 }
 
 }  // namespace

@@ -1,0 +1,175 @@
+// Packed GEMM: C[b] = alpha * A[b] * B[b] + beta * C[b], in two variants sharing the packing kernels.
+//
+// Both operands are first copied ("packed") from any strided view into panels that the compute kernels read
+// contiguously, zero-padded to whole tiles (and K to Kp, a multiple of the k-block where one is used):
+//   Ap[b][mt][k][r] = A(b, mt * GEMM_MR + r, k)      (GEMM_MR rows of A, k-major, k < Kp)
+//   Bp[b][nt][k][c] = B(b, k, nt * GEMM_NR + c)      (GEMM_NR columns of B, k-major, k < Kp)
+//
+// gemm_tile (CPUs, PoCL): each work-item computes one GEMM_MR x GEMM_NR tile of C in registers: per k, GEMM_NR / 16
+// float16 loads of B, GEMM_MR broadcasts of A and GEMM_MR * GEMM_NR / 16 vector FMAs. No local memory: on a CPU it
+// is plain memory, and PoCL runs a work-group's items in a loop, so one work-item per work-group (local size 1)
+// keeps the tile in vector registers.
+//
+// Tuning parameters (build options, chosen per device in runtime/gemm_tuning.cpp):
+//   GEMM_MR  rows of the register tile (default 8)
+//   GEMM_NR  columns of the register tile, a multiple of 16 (default 32): MR * NR / 16 float16 accumulators
+//   GEMM_KU  unroll factor of the k loop (default 4)
+//
+// gemm_local (GPUs): 16 x 16 work-items compute a 64 x 64 tile of C (4 x 4 each, strided by 16 so that loads and
+// stores coalesce), staging GEMM_KB-deep slices of both panels in local memory. Built with GEMM_MR = GEMM_NR = 64.
+//   GEMM_KB  depth of the local-memory k-block (default 16); Kp is a multiple of it
+#include "common.h"
+
+#ifndef GEMM_MR
+#define GEMM_MR 8
+#endif
+#ifndef GEMM_NR
+#define GEMM_NR 32
+#endif
+#ifndef GEMM_KU
+#define GEMM_KU 4
+#endif
+#ifndef GEMM_KB
+#define GEMM_KB 16
+#endif
+#define GEMM_NV (GEMM_NR / 16)
+
+// One work-item per packed element. Global size (Mt * GEMM_MR, Kp, batch).
+__kernel void gemm_pack_a(const int M, const int K, const int Kp, __global const float* A, const int oa,
+                          const int sab, const int sam, const int sak, __global float* Ap, const int Mt) {
+  const int m = get_global_id(0);
+  const int k = get_global_id(1);
+  const int b = get_global_id(2);
+  if (m >= Mt * GEMM_MR || k >= Kp) return;
+  const float v = (m < M && k < K) ? A[oa + b * sab + m * sam + k * sak] : 0.0f;
+  Ap[((size_t)(b * Mt + m / GEMM_MR) * Kp + k) * GEMM_MR + m % GEMM_MR] = v;
+}
+
+// Global size (Nt * GEMM_NR, Kp, batch).
+__kernel void gemm_pack_b(const int N, const int K, const int Kp, __global const float* B, const int ob,
+                          const int sbb, const int sbk, const int sbn, __global float* Bp, const int Nt) {
+  const int n = get_global_id(0);
+  const int k = get_global_id(1);
+  const int b = get_global_id(2);
+  if (n >= Nt * GEMM_NR || k >= Kp) return;
+  const float v = (n < N && k < K) ? B[ob + b * sbb + k * sbk + n * sbn] : 0.0f;
+  Bp[((size_t)(b * Nt + n / GEMM_NR) * Kp + k) * GEMM_NR + n % GEMM_NR] = v;
+}
+
+// Global size (Mt, Nt, batch), local size (1, 1, 1). Consecutive work-groups share a B panel (mt varies fastest).
+// C[b] at C + oc + b * scb, row-major with leading dimension ldc.
+__kernel void gemm_tile(const int M, const int N, const int K, const float alpha, __global const float* Ap,
+                        __global const float* Bp, const float beta, __global float* C, const int oc,
+                        const int scb, const int ldc, const int Mt, const int Nt) {
+  const int mt = get_global_id(0);
+  const int nt = get_global_id(1);
+  const int b = get_global_id(2);
+  if (mt >= Mt || nt >= Nt) return;
+  __global const float* a = Ap + (size_t)(b * Mt + mt) * K * GEMM_MR;
+  __global const float* bp = Bp + (size_t)(b * Nt + nt) * K * GEMM_NR;
+
+  float16 acc[GEMM_MR][GEMM_NV];
+#pragma unroll
+  for (int r = 0; r < GEMM_MR; ++r) {
+#pragma unroll
+    for (int v = 0; v < GEMM_NV; ++v) acc[r][v] = (float16)(0.0f);
+  }
+  int k = 0;
+  for (; k + GEMM_KU <= K; k += GEMM_KU) {
+#pragma unroll
+    for (int u = 0; u < GEMM_KU; ++u) {
+      float16 bv[GEMM_NV];
+#pragma unroll
+      for (int v = 0; v < GEMM_NV; ++v) bv[v] = vload16(0, bp + (k + u) * GEMM_NR + 16 * v);
+#pragma unroll
+      for (int r = 0; r < GEMM_MR; ++r) {
+        const float16 av = (float16)(a[(k + u) * GEMM_MR + r]);
+#pragma unroll
+        for (int v = 0; v < GEMM_NV; ++v) acc[r][v] = fma(av, bv[v], acc[r][v]);
+      }
+    }
+  }
+  for (; k < K; ++k) {
+    float16 bv[GEMM_NV];
+#pragma unroll
+    for (int v = 0; v < GEMM_NV; ++v) bv[v] = vload16(0, bp + k * GEMM_NR + 16 * v);
+#pragma unroll
+    for (int r = 0; r < GEMM_MR; ++r) {
+      const float16 av = (float16)(a[k * GEMM_MR + r]);
+#pragma unroll
+      for (int v = 0; v < GEMM_NV; ++v) acc[r][v] = fma(av, bv[v], acc[r][v]);
+    }
+  }
+
+  __global float* c = C + oc + (size_t)b * scb;
+  const int m0 = mt * GEMM_MR;
+  const int n0 = nt * GEMM_NR;
+  const bool full_n = n0 + GEMM_NR <= N;
+#pragma unroll
+  for (int r = 0; r < GEMM_MR; ++r) {
+    const int m = m0 + r;
+    if (m >= M) break;
+    __global float* row = c + (size_t)m * ldc + n0;
+    if (full_n) {
+#pragma unroll
+      for (int v = 0; v < GEMM_NV; ++v) {
+        float16 out = alpha * acc[r][v];
+        if (beta != 0.0f) out = fma((float16)(beta), vload16(0, row + 16 * v), out);
+        vstore16(out, 0, row + 16 * v);
+      }
+    } else {
+#pragma unroll
+      for (int v = 0; v < GEMM_NV; ++v) {
+        float vals[16];
+        vstore16(acc[r][v], 0, vals);
+        for (int j = 0; j < 16; ++j) {
+          const int n = n0 + 16 * v + j;
+          if (n < N) ACCUMULATE(row[16 * v + j], beta, alpha * vals[j]);
+        }
+      }
+    }
+  }
+}
+
+// Global size (Nt * 16, Mt * 16, batch), local size (16, 16, 1); GEMM_MR = GEMM_NR = 64; Kp % GEMM_KB == 0.
+__kernel void gemm_local(const int M, const int N, const int Kp, const float alpha, __global const float* Ap,
+                         __global const float* Bp, const float beta, __global float* C, const int oc,
+                         const int scb, const int ldc, const int Mt, const int Nt) {
+  __local float As[GEMM_KB * 64];
+  __local float Bs[GEMM_KB * 64];
+  const int tx = get_local_id(0);  // n direction
+  const int ty = get_local_id(1);  // m direction
+  const int nt = get_group_id(0);
+  const int mt = get_group_id(1);
+  const int b = get_global_id(2);
+  __global const float* a = Ap + (size_t)(b * Mt + mt) * Kp * 64;
+  __global const float* bp = Bp + (size_t)(b * Nt + nt) * Kp * 64;
+  const int t = ty * 16 + tx;
+  float acc[4][4];
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) acc[i][j] = 0.0f;
+  for (int k0 = 0; k0 < Kp; k0 += GEMM_KB) {  // uniform trip count: every work-item reaches every barrier
+    for (int i = t; i < GEMM_KB * 64; i += 256) {
+      As[i] = a[k0 * 64 + i];
+      Bs[i] = bp[k0 * 64 + i];
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    for (int kk = 0; kk < GEMM_KB; ++kk) {
+      float av[4], bv[4];
+      for (int i = 0; i < 4; ++i) av[i] = As[kk * 64 + ty + 16 * i];
+      for (int j = 0; j < 4; ++j) bv[j] = Bs[kk * 64 + tx + 16 * j];
+      for (int i = 0; i < 4; ++i)
+        for (int j = 0; j < 4; ++j) acc[i][j] = fma(av[i], bv[j], acc[i][j]);
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+  }
+  __global float* c = C + oc + (size_t)b * scb;
+  for (int i = 0; i < 4; ++i) {
+    const int m = mt * 64 + ty + 16 * i;
+    if (m >= M) continue;
+    for (int j = 0; j < 4; ++j) {
+      const int n = nt * 64 + tx + 16 * j;
+      if (n < N) ACCUMULATE(c[(size_t)m * ldc + n], beta, alpha * acc[i][j]);
+    }
+  }
+}
