@@ -41,6 +41,7 @@ set(ENDODEPTH_SOURCE_KERNELS_DIR ${CMAKE_SOURCE_DIR}/kernels)
 set(ENDODEPTH_INSTALL_KERNELS_REL ${CMAKE_INSTALL_DATADIR}/endodepth/kernels)
 
 add_subdirectory(runtime)
+add_subdirectory(nets)
 add_subdirectory(cli)
 
 if(ENDODEPTH_BUILD_TESTS)

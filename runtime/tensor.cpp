@@ -91,7 +91,7 @@ std::vector<float> Tensor::toHost() const {
   return out;
 }
 
-void Tensor::copyFromHost(const std::vector<float>& data) {
+void Tensor::copyFromHost(const std::vector<float>& data) const {
   need(impl_, "Tensor::copyFromHost");
   if (static_cast<std::int64_t>(data.size()) != numel()) {
     throw Error(fmt::format("Tensor::copyFromHost: {} values given for shape {}", data.size(), shapeStr()));

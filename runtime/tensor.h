@@ -55,7 +55,7 @@ class Tensor {
   // Copies to the host (waits for every queued kernel that writes it).
   std::vector<float> toHost() const;
   // Overwrites the contents from the host (blocking).
-  void copyFromHost(const std::vector<float>& data);
+  void copyFromHost(const std::vector<float>& data) const;
   // A scalar's value (numel must be 1).
   float item() const;
 

@@ -37,6 +37,9 @@ foreach(variant naive local local:8 packed:8x32x4 packed:5x16x3)
   set_tests_properties(GemmVariant.${vname} PROPERTIES ENVIRONMENT "ENDODEPTH_GEMM=${variant}" LABELS kernels)
 endforeach()
 
+# --- nets ------------------------------------------------------------------------------------------------------------
+endodepth_add_test(test_nets SOURCES nets/test_module.cpp LIBS endodepth_nets LABELS nets)
+
 # --- command line ----------------------------------------------------------------------------------------------------
 endodepth_add_test(test_cli SOURCES cli/test_cli.cpp LABELS cli)
 target_compile_definitions(test_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")

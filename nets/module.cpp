@@ -1,0 +1,127 @@
+#include "nets/module.h"
+
+#include <fmt/format.h>
+
+#include <cmath>
+
+#include "runtime/error.h"
+
+namespace endodepth::nets {
+
+Tensor Module::registerParameter(const std::string& name, const Shape& shape,
+                                 const std::vector<float>& values) {
+  for (const auto& [n, t] : params_) {
+    if (n == name) throw Error(fmt::format("Module: parameter '{}' registered twice", name));
+  }
+  Tensor p = Tensor::fromHost(values, shape, true);
+  p.setName(name);
+  params_.emplace_back(name, p);
+  return p;
+}
+
+void Module::collect(const std::string& prefix, std::vector<std::pair<std::string, Tensor>>& out) const {
+  for (const auto& [n, t] : params_) out.emplace_back(prefix + n, t);
+  for (const auto& [n, child] : children_) child->collect(prefix + n + ".", out);
+}
+
+std::vector<std::pair<std::string, Tensor>> Module::namedParameters() const {
+  std::vector<std::pair<std::string, Tensor>> out;
+  collect("", out);
+  return out;
+}
+
+std::vector<Tensor> Module::parameters() const {
+  std::vector<Tensor> out;
+  for (auto& [n, t] : namedParameters()) out.push_back(t);
+  return out;
+}
+
+std::int64_t Module::parameterCount() const {
+  std::int64_t n = 0;
+  for (const auto& [name, t] : namedParameters()) n += t.numel();
+  return n;
+}
+
+void Module::train(bool on) {
+  training_ = on;
+  onTrainChanged();
+  for (auto& [n, child] : children_) child->train(on);
+}
+
+std::map<std::string, Tensor> Module::stateDict() const {
+  std::map<std::string, Tensor> out;
+  for (auto& [n, t] : namedParameters()) out.emplace(n, t);
+  return out;
+}
+
+void Module::loadStateDict(const SafetensorsFile& file) {
+  const auto params = stateDict();
+  std::vector<std::string> missing, unexpected, misshaped;
+  for (const auto& [name, p] : params) {
+    auto it = file.tensors.find(name);
+    if (it == file.tensors.end()) {
+      missing.push_back(name);
+    } else if (it->second.shape != p.shape()) {
+      misshaped.push_back(
+          fmt::format("{} (file {}, model {})", name, shapeString(it->second.shape), p.shapeStr()));
+    }
+  }
+  for (const auto& [name, t] : file.tensors) {
+    if (!params.count(name)) unexpected.push_back(name);
+  }
+  if (!missing.empty() || !unexpected.empty() || !misshaped.empty()) {
+    std::string msg =
+        fmt::format("{}: the weights do not fit the model:", file.path.empty() ? "weights" : file.path);
+    auto list = [&](const char* what, const std::vector<std::string>& names) {
+      if (names.empty()) return;
+      msg += fmt::format("\n  {} ({}):", what, names.size());
+      for (std::size_t i = 0; i < names.size() && i < 20; ++i) msg += "\n    " + names[i];
+      if (names.size() > 20) msg += fmt::format("\n    ... and {} more", names.size() - 20);
+    };
+    list("missing", missing);
+    list("unexpected", unexpected);
+    list("wrong shape", misshaped);
+    throw Error(msg);
+  }
+  for (const auto& [name, p] : params) {
+    const HostTensor& h = file.tensors.at(name);
+    try {
+      p.copyFromHost(h.toFloat());
+    } catch (const Error& e) {
+      throw Error(fmt::format("{}: tensor '{}': {}", file.path, name, e.what()));
+    }
+  }
+}
+
+void Module::zeroGrad() const {
+  for (auto& [n, t] : namedParameters()) t.zeroGrad();
+}
+
+void saveWeights(const Module& module, const std::filesystem::path& path,
+                 const std::map<std::string, std::string>& metadata) {
+  SafetensorsFile f;
+  f.metadata = metadata;
+  for (const auto& [name, t] : module.namedParameters()) f.tensors.emplace(name, toHostTensor(t));
+  writeSafetensors(path, f);
+}
+
+void loadWeights(Module& module, const std::filesystem::path& path) {
+  module.loadStateDict(readSafetensors(path));
+}
+
+std::vector<float> Initializer::uniform(std::int64_t n, float bound) {
+  std::uniform_real_distribution<float> d(-bound, bound);
+  std::vector<float> v(static_cast<std::size_t>(n));
+  for (auto& x : v) x = d(rng_);
+  return v;
+}
+
+std::vector<float> Initializer::kaimingUniformDefault(std::int64_t n, std::int64_t fan_in) {
+  return uniform(n, fan_in > 0 ? 1.0f / std::sqrt(static_cast<float>(fan_in)) : 0.0f);
+}
+
+std::vector<float> Initializer::constant(std::int64_t n, float value) const {
+  return std::vector<float>(static_cast<std::size_t>(n), value);
+}
+
+}  // namespace endodepth::nets
