@@ -42,6 +42,8 @@ set(ENDODEPTH_INSTALL_KERNELS_REL ${CMAKE_INSTALL_DATADIR}/endodepth/kernels)
 
 add_subdirectory(runtime)
 add_subdirectory(nets)
+add_subdirectory(loss)
+add_subdirectory(data)
 add_subdirectory(cli)
 
 if(ENDODEPTH_BUILD_TESTS)

@@ -23,5 +23,8 @@ void printProfileIfEnabled(const DeviceFlags& flags);
 // Subcommand registration; each lives in its own cmd_*.cpp.
 void registerDevices(CLI::App& app);
 void registerDemo(CLI::App& app);
+void registerSynth(CLI::App& app);
+void registerRectify(CLI::App& app);
+void registerLoss(CLI::App& app);
 
 }  // namespace endodepth::cli

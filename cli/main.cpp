@@ -22,6 +22,9 @@ int main(int argc, char** argv) {
       "choice), ENDODEPTH_KERNELS (kernel folder), POCL_CACHE_DIR (PoCL's compiled-kernel cache).");
   endodepth::cli::registerDevices(app);
   endodepth::cli::registerDemo(app);
+  endodepth::cli::registerSynth(app);
+  endodepth::cli::registerRectify(app);
+  endodepth::cli::registerLoss(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

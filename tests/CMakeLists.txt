@@ -45,3 +45,17 @@ endodepth_add_test(test_cli SOURCES cli/test_cli.cpp LABELS cli)
 target_compile_definitions(test_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_cli endodepth)
 
+# --- data ------------------------------------------------------------------------------------------------------------
+endodepth_add_test(test_data SOURCES data/test_io_depth.cpp data/test_calib.cpp data/test_rectify.cpp
+                   data/test_datasets.cpp data/test_synth.cpp LIBS endodepth_data LABELS data)
+endodepth_add_test(test_data_cli SOURCES data/test_data_cli.cpp LIBS endodepth_data LABELS data)
+target_compile_definitions(test_data_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_data_cli endodepth)
+
+# --- loss ------------------------------------------------------------------------------------------------------------
+endodepth_add_test(test_loss SOURCES loss/test_geometry.cpp loss/test_oploss.cpp loss/test_sttr_loss.cpp
+                   LIBS endodepth_loss LABELS loss)
+endodepth_add_test(test_loss_cli SOURCES loss/test_loss_cli.cpp LIBS endodepth_data nlohmann_json::nlohmann_json
+                   LABELS loss cli)
+target_compile_definitions(test_loss_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_loss_cli endodepth)

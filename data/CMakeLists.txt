@@ -1,0 +1,18 @@
+# endodepth_data: dataset readers, rectification, calibration checks, the synthetic endoscopic generator and
+# image/depth I/O. Host-only (OpenCV, OpenEXR, Eigen); it uses runtime/error.h for endodepth::Error and nothing else
+# from runtime/, so it never touches OpenCL.
+add_library(endodepth_data STATIC
+  calib.cpp
+  datasets.cpp
+  fs.cpp
+  image_io.cpp
+  io_depth.cpp
+  rectify.cpp
+  sanity.cpp
+  synth.cpp
+  synth_noise.cpp
+)
+target_include_directories(endodepth_data PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(endodepth_data
+  PUBLIC ${OpenCV_LIBS} fmt::fmt
+  PRIVATE OpenEXR::OpenEXR nlohmann_json::nlohmann_json Eigen3::Eigen Threads::Threads endodepth_warnings)

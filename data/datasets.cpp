@@ -1,0 +1,412 @@
+#include "data/datasets.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "data/image_io.h"
+#include "data/io_depth.h"
+#include "runtime/error.h"
+
+namespace endodepth::data {
+
+namespace {
+
+const std::vector<std::string> kImageExts = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"};
+const std::vector<std::string> kMapExts = {".exr", ".pfm", ".tif", ".tiff", ".png"};
+
+bool isFile(const fs::path& p) {
+  std::error_code ec;
+  return fs::is_regular_file(p, ec);
+}
+bool isDir(const fs::path& p) {
+  std::error_code ec;
+  return fs::is_directory(p, ec);
+}
+
+// The file in `dir` with stem `stem` and one of `exts`; empty when none.
+fs::path findByStem(const fs::path& dir, const std::string& stem, const std::vector<std::string>& exts) {
+  for (const auto& e : exts) {
+    const fs::path p = dir / (stem + e);
+    if (isFile(p)) return p;
+  }
+  return {};
+}
+
+void readPairInto(Sample& s, const fs::path& left, const fs::path& right) {
+  s.left = readRgb8(left, "left image");
+  s.right = readRgb8(right, "right image");
+  requireSameSize(s.left, s.right, "left image " + left.string(), "right image " + right.string());
+}
+
+// ------------------------------------------------------------------------------------------------ SCARED
+class ScaredDataset final : public Dataset {
+ public:
+  ScaredDataset(const fs::path& root, const DatasetOptions& o) : root_(root), opt_(o) {
+    if (isFile(root / "Left_Image.png")) {
+      dirs_.push_back(root);
+    } else {
+      for (auto it = fs::recursive_directory_iterator(root); it != fs::recursive_directory_iterator(); ++it) {
+        if (it->is_regular_file() && it->path().filename() == "Left_Image.png")
+          dirs_.push_back(it->path().parent_path());
+      }
+      std::sort(dirs_.begin(), dirs_.end());
+    }
+  }
+  std::string kind() const override { return "scared"; }
+  std::size_t size() const override { return dirs_.size(); }
+  std::string name(std::size_t i) const override {
+    const auto rel = fs::relative(dirs_.at(i), root_).string();
+    return rel.empty() || rel == "." ? dirs_.at(i).filename().string() : rel;
+  }
+  Sample load(std::size_t i) const override {
+    const fs::path& d = dirs_.at(i);
+    ScaredFiles f;
+    f.left = d / "Left_Image.png";
+    f.right = d / "Right_Image.png";
+    f.calib = d / "endoscope_calibration.yaml";
+    if (isFile(d / "left_depth_map.tiff")) f.xyz_tiff = d / "left_depth_map.tiff";
+    Sample s = loadScaredKeyframe(f, opt_.rectify, opt_.require_gt);
+    s.name = name(i);
+    return s;
+  }
+
+ private:
+  fs::path root_;
+  DatasetOptions opt_;
+  std::vector<fs::path> dirs_;
+};
+
+// ------------------------------------------------------------------------------------------------ Hamlyn
+class HamlynDataset final : public Dataset {
+ public:
+  HamlynDataset(const fs::path& root, const DatasetOptions& o) : opt_(o) {
+    seq_ = root;
+    if (!isDir(seq_ / "image01") && isDir(seq_ / root.filename() / "image01")) seq_ = seq_ / root.filename();
+    requireDir(seq_ / "image01", "Hamlyn left images");
+    requireDir(seq_ / "image02", "Hamlyn right images");
+    frames_ = listFiles(seq_ / "image01", kImageExts);
+    camera_ = loadHamlynIntrinsics(seq_ / "intrinsics.txt", o.hamlyn_baseline_mm);
+  }
+  std::string kind() const override { return "hamlyn"; }
+  std::size_t size() const override { return frames_.size(); }
+  std::string name(std::size_t i) const override {
+    return seq_.filename().string() + "/" + frames_.at(i).stem().string();
+  }
+  Sample load(std::size_t i) const override {
+    Sample s;
+    s.name = name(i);
+    const fs::path& lp = frames_.at(i);
+    const fs::path rp = findByStem(seq_ / "image02", lp.stem().string(), kImageExts);
+    if (rp.empty())
+      throw Error(
+          fmt::format("Hamlyn: no right image for {} in {}", lp.string(), (seq_ / "image02").string()));
+    readPairInto(s, lp, rp);
+    s.camera = camera_;
+    s.camera.width = s.left.cols;
+    s.camera.height = s.left.rows;
+    const fs::path dp = findByStem(seq_ / "depth01", lp.stem().string(), {".png"});
+    if (!dp.empty()) s.depth_mm = readPng16(dp, opt_.hamlyn_depth_scale);
+    finishGt(s, dp.empty() ? lp.string() : dp.string(), opt_.require_gt);
+    return s;
+  }
+
+ private:
+  DatasetOptions opt_;
+  fs::path seq_;
+  std::vector<fs::path> frames_;
+  Camera camera_;
+};
+
+// ------------------------------------------------------------------------------------------------ SceneFlow
+class SceneFlowDataset final : public Dataset {
+ public:
+  SceneFlowDataset(const fs::path& root, const DatasetOptions& o) : root_(root), opt_(o) {
+    rgb_ = isDir(root / "RGB_cleanpass") ? root / "RGB_cleanpass" : root / "RGB_finalpass";
+    requireDir(rgb_ / "left", "SceneFlow left images");
+    requireDir(rgb_ / "right", "SceneFlow right images");
+    frames_ = listFiles(rgb_ / "left", kImageExts);
+    if (isFile(root / "calib.json")) {
+      camera_ = readCalibJson(root / "calib.json").camera;
+    } else {  // the standard FlyingThings3D / Monkaa virtual camera, baseline 1 scene unit
+      camera_.fx = camera_.fy = 1050.0;
+      camera_.cx = 479.5;
+      camera_.cy = 269.5;
+      camera_.baseline_mm = 1.0;
+    }
+  }
+  std::string kind() const override { return "sceneflow"; }
+  std::size_t size() const override { return frames_.size(); }
+  std::string name(std::size_t i) const override { return frames_.at(i).stem().string(); }
+  Sample load(std::size_t i) const override {
+    Sample s;
+    s.name = name(i);
+    const fs::path& lp = frames_.at(i);
+    const std::string stem = lp.stem().string();
+    const fs::path rp = findByStem(rgb_ / "right", stem, kImageExts);
+    if (rp.empty()) throw Error(fmt::format("SceneFlow: no right image for {}", lp.string()));
+    readPairInto(s, lp, rp);
+    s.camera = camera_;
+    s.camera.width = s.left.cols;
+    s.camera.height = s.left.rows;
+    const fs::path dp = findByStem(root_ / "disparity" / "left", stem, {".pfm"});
+    if (!dp.empty()) {
+      s.disparity_px = readPfm(dp);
+      if (s.disparity_px.channels() == 3) {  // some releases store 3 identical channels
+        cv::extractChannel(s.disparity_px, s.disparity_px, 0);
+      }
+    }
+    const fs::path op = findByStem(root_ / "occlusion" / "left", stem, {".png"});
+    if (!op.empty()) {
+      s.occlusion = readMask8(op, "SceneFlow occlusion");
+      s.occlusion = s.occlusion > 0;  // 255 = occluded
+    }
+    finishGt(s, dp.empty() ? lp.string() : dp.string(), opt_.require_gt);
+    return s;
+  }
+
+ private:
+  fs::path root_, rgb_;
+  DatasetOptions opt_;
+  std::vector<fs::path> frames_;
+  Camera camera_;
+};
+
+// ------------------------------------------------------------------------------------------------ Middlebury
+class MiddleburyDataset final : public Dataset {
+ public:
+  MiddleburyDataset(const fs::path& root, const DatasetOptions& o) : root_(root), opt_(o) {
+    if (isFile(root / "calib.txt")) {
+      scenes_.push_back(root);
+    } else {
+      for (const auto& e : fs::directory_iterator(root)) {
+        if (e.is_directory() && isFile(e.path() / "calib.txt")) scenes_.push_back(e.path());
+      }
+      std::sort(scenes_.begin(), scenes_.end());
+    }
+  }
+  std::string kind() const override { return "middlebury"; }
+  std::size_t size() const override { return scenes_.size(); }
+  std::string name(std::size_t i) const override { return scenes_.at(i).filename().string(); }
+  Sample load(std::size_t i) const override {
+    const fs::path& d = scenes_.at(i);
+    Sample s;
+    s.name = name(i);
+    readPairInto(s, d / "im0.png", d / "im1.png");
+    s.camera = loadMiddleburyCalib(d / "calib.txt");
+    if (s.camera.width > 0 && (s.camera.width != s.left.cols || s.camera.height != s.left.rows)) {
+      throw Error(fmt::format("{}: calib.txt says {}x{} but im0.png is {}x{}", (d / "calib.txt").string(),
+                              s.camera.width, s.camera.height, s.left.cols, s.left.rows));
+    }
+    s.camera.width = s.left.cols;
+    s.camera.height = s.left.rows;
+    const fs::path dp = d / "disp0GT.pfm";
+    if (isFile(dp)) s.disparity_px = readPfm(dp);
+    if (isFile(d / "mask0nocc.png")) {
+      const cv::Mat m = readMask8(d / "mask0nocc.png", "Middlebury non-occlusion mask");
+      s.occlusion = (m > 0) & (m < 255);  // 255 = non-occluded, 128 = occluded, 0 = unknown
+    }
+    finishGt(s, isFile(dp) ? dp.string() : d.string(), opt_.require_gt);
+    return s;
+  }
+
+ private:
+  fs::path root_;
+  DatasetOptions opt_;
+  std::vector<fs::path> scenes_;
+};
+
+// ------------------------------------------------------------------------------------------------ folder
+class FolderDataset final : public Dataset {
+ public:
+  FolderDataset(const fs::path& root, const DatasetOptions& o) : root_(root), opt_(o) {
+    requireDir(root / "left", "folder dataset left images");
+    requireDir(root / "right", "folder dataset right images");
+    frames_ = listFiles(root / "left", kImageExts);
+    camera_ = readCalibJson(root / "calib.json").camera;
+  }
+  std::string kind() const override { return "folder"; }
+  std::size_t size() const override { return frames_.size(); }
+  std::string name(std::size_t i) const override { return frames_.at(i).stem().string(); }
+  Sample load(std::size_t i) const override {
+    Sample s;
+    s.name = name(i);
+    const fs::path& lp = frames_.at(i);
+    const std::string stem = lp.stem().string();
+    const fs::path rp = findByStem(root_ / "right", stem, kImageExts);
+    if (rp.empty())
+      throw Error(fmt::format("no right image for {} in {}", lp.string(), (root_ / "right").string()));
+    readPairInto(s, lp, rp);
+    s.camera = camera_;
+    if (camera_.width > 0 && (camera_.width != s.left.cols || camera_.height != s.left.rows)) {
+      throw Error(fmt::format("{}: calibration is for {}x{} but {} is {}x{}", (root_ / "calib.json").string(),
+                              camera_.width, camera_.height, lp.string(), s.left.cols, s.left.rows));
+    }
+    s.camera.width = s.left.cols;
+    s.camera.height = s.left.rows;
+    fs::path gt = findByStem(root_ / "depth", stem, kMapExts);
+    if (!gt.empty()) {
+      s.depth_mm = readFloatMap(gt, opt_.png_depth_scale);
+    } else {
+      gt = findByStem(root_ / "disparity", stem, kMapExts);
+      if (!gt.empty()) s.disparity_px = readFloatMap(gt, opt_.png_depth_scale);
+    }
+    auto optionalMask = [&](const char* dir, const char* what) {
+      const fs::path p = findByStem(root_ / dir, stem, {".png"});
+      return p.empty() ? cv::Mat() : readMask8(p, what);
+    };
+    auto optionalImage = [&](const char* dir, const char* what) {
+      const fs::path p = findByStem(root_ / dir, stem, kImageExts);
+      if (p.empty()) return cv::Mat();
+      cv::Mat m = readRgb8(p, what);
+      requireSameSize(s.left, m, "left image " + lp.string(), std::string(what) + " " + p.string());
+      return m;
+    };
+    s.occlusion = optionalMask("occlusion", "occlusion mask");
+    s.highlight_left = optionalMask("highlight_left", "left highlight mask");
+    s.highlight_right = optionalMask("highlight_right", "right highlight mask");
+    s.left_clean = optionalImage("left_clean", "clean left image");
+    s.right_clean = optionalImage("right_clean", "clean right image");
+    for (const cv::Mat* m : {&s.occlusion, &s.highlight_left, &s.highlight_right}) {
+      if (!m->empty()) requireSameSize(s.left, *m, "left image " + lp.string(), "mask of " + stem);
+    }
+    finishGt(s, gt.empty() ? lp.string() : gt.string(), opt_.require_gt);
+    return s;
+  }
+
+ private:
+  fs::path root_;
+  DatasetOptions opt_;
+  std::vector<fs::path> frames_;
+  Camera camera_;
+};
+
+std::string detectKind(const fs::path& root) {
+  if (isDir(root / "left") && isDir(root / "right") && isFile(root / "calib.json")) return "folder";
+  if (isDir(root / "RGB_cleanpass") || isDir(root / "RGB_finalpass")) return "sceneflow";
+  if (isFile(root / "calib.txt") && isFile(root / "im0.png")) return "middlebury";
+  if (isDir(root / "image01") || isDir(root / root.filename() / "image01")) return "hamlyn";
+  if (isFile(root / "Left_Image.png")) return "scared";
+  // A folder of datasets: look one level down.
+  if (isDir(root)) {
+    for (const auto& e : fs::directory_iterator(root)) {
+      if (!e.is_directory()) continue;
+      if (isFile(e.path() / "calib.txt") && isFile(e.path() / "im0.png")) return "middlebury";
+      if (isFile(e.path() / "Left_Image.png") || isDir(e.path() / "keyframe_1")) return "scared";
+    }
+  }
+  return "";
+}
+
+}  // namespace
+
+std::vector<std::string> datasetKinds() {
+  return {"auto", "scared", "hamlyn", "sceneflow", "middlebury", "folder"};
+}
+
+void finishGt(Sample& s, std::string_view what, bool require_gt) {
+  const Camera& c = s.camera;
+  c.validate(what);
+  const bool has_depth = !s.depth_mm.empty(), has_disp = !s.disparity_px.empty();
+  if (!has_depth && !has_disp) {
+    if (require_gt) throw Error(fmt::format("{}: no ground truth found for sample '{}'", what, s.name));
+    return;
+  }
+  cv::Mat& src = has_depth ? s.depth_mm : s.disparity_px;
+  if (src.type() != CV_32FC1)
+    throw Error(fmt::format("{}: ground truth must be a single-channel float map", what));
+  requireSameSize(s.left, src, "left image", fmt::format("ground truth {}", what));
+  cv::Mat other(src.size(), CV_32F);
+  s.valid = cv::Mat(src.size(), CV_8U);
+  std::size_t n = 0;
+  for (int r = 0; r < src.rows; ++r) {
+    float* a = src.ptr<float>(r);
+    float* b = other.ptr<float>(r);
+    auto* v = s.valid.ptr<std::uint8_t>(r);
+    for (int x = 0; x < src.cols; ++x) {
+      const double val = a[x];
+      // Depth from disparity needs d + doffs > 0; a valid disparity is also > 0 (OP-loss convention).
+      double conv = 0;
+      bool ok = std::isfinite(val) && val > 0;
+      if (ok) {
+        conv = has_depth ? c.disparityFromDepth(val) : c.depthFromDisparity(val);
+        ok = std::isfinite(conv) && conv > 0;
+      }
+      v[x] = ok ? 255 : 0;
+      a[x] = ok ? static_cast<float>(val) : 0.0f;
+      b[x] = ok ? static_cast<float>(conv) : 0.0f;
+      n += ok;
+    }
+  }
+  (has_depth ? s.disparity_px : s.depth_mm) = other;
+  if (n == 0) {
+    throw Error(fmt::format("{}: ground truth has no valid pixel (all zero, negative or non-finite)", what));
+  }
+}
+
+Sample loadScaredKeyframe(const ScaredFiles& f, const RectifyOptions& rectify, bool require_gt) {
+  Sample s;
+  s.name = f.left.parent_path().filename().string();
+  const cv::Mat left = readRgb8(f.left, "SCARED left image");
+  const cv::Mat right = readRgb8(f.right, "SCARED right image");
+  requireSameSize(left, right, "left image " + f.left.string(), "right image " + f.right.string());
+  const StereoCalib calib = loadStereoCalib(f.calib);
+  const Rectifier rect(calib, left.size(), rectify);
+  std::tie(s.left, s.right) = rect.rectify(left, right);
+  s.camera = rect.calib().camera;
+  std::string gt_what = f.left.string();
+  cv::Mat xyz;
+  if (!f.xyz_tiff.empty()) {
+    xyz = readFloatTiff(f.xyz_tiff);
+    gt_what = f.xyz_tiff.string();
+    if (xyz.channels() != 3) {
+      throw Error(fmt::format("{}: expected a 3-channel X,Y,Z point map, got {} channel(s)", gt_what,
+                              xyz.channels()));
+    }
+    requireSameSize(left, xyz, "left image " + f.left.string(), "point map " + gt_what);
+  } else if (!f.depth_png.empty()) {
+    const cv::Mat depth = readPng16(f.depth_png, f.depth_png_scale);
+    gt_what = f.depth_png.string();
+    requireSameSize(left, depth, "left image " + f.left.string(), "depth map " + gt_what);
+    xyz = rect.depthToPoints(depth);
+  }
+  if (!xyz.empty()) {
+    cv::Mat disp;
+    rect.projectPoints(xyz, s.depth_mm, disp);
+  }
+  finishGt(s, gt_what, require_gt);
+  return s;
+}
+
+std::unique_ptr<Dataset> openDataset(const fs::path& root, const std::string& kind_in,
+                                     const DatasetOptions& o) {
+  requireDir(root, "dataset");
+  const std::string kind = kind_in == "auto" ? detectKind(root) : kind_in;
+  std::unique_ptr<Dataset> ds;
+  if (kind == "scared") {
+    ds = std::make_unique<ScaredDataset>(root, o);
+  } else if (kind == "hamlyn") {
+    ds = std::make_unique<HamlynDataset>(root, o);
+  } else if (kind == "sceneflow") {
+    ds = std::make_unique<SceneFlowDataset>(root, o);
+  } else if (kind == "middlebury") {
+    ds = std::make_unique<MiddleburyDataset>(root, o);
+  } else if (kind == "folder") {
+    ds = std::make_unique<FolderDataset>(root, o);
+  } else if (kind.empty()) {
+    throw Error(
+        fmt::format("{}: not a known dataset layout (scared, hamlyn, sceneflow, middlebury, folder); see "
+                    "docs/data.md",
+                    root.string()));
+  } else {
+    throw Error(
+        fmt::format("unknown dataset kind '{}' (expected auto, scared, hamlyn, sceneflow, middlebury or "
+                    "folder)",
+                    kind));
+  }
+  if (ds->size() == 0) throw Error(fmt::format("{}: the {} dataset holds no sample", root.string(), kind));
+  return ds;
+}
+
+}  // namespace endodepth::data

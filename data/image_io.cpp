@@ -1,0 +1,79 @@
+#include "data/image_io.h"
+
+#include <fmt/format.h>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "runtime/error.h"
+
+namespace endodepth::data {
+
+cv::Mat readRgb8(const fs::path& path, std::string_view what, bool allow_gray) {
+  requireFile(path, what);
+  cv::Mat raw = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
+  if (raw.empty()) throw Error(fmt::format("{}: cannot decode image {}", what, path.string()));
+  if (raw.depth() == CV_16U) {
+    raw.convertTo(raw, CV_8U, 1.0 / 257.0);
+  } else if (raw.depth() != CV_8U) {
+    throw Error(fmt::format("{}: {} has an unsupported pixel type (expected 8- or 16-bit), got depth code {}",
+                            what, path.string(), raw.depth()));
+  }
+  cv::Mat rgb;
+  switch (raw.channels()) {
+    case 3:
+      cv::cvtColor(raw, rgb, cv::COLOR_BGR2RGB);
+      break;
+    case 4:
+      cv::cvtColor(raw, rgb, cv::COLOR_BGRA2RGB);
+      break;
+    case 1:
+      if (!allow_gray) {
+        throw Error(fmt::format("{}: {} has 1 channel; expected a colour image with 3 or 4 channels", what,
+                                path.string()));
+      }
+      cv::cvtColor(raw, rgb, cv::COLOR_GRAY2RGB);
+      break;
+    default:
+      throw Error(
+          fmt::format("{}: {} has {} channels; expected 3 or 4", what, path.string(), raw.channels()));
+  }
+  return rgb;
+}
+
+cv::Mat readMask8(const fs::path& path, std::string_view what) {
+  requireFile(path, what);
+  cv::Mat raw = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
+  if (raw.empty()) throw Error(fmt::format("{}: cannot decode image {}", what, path.string()));
+  if (raw.channels() != 1) {
+    throw Error(
+        fmt::format("{}: {} has {} channels; a mask must have 1", what, path.string(), raw.channels()));
+  }
+  if (raw.depth() == CV_16U) raw.convertTo(raw, CV_8U, 1.0 / 257.0);
+  if (raw.depth() != CV_8U) throw Error(fmt::format("{}: {} is not an 8-bit mask", what, path.string()));
+  return raw;
+}
+
+void writeImage8(const fs::path& path, const cv::Mat& img) {
+  if (img.empty() || img.depth() != CV_8U || (img.channels() != 1 && img.channels() != 3)) {
+    throw Error(fmt::format("cannot write {}: expected an 8-bit image with 1 or 3 channels", path.string()));
+  }
+  cv::Mat out;  // a new buffer: converting into a header of `img` would swap the caller's pixels in place
+  if (img.channels() == 3) {
+    cv::cvtColor(img, out, cv::COLOR_RGB2BGR);
+  } else {
+    out = img;
+  }
+  writeAtomic(path, [&](const fs::path& tmp) {
+    if (!cv::imwrite(tmp.string(), out)) throw Error("the image encoder failed");
+  });
+}
+
+void requireSameSize(const cv::Mat& a, const cv::Mat& b, std::string_view what_a, std::string_view what_b) {
+  if (a.size() != b.size()) {
+    throw Error(fmt::format("size mismatch: {} is {}x{} but {} is {}x{}", what_a, a.cols, a.rows, what_b,
+                            b.cols, b.rows));
+  }
+}
+
+}  // namespace endodepth::data

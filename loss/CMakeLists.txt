@@ -1,0 +1,13 @@
+# endodepth_loss: geometry of depth maps (back-projection, Sobel gradients, normals, disparity <-> depth), the
+# Oriented Point loss, STTR's losses and the evaluation metrics. Host wrappers over kernels/geometry.cl and
+# kernels/loss.cl.
+add_library(endodepth_loss STATIC
+  depth.cpp
+  geometry.cpp
+  metrics.cpp
+  oploss.cpp
+  rows.cpp
+  sttr_loss.cpp
+)
+target_include_directories(endodepth_loss PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(endodepth_loss PUBLIC endodepth_runtime PRIVATE endodepth_warnings)
