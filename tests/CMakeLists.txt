@@ -37,6 +37,16 @@ foreach(variant naive local local:8 packed:8x32x4 packed:5x16x3)
   set_tests_properties(GemmVariant.${vname} PROPERTIES ENVIRONMENT "ENDODEPTH_GEMM=${variant}" LABELS kernels)
 endforeach()
 
+# --- kernels: CNN ---------------------------------------------------------------------------------------------------
+endodepth_add_test(test_kernels_cnn SOURCES kernels/test_conv.cpp kernels/test_norm.cpp kernels/test_activation.cpp
+                   kernels/test_pool.cpp kernels/test_tensor.cpp kernels/test_cnn_blocks.cpp LABELS kernels)
+
+# --- kernels: attention ---------------------------------------------------------------------------------------------
+# Transformer and matching ops of STTR-light (linear, LayerNorm, softmax, logsumexp, relative attention, sine
+# encoding, optimal transport, disparity regression, std / masked mean); fixtures from reference/gen_attention.py.
+endodepth_add_test(test_kernels_attention SOURCES kernels/test_linear.cpp kernels/test_softmax.cpp
+                   kernels/test_attention.cpp kernels/test_sinkhorn.cpp LABELS kernels)
+
 # --- nets ------------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_nets SOURCES nets/test_module.cpp LIBS endodepth_nets LABELS nets)
 

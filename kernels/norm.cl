@@ -1,0 +1,103 @@
+// BatchNorm2d with the current batch's statistics (STTR-light normalises with them in training and inference),
+// forward and exact backward. x is [N, C, HW]; per channel c over the M = N * HW values:
+//   mean = sum x / M,  var = sum (x - mean)^2 / M (biased, two passes),  invstd = 1 / sqrt(var + eps),
+//   xhat = (x - mean) * invstd,  y = weight * xhat + bias.
+// Backward (dy given):
+//   dbias = sum dy,  dweight = sum dy * xhat,
+//   dx = weight * invstd * (dy - sum(dy) / M - xhat * sum(dy * xhat) / M).
+// Per-channel sums use one work-group of CNN_GROUP work-items per channel in a fixed order (no atomics).
+#include "common.h"
+#include "cnn_common.h"
+
+__kernel void bn_stats(__global const float* x, const int N, const int C, const int HW, const float eps,
+                       __global float* mean, __global float* invstd) {
+  __local float s[CNN_GROUP];
+  const int c = get_group_id(0);
+  const int l = get_local_id(0);
+  const float inv_m = 1.0f / ((float)N * (float)HW);
+  const float mu = channel_sum_of(s, x, N, C, HW, c) * inv_m;
+  float acc = 0.0f;
+  for (int n = 0; n < N; ++n) {
+    __global const float* p = x + ((long)n * C + c) * HW;
+    for (int i = l; i < HW; i += CNN_GROUP) {
+      const float d = p[i] - mu;
+      acc = fma(d, d, acc);
+    }
+  }
+  const float var = group_sum(s, acc) * inv_m;
+  if (l == 0) {
+    mean[c] = mu;
+    invstd[c] = 1.0f / sqrt(var + eps);
+  }
+}
+
+// Row segments over the N * C rows of HW values.
+__kernel void bn_fwd(__global const float* x, __global const float* mean, __global const float* invstd,
+                     __global const float* weight, __global const float* bias, const int affine, const int C,
+                     const int HW, __global float* y, const int rows) {
+  int b, e;
+  const int nc = seg_row((int)get_global_id(0), rows, HW, &b, &e);
+  if (nc < 0) return;
+  const int c = nc % C;
+  const float mu = mean[c];
+  const float is = invstd[c];
+  const float w = affine ? weight[c] : 1.0f;
+  const float bb = affine ? bias[c] : 0.0f;
+  __global const float* xp = x + (long)nc * HW;
+  __global float* yp = y + (long)nc * HW;
+  for (int i = b; i < e; ++i) {
+    const float xh = (xp[i] - mu) * is;
+    yp[i] = affine ? fma(w, xh, bb) : xh;
+  }
+}
+
+// sums[c] = sum dy, sums[C + c] = sum dy * xhat; with want_w / want_b also dweight / dbias (beta each).
+__kernel void bn_bwd_reduce(__global const float* dy, __global const float* x, __global const float* mean,
+                            __global const float* invstd, const int N, const int C, const int HW,
+                            __global float* sums, const int want_w, const float beta_w, __global float* dweight,
+                            const int want_b, const float beta_b, __global float* dbias) {
+  __local float s[CNN_GROUP];
+  const int c = get_group_id(0);
+  const int l = get_local_id(0);
+  const float mu = mean[c];
+  const float is = invstd[c];
+  float a = 0.0f, b = 0.0f;
+  for (int n = 0; n < N; ++n) {
+    const long base = ((long)n * C + c) * HW;
+    for (int i = l; i < HW; i += CNN_GROUP) {
+      const float g = dy[base + i];
+      a += g;
+      b = fma(g, (x[base + i] - mu) * is, b);
+    }
+  }
+  const float sa = group_sum(s, a);
+  const float sb = group_sum(s, b);
+  if (l == 0) {
+    sums[c] = sa;
+    sums[C + c] = sb;
+    if (want_b) ACCUMULATE(dbias[c], beta_b, sa);
+    if (want_w) ACCUMULATE(dweight[c], beta_w, sb);
+  }
+}
+
+// Row segments over the N * C rows of HW values.
+__kernel void bn_bwd_input(__global const float* dy, __global const float* x, __global const float* mean,
+                           __global const float* invstd, __global const float* weight, const int affine,
+                           __global const float* sums, const int N, const int C, const int HW, const float beta,
+                           __global float* dx, const int rows) {
+  int b, e;
+  const int nc = seg_row((int)get_global_id(0), rows, HW, &b, &e);
+  if (nc < 0) return;
+  const int c = nc % C;
+  const float inv_m = 1.0f / ((float)N * (float)HW);
+  const float mu = mean[c];
+  const float is = invstd[c];
+  const float f = affine ? weight[c] * is : is;
+  const float mean_dy = sums[c] * inv_m;
+  const float mean_dyxh = sums[C + c] * inv_m;
+  const long base = (long)nc * HW;
+  for (int i = b; i < e; ++i) {
+    const float xh = (x[base + i] - mu) * is;
+    ACCUMULATE(dx[base + i], beta, f * (dy[base + i] - mean_dy - xh * mean_dyxh));
+  }
+}

@@ -1,0 +1,251 @@
+// conv2d, conv-transpose2d and weight norm: kernels/conv.cl + gemm() (runtime/gemm.h).
+//
+// conv2d, per image n, with col[n] = im2col(x[n]) [K = Cin kh kw, P = Ho Wo] and Wm = w as [Cout, K]:
+//   y[n] = Wm col[n] (+ bias);  dcol[n] = Wm^T G[n], dx = col2im(dcol);  dW = sum_n G[n] col[n]^T.
+// conv-transpose2d, with Wm = w as [Cin, K' = Cout kh kw] and the output plane as the "image" of im2col:
+//   col[n] = Wm^T x[n], y = col2im(col) (+ bias);  dx[n] = Wm im2col(G)[n];  dW = sum_n x[n] im2col(G)[n]^T.
+// The column matrices of the backward are recomputed rather than kept from the forward (memory over time).
+// Every gradient is written in one rounding (beta 0 overwrite / 1 accumulate), so accumulation is exact.
+#include "runtime/ops_conv.h"
+
+#include "runtime/autograd.h"
+#include "runtime/gemm.h"
+#include "runtime/ops_cnn_common.h"
+
+namespace endodepth {
+namespace {
+
+constexpr const char* kFile = "conv.cl";
+
+struct Geo {
+  int N, C, H, W;  // the image plane im2col reads (conv: input; transpose: output)
+  int kh, kw, sh, sw, ph, pw;
+  int Ho, Wo;  // the grid of columns (conv: output; transpose: input)
+  int K() const { return C * kh * kw; }
+  int P() const { return Ho * Wo; }
+  bool identity() const { return kh == 1 && kw == 1 && sh == 1 && sw == 1 && ph == 0 && pw == 0; }
+};
+
+Tensor im2col(const Tensor& x, const Geo& g) {
+  Tensor col = Tensor::empty({g.N, g.K(), g.P()});
+  cnn::launchRows(kFile, "im2col", std::int64_t{g.N} * g.K() * g.Ho, g.Wo, x.buffer(), g.C, g.H, g.W, g.kh,
+                  g.kw, g.sh, g.sw, g.ph, g.pw, g.Ho, g.Wo, col.buffer());
+  return col;
+}
+
+void col2im(const Tensor& col, const Geo& g, float beta, const Tensor& dst, const Tensor& bias) {
+  const bool has_bias = bias.defined();
+  cnn::launchRows(kFile, "col2im", std::int64_t{g.N} * g.C * g.H, g.W, col.buffer(), g.C, g.H, g.W, g.kh,
+                  g.kw, g.sh, g.sw, g.ph, g.pw, g.Ho, g.Wo, beta, dst.buffer(),
+                  has_bias ? bias.buffer() : col.buffer(), has_bias ? 1 : 0);
+}
+
+void channelSum(const Tensor& g, int N, int C, int HW, float beta, const Tensor& db) {
+  cnn::launchPerChannel(kFile, "channel_sum", C, g.buffer(), N, C, HW, beta, db.buffer());
+}
+
+void checkBias(const char* op, const Tensor& bias, std::int64_t cout) {
+  if (!bias.defined()) return;
+  if (bias.ndim() != 1 || bias.size(0) != cout) {
+    throw Error(fmt::format("{}: bias must be [{}], got {}", op, cout, bias.shapeStr()));
+  }
+}
+
+void checkGeometry(const char* op, const Conv2dGeometry& g) {
+  if (g.stride_h < 1 || g.stride_w < 1 || g.pad_h < 0 || g.pad_w < 0) {
+    throw Error(fmt::format("{}: invalid stride {}x{} / padding {}x{}", op, g.stride_h, g.stride_w, g.pad_h,
+                            g.pad_w));
+  }
+}
+
+}  // namespace
+
+Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2dGeometry& cg) {
+  constexpr const char* op = "conv2d";
+  cnn::require4d(op, x, "input");
+  cnn::require4d(op, w, "weight");
+  checkGeometry(op, cg);
+  if (w.size(1) != x.size(1)) {
+    throw Error(fmt::format("conv2d: weight {} expects {} input channels, input {} has {}", w.shapeStr(),
+                            w.size(1), x.shapeStr(), x.size(1)));
+  }
+  checkBias(op, bias, w.size(0));
+  Geo g{};
+  g.N = cnn::toInt(x.size(0), op);
+  g.C = cnn::toInt(x.size(1), op);
+  g.H = cnn::toInt(x.size(2), op);
+  g.W = cnn::toInt(x.size(3), op);
+  g.kh = cnn::toInt(w.size(2), op);
+  g.kw = cnn::toInt(w.size(3), op);
+  g.sh = cg.stride_h;
+  g.sw = cg.stride_w;
+  g.ph = cg.pad_h;
+  g.pw = cg.pad_w;
+  const int eh = g.H + 2 * g.ph - g.kh, ew = g.W + 2 * g.pw - g.kw;
+  if (eh < 0 || ew < 0) {
+    throw Error(fmt::format("conv2d: kernel {}x{} larger than the padded input {}x{} (input {})", g.kh, g.kw,
+                            g.H + 2 * g.ph, g.W + 2 * g.pw, x.shapeStr()));
+  }
+  g.Ho = eh / g.sh + 1;
+  g.Wo = ew / g.sw + 1;
+  const int Cout = cnn::toInt(w.size(0), op);
+  const int K = g.K(), P = g.P(), HW = g.H * g.W;
+  cnn::toInt(static_cast<std::int64_t>(g.N) * K * P, op);
+  Tensor y = Tensor::empty({g.N, Cout, g.Ho, g.Wo});
+  const GemmOperand wm = GemmOperand::rowMajor(w.buffer(), Cout, K);
+  const GemmOutput yo{&y.buffer(), 0, Cout * P, P};
+  if (g.identity()) {
+    gemm(g.N, Cout, P, K, 1.0f, wm, GemmOperand::rowMajor(x.buffer(), K, P, false, true), 0.0f, yo);
+  } else {
+    const Tensor col = im2col(x, g);
+    gemm(g.N, Cout, P, K, 1.0f, wm, GemmOperand::rowMajor(col.buffer(), K, P, false, true), 0.0f, yo);
+  }
+  if (bias.defined()) {
+    cnn::launchRows(kFile, "bias_add", std::int64_t{g.N} * Cout, P, y.buffer(), bias.buffer(), Cout, P);
+  }
+  std::vector<Tensor> inputs{x, w};
+  if (bias.defined()) inputs.push_back(bias);
+  if (needsGrad(inputs)) {
+    record(op, inputs, {y}, [x, w, bias, g, Cout, K, P, HW](const std::vector<Tensor>& grads) {
+      const Tensor& G = grads[0];
+      const GemmOperand gm = GemmOperand::rowMajor(G.buffer(), Cout, P, false, true);  // G[n]: [Cout, P]
+      const GemmOperand wt = GemmOperand::rowMajor(w.buffer(), Cout, K);
+      if (x.requiresGrad()) {
+        GradSlot s = gradSlot(x);
+        if (g.identity()) {
+          gemm(g.N, K, P, Cout, 1.0f, wt.transposed(), gm, s.beta,
+               GemmOutput{&s.grad.buffer(), 0, K * HW, HW});
+        } else {
+          const Tensor dcol = Tensor::empty({g.N, K, P});
+          gemm(g.N, K, P, Cout, 1.0f, wt.transposed(), gm, 0.0f, GemmOutput{&dcol.buffer(), 0, K * P, P});
+          col2im(dcol, g, s.beta, s.grad, Tensor());
+        }
+      }
+      if (w.requiresGrad()) {
+        GradSlot s = gradSlot(w);
+        const GemmOutput out{&s.grad.buffer(), 0, 0, K};  // summed over the batch
+        if (g.identity()) {
+          gemm(g.N, Cout, K, P, 1.0f, gm, GemmOperand::rowMajor(x.buffer(), K, P, true, true), s.beta, out);
+        } else {
+          const Tensor col = im2col(x, g);
+          gemm(g.N, Cout, K, P, 1.0f, gm, GemmOperand::rowMajor(col.buffer(), K, P, true, true), s.beta, out);
+        }
+      }
+      if (bias.defined() && bias.requiresGrad()) {
+        GradSlot s = gradSlot(bias);
+        channelSum(G, g.N, Cout, P, s.beta, s.grad);
+      }
+    });
+  }
+  return y;
+}
+
+Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, int stride, int padding) {
+  return conv2d(x, w, bias, Conv2dGeometry::square(stride, padding));
+}
+
+Tensor convTranspose2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2dGeometry& cg) {
+  constexpr const char* op = "convTranspose2d";
+  cnn::require4d(op, x, "input");
+  cnn::require4d(op, w, "weight");
+  checkGeometry(op, cg);
+  if (w.size(0) != x.size(1)) {
+    throw Error(
+        fmt::format("convTranspose2d: weight {} expects {} input channels (dimension 0), input {} has {}",
+                    w.shapeStr(), w.size(0), x.shapeStr(), x.size(1)));
+  }
+  checkBias(op, bias, w.size(1));
+  const int N = cnn::toInt(x.size(0), op), Cin = cnn::toInt(x.size(1), op);
+  const int H = cnn::toInt(x.size(2), op), W = cnn::toInt(x.size(3), op);
+  const int Cout = cnn::toInt(w.size(1), op);
+  Geo g{};
+  g.N = N;
+  g.C = Cout;
+  g.kh = cnn::toInt(w.size(2), op);
+  g.kw = cnn::toInt(w.size(3), op);
+  g.sh = cg.stride_h;
+  g.sw = cg.stride_w;
+  g.ph = cg.pad_h;
+  g.pw = cg.pad_w;
+  g.H = (H - 1) * g.sh - 2 * g.ph + g.kh;
+  g.W = (W - 1) * g.sw - 2 * g.pw + g.kw;
+  if (g.H <= 0 || g.W <= 0) {
+    throw Error(fmt::format("convTranspose2d: padding {}x{} too large for kernel {}x{} and input {}", g.ph,
+                            g.pw, g.kh, g.kw, x.shapeStr()));
+  }
+  g.Ho = H;
+  g.Wo = W;
+  const int K = g.K(), P = H * W, HWo = g.H * g.W;
+  cnn::toInt(static_cast<std::int64_t>(N) * K * P, op);
+  const GemmOperand wm = GemmOperand::rowMajor(w.buffer(), Cin, K);  // [Cin, Cout kh kw]
+  Tensor y = Tensor::empty({N, Cout, g.H, g.W});
+  {
+    const Tensor col = Tensor::empty({N, K, P});
+    gemm(N, K, P, Cin, 1.0f, wm.transposed(), GemmOperand::rowMajor(x.buffer(), Cin, P, false, true), 0.0f,
+         GemmOutput{&col.buffer(), 0, K * P, P});
+    col2im(col, g, 0.0f, y, bias);
+  }
+  std::vector<Tensor> inputs{x, w};
+  if (bias.defined()) inputs.push_back(bias);
+  if (needsGrad(inputs)) {
+    record(op, inputs, {y}, [x, w, bias, g, Cin, Cout, K, P, HWo](const std::vector<Tensor>& grads) {
+      const Tensor& G = grads[0];
+      const GemmOperand wt = GemmOperand::rowMajor(w.buffer(), Cin, K);
+      if (x.requiresGrad() || w.requiresGrad()) {
+        const Tensor gcol = im2col(G, g);  // [N, K, P]
+        if (x.requiresGrad()) {
+          GradSlot s = gradSlot(x);
+          gemm(g.N, Cin, P, K, 1.0f, wt, GemmOperand::rowMajor(gcol.buffer(), K, P, false, true), s.beta,
+               GemmOutput{&s.grad.buffer(), 0, Cin * P, P});
+        }
+        if (w.requiresGrad()) {
+          GradSlot s = gradSlot(w);
+          gemm(g.N, Cin, K, P, 1.0f, GemmOperand::rowMajor(x.buffer(), Cin, P, false, true),
+               GemmOperand::rowMajor(gcol.buffer(), K, P, true, true), s.beta,
+               GemmOutput{&s.grad.buffer(), 0, 0, K});
+        }
+      }
+      if (bias.defined() && bias.requiresGrad()) {
+        GradSlot s = gradSlot(bias);
+        channelSum(G, g.N, Cout, HWo, s.beta, s.grad);
+      }
+    });
+  }
+  return y;
+}
+
+Tensor convTranspose2d(const Tensor& x, const Tensor& w, const Tensor& bias, int stride, int padding) {
+  return convTranspose2d(x, w, bias, Conv2dGeometry::square(stride, padding));
+}
+
+Tensor weightNorm(const Tensor& v, const Tensor& g) {
+  constexpr const char* op = "weightNorm";
+  cnn::requireDefined(op, v, "v");
+  cnn::requireDefined(op, g, "g");
+  if (v.ndim() < 1 || v.size(0) == 0)
+    throw Error(fmt::format("weightNorm: v must have dimension 0, got {}", v.shapeStr()));
+  const int O = cnn::toInt(v.size(0), op);
+  if (g.numel() != O) {
+    throw Error(fmt::format("weightNorm: g {} must have one element per output channel ({} for v {})",
+                            g.shapeStr(), O, v.shapeStr()));
+  }
+  const int K = cnn::toInt(v.numel() / O, op);
+  Tensor w = Tensor::empty(v.shape());
+  Tensor norms = Tensor::empty({O});
+  cnn::launchPerChannel(kFile, "weight_norm_fwd", O, v.buffer(), g.buffer(), K, w.buffer(), norms.buffer());
+  if (needsGrad({v, g})) {
+    record(op, {v, g}, {w}, [v, g, norms, O, K](const std::vector<Tensor>& grads) {
+      const bool want_v = v.requiresGrad(), want_g = g.requiresGrad();
+      GradSlot sv, sg;
+      if (want_v) sv = gradSlot(v);
+      if (want_g) sg = gradSlot(g);
+      const cl::Buffer& dummy = norms.buffer();
+      cnn::launchPerChannel(kFile, "weight_norm_bwd", O, v.buffer(), g.buffer(), norms.buffer(),
+                            grads[0].buffer(), K, want_v ? 1 : 0, sv.beta, want_v ? sv.grad.buffer() : dummy,
+                            want_g ? 1 : 0, sg.beta, want_g ? sg.grad.buffer() : dummy);
+    });
+  }
+  return w;
+}
+
+}  // namespace endodepth

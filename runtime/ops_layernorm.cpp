@@ -1,0 +1,73 @@
+// LayerNorm: kernels/layernorm.cl.
+#include "runtime/ops_layernorm.h"
+
+#include <fmt/format.h>
+
+#include "runtime/autograd.h"
+#include "runtime/context.h"
+#include "runtime/error.h"
+#include "runtime/ops.h"
+#include "runtime/ops_linear.h"
+
+namespace endodepth {
+namespace {
+
+constexpr const char* kFile = "layernorm.cl";
+constexpr std::size_t kLocal = 64;
+
+cl::NDRange range(std::int64_t n) {
+  return cl::NDRange(roundUp(static_cast<std::size_t>(n), kLocal));
+}
+
+}  // namespace
+
+Tensor layerNorm(const Tensor& x, const Tensor& gamma, const Tensor& beta, float eps) {
+  if (!x.defined() || !gamma.defined() || !beta.defined()) throw Error("layerNorm: an operand is undefined");
+  if (x.ndim() < 1) throw Error("layerNorm: x must have at least one dimension");
+  const int cols = detail::toInt(x.size(-1), "layerNorm");
+  if (gamma.shape() != Shape{cols} || beta.shape() != Shape{cols}) {
+    throw Error(fmt::format("layerNorm: gamma {} and beta {} must both be [{}] for x {}", gamma.shapeStr(),
+                            beta.shapeStr(), cols, x.shapeStr()));
+  }
+  if (cols == 0) throw Error("layerNorm: the normalised dimension is empty");
+  const int rows = detail::toInt(x.numel() / cols, "layerNorm");
+  auto& ctx = Context::global();
+  Tensor y = Tensor::empty(x.shape());
+  Tensor mean = Tensor::empty({rows});
+  Tensor rstd = Tensor::empty({rows});
+  cl::Kernel k = ctx.kernel(kFile, "layernorm_fwd");
+  ctx.launch("layernorm_fwd", k, range(rows), cl::NDRange(kLocal), x.buffer(), gamma.buffer(), beta.buffer(),
+             y.buffer(), mean.buffer(), rstd.buffer(), rows, cols, eps);
+  if (needsGrad({x, gamma, beta})) {
+    record("layerNorm", {x, gamma, beta}, {y},
+           [x, gamma, beta, mean, rstd, rows, cols](const std::vector<Tensor>& g) {
+             auto& c = Context::global();
+             const Tensor& gy = g[0];
+             if (x.requiresGrad()) {
+               GradSlot s = gradSlot(x);
+               cl::Kernel kb = c.kernel(kFile, "layernorm_bwd_dx");
+               c.launch("layernorm_bwd_dx", kb, range(rows), cl::NDRange(kLocal), gy.buffer(), x.buffer(),
+                        gamma.buffer(), mean.buffer(), rstd.buffer(), s.beta, s.grad.buffer(), rows, cols);
+             }
+             if (gamma.requiresGrad() || beta.requiresGrad()) {
+               const int parts = detail::columnSumParts(rows);
+               const Tensor pg = Tensor::empty({parts, cols});
+               const Tensor pb = Tensor::empty({parts, cols});
+               cl::Kernel kp = c.kernel(kFile, "layernorm_bwd_params_partial");
+               c.launch("layernorm_bwd_params_partial", kp, range(static_cast<std::int64_t>(parts) * cols),
+                        cl::NDRange(kLocal), gy.buffer(), x.buffer(), mean.buffer(), rstd.buffer(), rows,
+                        cols, pg.buffer(), pb.buffer(), parts);
+               cl::Kernel kf = c.kernel(kFile, "colsum_final");
+               for (const auto& [param, part] : {std::pair{gamma, pg}, std::pair{beta, pb}}) {
+                 if (!param.requiresGrad()) continue;
+                 GradSlot s = gradSlot(param);
+                 c.launch("colsum_final", kf, range(cols), cl::NDRange(kLocal), part.buffer(), cols, parts,
+                          s.beta, s.grad.buffer(), 0);
+               }
+             }
+           });
+  }
+  return y;
+}
+
+}  // namespace endodepth

@@ -1,0 +1,70 @@
+// Optimal transport: kernels/sinkhorn.cl (one work-group per sequence; iterates kept for the backward).
+#include "runtime/ops_sinkhorn.h"
+
+#include <fmt/format.h>
+
+#include "runtime/autograd.h"
+#include "runtime/context.h"
+#include "runtime/error.h"
+#include "runtime/ops.h"
+
+namespace endodepth {
+namespace {
+
+constexpr const char* kFile = "sinkhorn.cl";
+constexpr std::size_t kGroup = 64;  // SK_LOCAL in sinkhorn.cl
+
+}  // namespace
+
+Tensor optimalTransport(const Tensor& attn, const Tensor& phi, int iters) {
+  if (!attn.defined() || !phi.defined()) throw Error("optimalTransport: attn or phi is undefined");
+  if (attn.ndim() < 2 || attn.size(-1) != attn.size(-2)) {
+    throw Error(fmt::format("optimalTransport: attn must be [..., W, W], got {}", attn.shapeStr()));
+  }
+  if (phi.numel() != 1)
+    throw Error(fmt::format("optimalTransport: phi must have one element, got {}", phi.shapeStr()));
+  if (iters < 1) throw Error(fmt::format("optimalTransport: iters must be >= 1, got {}", iters));
+  const int W = detail::toInt(attn.size(-1), "optimalTransport");
+  if (W < 1) throw Error("optimalTransport: attn is empty");
+  const int n = W + 1;
+  const int S = detail::toInt(attn.numel() / (static_cast<std::int64_t>(W) * W), "optimalTransport");
+  Shape out_shape = attn.shape();
+  out_shape[out_shape.size() - 1] = n;
+  out_shape[out_shape.size() - 2] = n;
+  detail::toInt(static_cast<std::int64_t>(S) * n * n, "optimalTransport");
+  auto& ctx = Context::global();
+  Tensor out = Tensor::empty(out_shape);
+  Tensor U = Tensor::empty({S, iters + 1, n});
+  Tensor V = Tensor::empty({S, iters + 1, n});
+  Tensor ST = Tensor::empty({S, n, n});
+  cl::Kernel k = ctx.kernel(kFile, "sinkhorn_fwd");
+  ctx.launch("sinkhorn_fwd", k, cl::NDRange(kGroup * static_cast<std::size_t>(S)), cl::NDRange(kGroup),
+             attn.buffer(), phi.buffer(), out.buffer(), U.buffer(), V.buffer(), ST.buffer(), W, iters);
+  if (needsGrad({attn, phi})) {
+    record("optimalTransport", {attn, phi}, {out},
+           [attn, phi, out, U, V, ST, S, W, n, iters](const std::vector<Tensor>& g) {
+             auto& c = Context::global();
+             const Tensor DC = Tensor::empty({S, n, n});
+             const Tensor DR = Tensor::empty({S, n, n});
+             const Tensor DU = Tensor::empty({S, n});
+             const Tensor DV = Tensor::empty({S, n});
+             const Tensor part = Tensor::empty({S});
+             const bool da = attn.requiresGrad();
+             GradSlot sa = da ? gradSlot(attn) : GradSlot{DC, 0.0f};
+             cl::Kernel kb = c.kernel(kFile, "sinkhorn_bwd");
+             c.launch("sinkhorn_bwd", kb, cl::NDRange(kGroup * static_cast<std::size_t>(S)),
+                      cl::NDRange(kGroup), attn.buffer(), phi.buffer(), out.buffer(), g[0].buffer(),
+                      U.buffer(), V.buffer(), ST.buffer(), DC.buffer(), DR.buffer(), DU.buffer(), DV.buffer(),
+                      W, iters, da ? 1 : 0, sa.beta, sa.grad.buffer(), part.buffer());
+             if (phi.requiresGrad()) {
+               GradSlot sp = gradSlot(phi);
+               cl::Kernel kf = c.kernel(kFile, "sinkhorn_phi_final");
+               c.launch("sinkhorn_phi_final", kf, cl::NDRange(1), cl::NDRange(1), part.buffer(), S, sp.beta,
+                        sp.grad.buffer());
+             }
+           });
+  }
+  return out;
+}
+
+}  // namespace endodepth

@@ -1,0 +1,261 @@
+// Relative-position multi-head attention (STTR's MultiheadAttentionRelative with the gather trick) and the
+// sine relative position encoding. The double-precision host reference below and the PyTorch script
+// (tests/reference/gen_attention.py) both use the official W x W formulation (gather the encodings per (i,
+// j), then project), so agreement proves the gather trick identical. Tolerances: forward 2e-5 relative + 2e-5
+// absolute against double; gradients 1e-3 relative (gradcheck.h); PyTorch (double references): outputs and
+// raw logits 2e-5 relative + 2e-5 absolute, gradients 1e-4 relative + 2e-5 absolute; the sine encoding 1e-5
+// absolute against PyTorch's float32 values.
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+#include "runtime/autograd.h"
+#include "runtime/context.h"
+#include "runtime/ops.h"
+#include "runtime/ops_attention.h"
+#include "tests/kernels/attn_fixture.h"
+#include "tests/support/compare.h"
+#include "tests/support/gradcheck.h"
+
+namespace endodepth {
+namespace {
+
+using attn_test::closeReport;
+using attn_test::fixture;
+using attn_test::fixtureTensor;
+using testing::GradInput;
+using testing::randomValues;
+
+using Vec = std::vector<double>;
+
+struct Dims {
+  int B, W, C, E;
+};
+
+// The official formulation in double: q, k, v projections; for every (i, j) the encoding of offset i - j (row
+// W - 1 - i + j, or of the flipped table: row W - 1 + i - j) projected with the q/k weights and biases;
+// logits s (q.k + q.k_r + k.q_r); mask; softmax; values; output projection. Returns out [B, W, C] or raw [B,
+// W, W].
+Vec refAttention(const Vec& q, const Vec& kv, const Vec& pos, const Vec& Win, const Vec& bin, const Vec& Wo,
+                 const Vec& bo, Dims d, bool has_pos, bool flip, bool causal, bool want_raw) {
+  const int B = d.B, W = d.W, C = d.C, E = d.E, D = C / E;
+  const double s = 1.0 / std::sqrt(static_cast<double>(D));
+  auto proj = [&](const Vec& x, int r, int row) {  // (x[r] . Win[row]) + bin[row]
+    double acc = bin[row];
+    for (int k = 0; k < C; ++k) acc += x[r * C + k] * Win[row * C + k];
+    return acc;
+  };
+  Vec Q(B * W * C), K(B * W * C), V(B * W * C);
+  for (int r = 0; r < B * W; ++r)
+    for (int c = 0; c < C; ++c) {
+      Q[r * C + c] = proj(q, r, c);
+      K[r * C + c] = proj(kv, r, C + c);
+      V[r * C + c] = proj(kv, r, 2 * C + c);
+    }
+  Vec QR(W * W * C, 0.0), KR(W * W * C, 0.0);  // per (i, j), like the official W x W projection
+  if (has_pos) {
+    for (int i = 0; i < W; ++i)
+      for (int j = 0; j < W; ++j) {
+        const int p = flip ? W - 1 + i - j : W - 1 - i + j;
+        for (int c = 0; c < C; ++c) {
+          QR[(i * W + j) * C + c] = proj(pos, p, c);
+          KR[(i * W + j) * C + c] = proj(pos, p, C + c);
+        }
+      }
+  }
+  Vec out(B * W * C, 0.0), raw(B * W * W, 0.0), O(B * W * C, 0.0);
+  for (int b = 0; b < B; ++b)
+    for (int e = 0; e < E; ++e)
+      for (int i = 0; i < W; ++i) {
+        Vec l(W);
+        double m = -INFINITY;
+        for (int j = 0; j < W; ++j) {
+          double t = 0;
+          for (int c = e * D; c < (e + 1) * D; ++c) {
+            const double qi = Q[(b * W + i) * C + c], kj = K[(b * W + j) * C + c];
+            t += qi * kj;
+            if (has_pos) t += qi * KR[(i * W + j) * C + c] + kj * QR[(i * W + j) * C + c];
+          }
+          l[j] = (causal && j > i) ? -INFINITY : s * t;
+          raw[(b * W + i) * W + j] += l[j];
+          m = std::max(m, l[j]);
+        }
+        double z = 0;
+        for (int j = 0; j < W; ++j) z += std::exp(l[j] - m);
+        for (int j = 0; j < W; ++j) {
+          const double a = std::exp(l[j] - m) / z;
+          for (int c = e * D; c < (e + 1) * D; ++c) O[(b * W + i) * C + c] += a * V[(b * W + j) * C + c];
+        }
+      }
+  if (want_raw) return raw;
+  for (int r = 0; r < B * W; ++r)
+    for (int c = 0; c < C; ++c) {
+      double acc = bo[c];
+      for (int k = 0; k < C; ++k) acc += O[r * C + k] * Wo[c * C + k];
+      out[r * C + c] = acc;
+    }
+  return out;
+}
+
+struct Case {
+  const char* name;
+  bool self, has_pos, flip, causal, want_raw;
+};
+
+class AttentionGrad : public ::testing::TestWithParam<Case> {};
+
+TEST_P(AttentionGrad, ForwardAndGradients) {
+  const Case c = GetParam();
+  const Dims d{2, 5, 8, 2};
+  const int n = d.B * d.W * d.C, P = 2 * d.W - 1;
+  RelAttentionOptions opt;
+  opt.num_heads = d.E;
+  opt.flip_pos = c.flip;
+  opt.causal = c.causal;
+  opt.want_raw = c.want_raw;
+  auto device = [&](const std::vector<Tensor>& t) {
+    const RelAttentionWeights w{t[2], t[3], t[4], t[5]};
+    const auto r =
+        multiheadAttentionRelative(t[0], c.self ? t[0] : t[1], c.has_pos ? t[6] : Tensor(), w, opt);
+    return c.want_raw ? r.raw : r.out;
+  };
+  auto reference = [&](const std::vector<Vec>& v) {
+    return refAttention(v[0], c.self ? v[0] : v[1], v[6], v[2], v[3], v[4], v[5], d, c.has_pos, c.flip,
+                        c.causal, c.want_raw);
+  };
+  EXPECT_TRUE(testing::gradCheck(c.name, device, reference,
+                                 {GradInput{{d.B, d.W, d.C}, randomValues(n, -1, 1, 31)},
+                                  GradInput{{d.B, d.W, d.C}, randomValues(n, -1, 1, 32), !c.self},
+                                  GradInput{{3 * d.C, d.C}, randomValues(3 * d.C * d.C, -0.6, 0.6, 33)},
+                                  GradInput{{3 * d.C}, randomValues(3 * d.C, -0.5, 0.5, 34)},
+                                  GradInput{{d.C, d.C}, randomValues(d.C * d.C, -0.6, 0.6, 35), !c.want_raw},
+                                  GradInput{{d.C}, randomValues(d.C, -0.5, 0.5, 36), !c.want_raw},
+                                  GradInput{{P, d.C}, randomValues(P * d.C, -1, 1, 37), false}},
+                                 testing::GradCheckOptions{.fwd_rtol = 2e-5, .fwd_atol = 2e-5}));
+}
+
+INSTANTIATE_TEST_SUITE_P(Layers, AttentionGrad,
+                         ::testing::Values(Case{"self", true, true, false, false, false},
+                                           Case{"cross_flipped", false, true, true, false, false},
+                                           Case{"cross_last_masked", false, true, false, true, false},
+                                           Case{"cross_raw", false, true, false, false, true},
+                                           Case{"self_raw_flipped", true, true, true, false, true},
+                                           Case{"self_no_pos", true, false, false, false, false}),
+                         [](const ::testing::TestParamInfo<Case>& p) { return std::string(p.param.name); });
+
+TEST(AttentionReference, MatchesOfficialWxWFormulation) {
+  const RelAttentionWeights w{fixtureTensor("attn.in_w", true), fixtureTensor("attn.in_b", true),
+                              fixtureTensor("attn.out_w", true), fixtureTensor("attn.out_b", true)};
+  const Tensor pos = fixtureTensor("attn.pos");
+  for (const std::string c : {"self", "cross_flip", "cross_last"}) {
+    const std::string p = "attn_" + c;
+    for (const Tensor& t : {w.in_proj_weight, w.in_proj_bias, w.out_proj_weight, w.out_proj_bias})
+      t.zeroGrad();
+    const Tensor q = fixtureTensor(p + ".q", true);
+    const Tensor kv = c == "self" ? q : fixtureTensor(p + ".kv", true);
+    RelAttentionOptions opt;
+    opt.num_heads = 4;
+    opt.flip_pos = c == "cross_flip";
+    opt.causal = c == "cross_last";
+    opt.want_raw = true;
+    const auto r = multiheadAttentionRelative(q, kv, pos, w, opt);
+    EXPECT_TRUE(closeReport(r.out, fixture(p + ".out"), 2e-5, 2e-5, p + " out"));
+    EXPECT_TRUE(closeReport(r.raw, fixture(p + ".raw"), 2e-5, 2e-5, p + " raw (with -inf where masked)"));
+    // both outputs get an upstream gradient: backward from out with raw's gradient set by a joint root
+    const Tensor g_out = fixtureTensor(p + ".g_out"), g_raw = fixtureTensor(p + ".g_raw");
+    r.raw.retainGrad();
+    {
+      // L = sum(g_out * out) + sum(g_raw * raw) through the op's two outputs: seed raw's gradient, then run
+      // the tape from out (the node sees both gradients).
+      GradSlot s = gradSlot(r.raw);
+      axpbyInto(1.0f, g_raw, 0.0f, s.grad);
+    }
+    r.out.backward(g_out);
+    const double rt = 1e-4, at = 2e-5;
+    EXPECT_TRUE(closeReport(q.grad(), fixture(p + ".grad_q"), rt, at, p + " grad query"));
+    if (c != "self") {
+      EXPECT_TRUE(closeReport(kv.grad(), fixture(p + ".grad_kv"), rt, at, p + " grad key_value"));
+    }
+    EXPECT_TRUE(
+        closeReport(w.in_proj_weight.grad(), fixture(p + ".grad_in_w"), rt, at, p + " grad in_proj_weight"));
+    EXPECT_TRUE(
+        closeReport(w.in_proj_bias.grad(), fixture(p + ".grad_in_b"), rt, at, p + " grad in_proj_bias"));
+    EXPECT_TRUE(closeReport(w.out_proj_weight.grad(), fixture(p + ".grad_out_w"), rt, at,
+                            p + " grad out_proj.weight"));
+    EXPECT_TRUE(
+        closeReport(w.out_proj_bias.grad(), fixture(p + ".grad_out_b"), rt, at, p + " grad out_proj.bias"));
+  }
+}
+
+TEST(Attention, RejectsBadShapes) {
+  const RelAttentionWeights w{Tensor::zeros({24, 8}), Tensor::zeros({24}), Tensor::zeros({8, 8}),
+                              Tensor::zeros({8})};
+  const Tensor x = Tensor::zeros({2, 5, 8});
+  RelAttentionOptions opt;
+  opt.num_heads = 3;
+  try {
+    multiheadAttentionRelative(x, x, Tensor(), w, opt);
+    FAIL() << "8 channels, 3 heads";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("multiheadAttentionRelative"), std::string::npos) << e.what();
+  }
+  opt.num_heads = 2;
+  EXPECT_THROW(multiheadAttentionRelative(x, x, Tensor::zeros({10, 8}), w, opt),
+               Error);  // needs 2W-1 = 9 rows
+  EXPECT_THROW(multiheadAttentionRelative(x, Tensor::zeros({2, 6, 8}), Tensor(), w, opt), Error);
+}
+
+TEST(PositionEncoding, MatchesPyTorchAndDouble) {
+  for (int w : {13, 64}) {
+    const Tensor pe = relativePositionEncoding(w, 128);
+    EXPECT_EQ(pe.shape(), (Shape{2 * w - 1, 128}));
+    const std::string p = "posenc_w" + std::to_string(w);
+    EXPECT_TRUE(closeReport(pe, fixture(p + ".out"), 0, 1e-5, p + " vs PyTorch float32"));
+    Vec ref(static_cast<std::size_t>(2 * w - 1) * 128);
+    for (int r = 0; r < 2 * w - 1; ++r)
+      for (int k = 0; k < 128; ++k) {
+        const double v = (w - 1 - r) / std::pow(10000.0, 2.0 * (k / 2) / 128.0);
+        ref[r * 128 + k] = k % 2 == 0 ? std::sin(v) : std::cos(v);
+      }
+    EXPECT_TRUE(closeReport(pe.toHost(), ref, 0, 2e-5, p + " vs double"));
+  }
+}
+
+// Timing at the STTR-light size of one 256x512 pair (1/4 resolution: W = 128, 64 rows per image, left + right
+// stacked for self-attention): run with --gtest_also_run_disabled_tests.
+TEST(AttentionPerf, DISABLED_SelfAttentionAt256x512) {
+  if (!Context::created()) Context::configure(ContextOptions{.device_spec = "", .profiling = true});
+  const int B = 128, W = 128, C = 128;
+  const auto rnd = [](std::size_t n, std::uint32_t seed, double a) {
+    const auto v = randomValues(n, -a, a, seed);
+    return std::vector<float>(v.begin(), v.end());
+  };
+  const Tensor x = Tensor::fromHost(rnd(B * W * C, 1, 1.0), {B, W, C}, true);
+  const RelAttentionWeights w{Tensor::fromHost(rnd(3 * C * C, 2, 0.1), {3 * C, C}, true),
+                              Tensor::fromHost(rnd(3 * C, 3, 0.1), {3 * C}, true),
+                              Tensor::fromHost(rnd(C * C, 4, 0.1), {C, C}, true),
+                              Tensor::fromHost(rnd(C, 5, 0.1), {C}, true)};
+  const Tensor pos = relativePositionEncoding(W, C);
+  RelAttentionOptions opt;
+  for (int rep = 0; rep < 2; ++rep) {
+    Context::global().finish();
+    const auto t0 = std::chrono::steady_clock::now();
+    const auto r = multiheadAttentionRelative(x, x, pos, w, opt);
+    Context::global().finish();
+    const auto t1 = std::chrono::steady_clock::now();
+    r.out.backward(Tensor::full({B, W, C}, 1e-3f));
+    Context::global().finish();
+    const auto t2 = std::chrono::steady_clock::now();
+    std::printf("self-attention B=%d W=%d C=%d: forward %.3f s, backward %.3f s\n", B, W, C,
+                std::chrono::duration<double>(t1 - t0).count(),
+                std::chrono::duration<double>(t2 - t1).count());
+    if (rep == 0) Context::global().profiler().reset();
+  }
+  if (Context::global().profiler().enabled())
+    std::printf("%s\n", Context::global().profiler().report().c_str());
+}
+
+}  // namespace
+}  // namespace endodepth

@@ -1,0 +1,106 @@
+// BatchNorm2d with batch statistics: forward against double, finite-difference gradient checks through the
+// statistics (input, weight, bias), PyTorch references (F.batch_norm training=True, no running stats).
+// Tolerances: forward 1e-4 relative + 1e-5 absolute (normalised values of order 1, fp32 statistics);
+// gradients 1e-3 relative per element (gradcheck.h); PyTorch (float64): 1e-4 relative + 1e-5 of the largest
+// magnitude.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "runtime/ops_norm.h"
+#include "tests/kernels/cnn_fixture.h"
+#include "tests/support/gradcheck.h"
+
+namespace endodepth {
+namespace {
+
+using testing::GradInput;
+using testing::randomValues;
+
+std::vector<double> refBatchNorm(const Shape& s, const std::vector<double>& x, const std::vector<double>* w,
+                                 const std::vector<double>* b) {
+  const std::int64_t N = s[0], C = s[1], HW = shapeNumel(s) / (N * C);
+  std::vector<double> y(x.size());
+  for (std::int64_t c = 0; c < C; ++c) {
+    double mean = 0.0, var = 0.0;
+    for (std::int64_t n = 0; n < N; ++n)
+      for (std::int64_t i = 0; i < HW; ++i) mean += x[static_cast<std::size_t>((n * C + c) * HW + i)];
+    mean /= static_cast<double>(N * HW);
+    for (std::int64_t n = 0; n < N; ++n)
+      for (std::int64_t i = 0; i < HW; ++i) {
+        const double d = x[static_cast<std::size_t>((n * C + c) * HW + i)] - mean;
+        var += d * d;
+      }
+    var /= static_cast<double>(N * HW);
+    const double is = 1.0 / std::sqrt(var + 1e-5);
+    for (std::int64_t n = 0; n < N; ++n)
+      for (std::int64_t i = 0; i < HW; ++i) {
+        const auto k = static_cast<std::size_t>((n * C + c) * HW + i);
+        const double xh = (x[k] - mean) * is;
+        y[k] = w ? (*w)[static_cast<std::size_t>(c)] * xh + (*b)[static_cast<std::size_t>(c)] : xh;
+      }
+  }
+  return y;
+}
+
+const testing::GradCheckOptions kBnOpts{.fwd_rtol = 1e-4, .fwd_atol = 1e-5};
+
+TEST(BatchNorm2d, GradCheckAffine) {
+  for (const Shape& s : {Shape{2, 3, 9, 11}, Shape{1, 2, 5, 3}, Shape{3, 2, 1, 1}, Shape{2, 2, 1, 131}}) {
+    const auto n = static_cast<std::size_t>(shapeNumel(s));
+    const auto C = static_cast<std::size_t>(s[1]);
+    EXPECT_TRUE(testing::gradCheck(
+        "batchNorm2d " + shapeString(s),
+        [](const std::vector<Tensor>& t) { return batchNorm2d(t[0], t[1], t[2]); },
+        [&](const auto& in) { return refBatchNorm(s, in[0], &in[1], &in[2]); },
+        {GradInput{s, randomValues(n, -2, 3, 91)}, GradInput{{s[1]}, randomValues(C, 0.5, 1.5, 92)},
+         GradInput{{s[1]}, randomValues(C, -1, 1, 93)}},
+        kBnOpts));
+  }
+}
+
+TEST(BatchNorm2d, GradCheckNoAffineAndLargeChannel) {
+  // 200 values per channel (> the 64-wide work-group, not a multiple of it), no affine parameters.
+  const Shape s{2, 3, 10, 10};
+  EXPECT_TRUE(testing::gradCheck(
+      "batchNorm2d (no affine)", [](const std::vector<Tensor>& t) { return batchNorm2d(t[0], {}, {}); },
+      [&](const auto& in) { return refBatchNorm(s, in[0], nullptr, nullptr); },
+      {GradInput{s, randomValues(600, -1, 2, 94)}}, kBnOpts));
+  // Only the affine parameters differentiable.
+  EXPECT_TRUE(testing::gradCheck(
+      "batchNorm2d (x constant)", [](const std::vector<Tensor>& t) { return batchNorm2d(t[0], t[1], t[2]); },
+      [&](const auto& in) { return refBatchNorm(s, in[0], &in[1], &in[2]); },
+      {GradInput{s, randomValues(600, -1, 2, 95), false}, GradInput{{3}, randomValues(3, 0.5, 1.5, 96)},
+       GradInput{{3}, randomValues(3, -1, 1, 97)}},
+      kBnOpts));
+}
+
+TEST(BatchNorm2d, LargeOffsetIsStable) {
+  // Two-pass statistics: a mean of 1000 with unit spread still normalises to ~unit variance.
+  const Shape s{2, 2, 17, 13};
+  auto v = randomValues(static_cast<std::size_t>(shapeNumel(s)), -1, 1, 98);
+  for (auto& x : v) x = static_cast<double>(static_cast<float>(x + 1000.0));
+  const Tensor y = batchNorm2d(Tensor::fromHost({v.begin(), v.end()}, s), {}, {});
+  EXPECT_TRUE(testing::allClose(y.toHost(), refBatchNorm(s, v, nullptr, nullptr), 2e-3, 2e-3, "offset 1000"));
+}
+
+TEST(BatchNorm2d, ShapeErrorsNameTheOp) {
+  try {
+    batchNorm2d(Tensor::zeros({2, 3, 4, 4}), Tensor::zeros({4}), Tensor::zeros({4}));
+    FAIL() << "no error";
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("batchNorm2d"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(batchNorm2d(Tensor::zeros({2, 3, 4, 4}), Tensor::zeros({3}), {}), std::exception);
+  EXPECT_THROW(batchNorm2d(Tensor::zeros({1, 3, 1, 1}), {}, {}), std::exception);  // one value per channel
+}
+
+TEST(BatchNormReference, MatchesPyTorch) {
+  for (const char* p : {"batchnorm", "batchnorm_b1"}) {
+    testing::checkAgainstPyTorch(
+        p, {"x", "weight", "bias"}, [](const auto& t) { return batchNorm2d(t[0], t[1], t[2]); }, 1e-4, 1e-5);
+  }
+}
+
+}  // namespace
+}  // namespace endodepth
