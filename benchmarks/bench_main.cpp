@@ -4,12 +4,16 @@
 //
 //   build/bin/endodepth_bench --benchmark_filter='Gemm'        # ours vs Eigen at 256..1024
 //   ENDODEPTH_DEVICE=gpu build/bin/endodepth_bench             # another device
+//   build/bin/endodepth_bench --profile ...                     # also a per-kernel device-time table
 //
 // Counters: `flops` (FLOP/s) for products, `bytes_per_second` for memory-bound kernels.
 #include <benchmark/benchmark.h>
 
 #include <Eigen/Core>
+#include <cstdio>
 #include <random>
+#include <string>
+#include <vector>
 
 #include "runtime/context.h"
 #include "runtime/ops.h"
@@ -42,6 +46,31 @@ void BM_Gemm(benchmark::State& state) {
   state.SetLabel(ctx.device().name);
 }
 BENCHMARK(BM_Gemm)->Arg(256)->Arg(512)->Arg(1024)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The products STTR-light makes: a 3x3 conv as im2col x weights (M = Cout, K = 9 Cin, N = H W per image) and the
+// attention's batched q.k^T over 128-wide rows.
+void BM_GemmShape(benchmark::State& state) {
+  const int batch = static_cast<int>(state.range(0)), M = static_cast<int>(state.range(1)),
+            N = static_cast<int>(state.range(2)), K = static_cast<int>(state.range(3));
+  auto& ctx = Context::global();
+  const Tensor a = Tensor::fromHost(randomVector(static_cast<std::size_t>(M) * K, 3), {M, K});
+  const Tensor b = Tensor::fromHost(randomVector(static_cast<std::size_t>(batch) * K * N, 4), {batch, K, N});
+  { Tensor warm = matmul(a, b); }
+  ctx.finish();
+  for (auto _ : state) {
+    Tensor c = matmul(a, b);
+    ctx.finish();
+  }
+  state.counters["flops"] = benchmark::Counter(2.0 * batch * M * N * static_cast<double>(K),
+                                               benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_GemmShape)
+    ->ArgNames({"batch", "M", "N", "K"})
+    ->Args({2, 64, 64 * 128, 576})   // conv3x3 64->64 at 64x128 (1/4 of 256x512), batch 2
+    ->Args({2, 16, 128 * 256, 144})  // conv3x3 16->16 at 128x256
+    ->Args({128, 128, 128, 32})      // attention logits per head: 128 rows, W = 128, head dim 32
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void BM_EigenGemm(benchmark::State& state) {
   const auto n = static_cast<Eigen::Index>(state.range(0));
@@ -99,4 +128,22 @@ BENCHMARK(BM_Sum)->Arg(1 << 22)->Unit(benchmark::kMillisecond)->UseRealTime();
 }  // namespace
 }  // namespace endodepth
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  bool profile = false;
+  std::vector<char*> args;
+  for (int i = 0; i < argc; ++i) {
+    if (std::string(argv[i]) == "--profile") {
+      profile = true;
+    } else {
+      args.push_back(argv[i]);
+    }
+  }
+  int n = static_cast<int>(args.size());
+  endodepth::Context::configure(endodepth::ContextOptions{"", profile});
+  benchmark::Initialize(&n, args.data());
+  if (benchmark::ReportUnrecognizedArguments(n, args.data())) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  if (profile) std::printf("\n%s", endodepth::Context::global().profiler().report().c_str());
+  return 0;
+}

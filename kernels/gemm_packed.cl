@@ -34,26 +34,85 @@
 #endif
 #define GEMM_NV (GEMM_NR / 16)
 
-// One work-item per packed element. Global size (Mt * GEMM_MR, Kp, batch).
+// Packing: each work-item copies a run of PACK_RUN consecutive elements along the operand's contiguous dimension
+// (`along_k` chooses it, from the strides), so the reads stream through memory whatever the layout.
+#define PACK_RUN 16
+
+// A(m, k) -> Ap. along_k: global (ceil(Kp / PACK_RUN), Mt * GEMM_MR, batch), else (ceil(Mp / PACK_RUN), Kp, batch).
 __kernel void gemm_pack_a(const int M, const int K, const int Kp, __global const float* A, const int oa,
-                          const int sab, const int sam, const int sak, __global float* Ap, const int Mt) {
-  const int m = get_global_id(0);
-  const int k = get_global_id(1);
+                          const int sab, const int sam, const int sak, __global float* Ap, const int Mt,
+                          const int along_k) {
+  const int run = get_global_id(0);
+  const int other = get_global_id(1);
   const int b = get_global_id(2);
-  if (m >= Mt * GEMM_MR || k >= Kp) return;
-  const float v = (m < M && k < K) ? A[oa + b * sab + m * sam + k * sak] : 0.0f;
-  Ap[((size_t)(b * Mt + m / GEMM_MR) * Kp + k) * GEMM_MR + m % GEMM_MR] = v;
+  const int Mp = Mt * GEMM_MR;
+  __global const float* src = A + oa + b * sab;
+  __global float* dst = Ap + (size_t)b * Mt * Kp * GEMM_MR;
+#if GEMM_MR == 8
+  // Fast path for row-major A: the work-item of row m = 8 mt (m % 8 == 0) loads 16 k of each of the panel's 8 rows
+  // and writes the 16 x 8 block transposed; the other rows of the panel have nothing left to do.
+  if (along_k && sak == 1 && run * PACK_RUN + PACK_RUN <= K) {
+    if (other % GEMM_MR != 0) {
+      if (other / GEMM_MR * GEMM_MR + GEMM_MR <= M) return;  // done by the panel's first row
+    } else if (other + GEMM_MR <= M) {
+      const int k0 = run * PACK_RUN;
+      float16 r[8];
+      for (int i = 0; i < 8; ++i) r[i] = vload16(0, src + (other + i) * sam + k0);
+      __global float* d = dst + ((size_t)(other / GEMM_MR) * Kp + k0) * GEMM_MR;
+      vstore8((float8)(r[0].s0, r[1].s0, r[2].s0, r[3].s0, r[4].s0, r[5].s0, r[6].s0, r[7].s0), 0, d);
+      vstore8((float8)(r[0].s1, r[1].s1, r[2].s1, r[3].s1, r[4].s1, r[5].s1, r[6].s1, r[7].s1), 1, d);
+      vstore8((float8)(r[0].s2, r[1].s2, r[2].s2, r[3].s2, r[4].s2, r[5].s2, r[6].s2, r[7].s2), 2, d);
+      vstore8((float8)(r[0].s3, r[1].s3, r[2].s3, r[3].s3, r[4].s3, r[5].s3, r[6].s3, r[7].s3), 3, d);
+      vstore8((float8)(r[0].s4, r[1].s4, r[2].s4, r[3].s4, r[4].s4, r[5].s4, r[6].s4, r[7].s4), 4, d);
+      vstore8((float8)(r[0].s5, r[1].s5, r[2].s5, r[3].s5, r[4].s5, r[5].s5, r[6].s5, r[7].s5), 5, d);
+      vstore8((float8)(r[0].s6, r[1].s6, r[2].s6, r[3].s6, r[4].s6, r[5].s6, r[6].s6, r[7].s6), 6, d);
+      vstore8((float8)(r[0].s7, r[1].s7, r[2].s7, r[3].s7, r[4].s7, r[5].s7, r[6].s7, r[7].s7), 7, d);
+      vstore8((float8)(r[0].s8, r[1].s8, r[2].s8, r[3].s8, r[4].s8, r[5].s8, r[6].s8, r[7].s8), 8, d);
+      vstore8((float8)(r[0].s9, r[1].s9, r[2].s9, r[3].s9, r[4].s9, r[5].s9, r[6].s9, r[7].s9), 9, d);
+      vstore8((float8)(r[0].sa, r[1].sa, r[2].sa, r[3].sa, r[4].sa, r[5].sa, r[6].sa, r[7].sa), 10, d);
+      vstore8((float8)(r[0].sb, r[1].sb, r[2].sb, r[3].sb, r[4].sb, r[5].sb, r[6].sb, r[7].sb), 11, d);
+      vstore8((float8)(r[0].sc, r[1].sc, r[2].sc, r[3].sc, r[4].sc, r[5].sc, r[6].sc, r[7].sc), 12, d);
+      vstore8((float8)(r[0].sd, r[1].sd, r[2].sd, r[3].sd, r[4].sd, r[5].sd, r[6].sd, r[7].sd), 13, d);
+      vstore8((float8)(r[0].se, r[1].se, r[2].se, r[3].se, r[4].se, r[5].se, r[6].se, r[7].se), 14, d);
+      vstore8((float8)(r[0].sf, r[1].sf, r[2].sf, r[3].sf, r[4].sf, r[5].sf, r[6].sf, r[7].sf), 15, d);
+      return;
+    }
+  }
+#endif
+  for (int j = 0; j < PACK_RUN; ++j) {
+    const int m = along_k ? other : run * PACK_RUN + j;
+    const int k = along_k ? run * PACK_RUN + j : other;
+    if (m >= Mp || k >= Kp) break;
+    const float v = (m < M && k < K) ? src[m * sam + k * sak] : 0.0f;
+    dst[((size_t)(m / GEMM_MR) * Kp + k) * GEMM_MR + m % GEMM_MR] = v;
+  }
 }
 
-// Global size (Nt * GEMM_NR, Kp, batch).
+// B(k, n) -> Bp. along_k: global (ceil(Kp / PACK_RUN), Nt * GEMM_NR, batch), else (ceil(Np / PACK_RUN), Kp, batch).
 __kernel void gemm_pack_b(const int N, const int K, const int Kp, __global const float* B, const int ob,
-                          const int sbb, const int sbk, const int sbn, __global float* Bp, const int Nt) {
-  const int n = get_global_id(0);
-  const int k = get_global_id(1);
+                          const int sbb, const int sbk, const int sbn, __global float* Bp, const int Nt,
+                          const int along_k) {
+  const int run = get_global_id(0);
+  const int other = get_global_id(1);
   const int b = get_global_id(2);
-  if (n >= Nt * GEMM_NR || k >= Kp) return;
-  const float v = (n < N && k < K) ? B[ob + b * sbb + k * sbk + n * sbn] : 0.0f;
-  Bp[((size_t)(b * Nt + n / GEMM_NR) * Kp + k) * GEMM_NR + n % GEMM_NR] = v;
+  const int Np = Nt * GEMM_NR;
+  __global const float* src = B + ob + b * sbb;
+  __global float* dst = Bp + (size_t)b * Nt * Kp * GEMM_NR;
+  // Fast path for row-major B: a run of 16 n never crosses a panel (GEMM_NR is a multiple of 16), so it is one
+  // vector load and one vector store.
+  if (!along_k && sbn == 1 && other < K && run * PACK_RUN + PACK_RUN <= N) {
+    const int n0 = run * PACK_RUN;
+    vstore16(vload16(0, src + other * sbk + n0), 0,
+             dst + ((size_t)(n0 / GEMM_NR) * Kp + other) * GEMM_NR + n0 % GEMM_NR);
+    return;
+  }
+  for (int j = 0; j < PACK_RUN; ++j) {
+    const int n = along_k ? other : run * PACK_RUN + j;
+    const int k = along_k ? run * PACK_RUN + j : other;
+    if (n >= Np || k >= Kp) break;
+    const float v = (n < N && k < K) ? src[k * sbk + n * sbn] : 0.0f;
+    dst[((size_t)(n / GEMM_NR) * Kp + k) * GEMM_NR + n % GEMM_NR] = v;
+  }
 }
 
 // Global size (Mt, Nt, batch), local size (1, 1, 1). Consecutive work-groups share a B panel (mt varies fastest).

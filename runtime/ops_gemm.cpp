@@ -6,6 +6,8 @@
 // and a transposed operand receives the transpose of that, computed directly as the transposed product.
 #include <fmt/format.h>
 
+#include <cstdlib>
+
 #include "runtime/autograd.h"
 #include "runtime/context.h"
 #include "runtime/error.h"
@@ -60,12 +62,23 @@ void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float a
   const Tensor ap = Tensor::empty({batch, Mt * cfg.mr, Kp});
   const Tensor bp = Tensor::empty({batch, Nt * cfg.nr, Kp});
   const auto sz = [](int v) { return static_cast<std::size_t>(v); };
+  // Each packing work-item copies a run of kPackRun elements along the operand's contiguous dimension.
+  constexpr int kPackRun = 16;  // PACK_RUN in gemm_packed.cl
+  const auto runs = [&](int n) { return sz((n + kPackRun - 1) / kPackRun); };
+  const bool a_along_k = std::abs(a.col_stride) <= std::abs(a.row_stride);
+  const bool b_along_k = std::abs(b.row_stride) < std::abs(b.col_stride);
   cl::Kernel pa = ctx.kernel(kPackedFile, "gemm_pack_a", opts);
-  ctx.launch("gemm_pack_a", pa, cl::NDRange(sz(Mt * cfg.mr), sz(Kp), sz(batch)), cl::NDRange(8, 8, 1), M, K,
-             Kp, *a.buf, a.offset, a.batch_stride, a.row_stride, a.col_stride, ap.buffer(), Mt);
+  ctx.launch("gemm_pack_a", pa,
+             a_along_k ? cl::NDRange(runs(Kp), sz(Mt * cfg.mr), sz(batch))
+                       : cl::NDRange(runs(Mt * cfg.mr), sz(Kp), sz(batch)),
+             cl::NDRange(8, 8, 1), M, K, Kp, *a.buf, a.offset, a.batch_stride, a.row_stride, a.col_stride,
+             ap.buffer(), Mt, a_along_k ? 1 : 0);
   cl::Kernel pb = ctx.kernel(kPackedFile, "gemm_pack_b", opts);
-  ctx.launch("gemm_pack_b", pb, cl::NDRange(sz(Nt * cfg.nr), sz(Kp), sz(batch)), cl::NDRange(8, 8, 1), N, K,
-             Kp, *b.buf, b.offset, b.batch_stride, b.row_stride, b.col_stride, bp.buffer(), Nt);
+  ctx.launch("gemm_pack_b", pb,
+             b_along_k ? cl::NDRange(runs(Kp), sz(Nt * cfg.nr), sz(batch))
+                       : cl::NDRange(runs(Nt * cfg.nr), sz(Kp), sz(batch)),
+             cl::NDRange(8, 8, 1), N, K, Kp, *b.buf, b.offset, b.batch_stride, b.row_stride, b.col_stride,
+             bp.buffer(), Nt, b_along_k ? 1 : 0);
   if (local) {
     cl::Kernel t = ctx.kernel(kPackedFile, "gemm_local", opts);
     ctx.launch("gemm_local", t, cl::NDRange(sz(Nt * 16), sz(Mt * 16), sz(batch)), cl::NDRange(16, 16, 1), M,
