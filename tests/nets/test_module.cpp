@@ -120,3 +120,34 @@ TEST(Module, ParametersTrainWithAutograd) {
 
 }  // namespace
 }  // namespace endodepth::nets
+
+#include "nets/layers.h"
+#include "runtime/ops_conv.h"
+
+namespace endodepth::nets {
+namespace {
+
+TEST(Layers, NamesShapesAndForwardMatchTheOps) {
+  Initializer init(5);
+  Conv2d conv(init, 3, 4, 3, 2, 1, false);
+  EXPECT_EQ(conv.weight.shape(), (Shape{4, 3, 3, 3}));
+  EXPECT_FALSE(conv.bias.defined());
+  EXPECT_EQ(conv.namedParameters().size(), 1u);
+  ConvTranspose2d up(init, 4, 2, 3, 2, 0);
+  EXPECT_EQ(up.weight.shape(), (Shape{4, 2, 3, 3}));
+  BatchNorm2d bn(init, 4);
+  Linear lin(init, 6, 5);
+  EXPECT_EQ(lin.weight.shape(), (Shape{5, 6}));
+  LayerNorm ln(init, 5);
+  std::vector<float> xv(2 * 3 * 9 * 11);
+  for (std::size_t i = 0; i < xv.size(); ++i) xv[i] = static_cast<float>((i * 37) % 17) / 17.0f - 0.5f;
+  const Tensor x = Tensor::fromHost(xv, {2, 3, 9, 11});
+  const Tensor y = bn.forward(conv.forward(x));
+  EXPECT_EQ(y.shape(), (Shape{2, 4, 5, 6}));
+  EXPECT_TRUE(testing::bitwiseEqual(conv.forward(x).toHost(), conv2d(x, conv.weight, {}, 2, 1).toHost()));
+  EXPECT_EQ(up.forward(y).shape(), (Shape{2, 2, 11, 13}));
+  EXPECT_EQ(ln.forward(lin.forward(Tensor::zeros({7, 6}))).shape(), (Shape{7, 5}));
+}
+
+}  // namespace
+}  // namespace endodepth::nets
