@@ -1,9 +1,11 @@
-// STTR's losses (rr, l1_raw, l1, occ_be) against a PyTorch implementation (float64 on the same fp32 inputs;
-// the gradients are PyTorch's autograd of it), the skipped-sample and empty cases, and the metrics.
+// STTR's losses (rr, l1_raw, l1, occ_be) against finite differences of a double host implementation and against a
+// PyTorch implementation (float64 on the same fp32 inputs; the gradients are PyTorch's autograd of it), the
+// skipped-sample and empty cases, and the metrics.
 // Tolerances: losses 1e-5 relative; gradients 1e-4 of the largest |gradient| per element (fp32 logs and
 // divisions against float64); counts exact; metrics 1e-5 relative against a double host computation.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
@@ -55,6 +57,111 @@ TEST(SttrLossReference, MatchesPyTorch) {
                                       c + " d" + names[k] + "/d" + leaf));
       }
     }
+  }
+}
+
+// Finite differences of a double-precision host implementation of the same four losses (the rules of
+// loss/sttr_loss.h), one term at a time and all together with unequal weights. Shapes: N 2, H 9, W 10, s 4 (so
+// h = 3, w = 3), with invalid GT pixels, left- and right-occluded pixels, and GT disparities that sample inside and
+// outside the low-res row. Tolerance: the project's 1e-3 per element (gradcheck.h).
+struct SttrCase {
+  static constexpr int N = 2, H = 9, W = 10, s = 4, h = 3, w = 3;
+  std::vector<double> gt, occl, occr;
+  SttrCase() : gt(N * H * W), occl(N * H * W), occr(N * H * W) {
+    const auto u = testing::randomValues(gt.size(), 0.2, 11.0, 41);
+    for (std::size_t i = 0; i < gt.size(); ++i) {
+      gt[i] = (i % 7 == 3) ? 0.0 : (i % 11 == 5 ? std::numeric_limits<double>::infinity() : u[i]);
+      occl[i] = (i % 5 == 1) ? 1.0 : 0.0;
+      occr[i] = (i % 6 == 2) ? 1.0 : 0.0;
+    }
+  }
+};
+
+std::vector<double> refSttr(const std::vector<std::vector<double>>& in, const SttrCase& c,
+                            const double wts[4]) {
+  const auto &attn = in[0], &dlow = in[1], &disp = in[2], &occ = in[3];
+  constexpr int N = SttrCase::N, H = SttrCase::H, W = SttrCase::W, s = SttrCase::s, h = SttrCase::h,
+                w = SttrCase::w, W1 = w + 1;
+  double sum[4] = {0, 0, 0, 0}, cnt[4] = {0, 0, 0, 0};
+  for (int b = 0; b < N; ++b) {
+    for (int y = 0; y < H; ++y) {
+      for (int x = 0; x < W; ++x) {
+        const int i = (b * H + y) * W + x;
+        const double g = c.gt[i];
+        const bool valid = std::isfinite(g) && g > 0;
+        const bool ol = c.occl[i] != 0, orr = c.occr[i] != 0;
+        if (valid) {
+          const double d = disp[i] - g;
+          sum[2] += std::fabs(d) < 1 ? 0.5 * d * d : std::fabs(d) - 0.5;
+          cnt[2] += 1;
+          sum[3] += -std::log(1 - occ[i] + 1e-6);
+          cnt[3] += 1;
+        }
+        if (ol) {
+          sum[3] += -std::log(occ[i] + 1e-6);
+          cnt[3] += 1;
+        }
+        if (y % s == 0 && x % s == 0) {
+          const int li = y / s, lj = x / s;
+          const double* row = attn.data() + ((b * h + li) * W1 + lj) * W1;
+          if (valid) {
+            const double t = (static_cast<double>(
+                static_cast<float>((static_cast<float>(x) - static_cast<float>(g)) / static_cast<float>(s))));
+            const int il = std::clamp(static_cast<int>(std::floor(t)), 0, w - 1);
+            const int ir = std::clamp(static_cast<int>(std::ceil(t)), 0, w - 1);
+            const double wr = t - il, wl = 1 - wr;
+            sum[0] += -std::log(row[il] * wl + row[ir] * wr + 1e-6);
+            cnt[0] += 1;
+            const double d = dlow[(b * h + li) * w + lj] - g;
+            sum[1] += std::fabs(d) < 1 ? 0.5 * d * d : std::fabs(d) - 0.5;
+            cnt[1] += 1;
+          }
+          if (ol) {
+            sum[0] += -std::log(row[w] + 1e-6);
+            cnt[0] += 1;
+          }
+          if (orr) {
+            sum[0] += -std::log(attn[((b * h + li) * W1 + w) * W1 + lj] + 1e-6);
+            cnt[0] += 1;
+          }
+        }
+      }
+    }
+  }
+  double total = 0;
+  for (int k = 0; k < 4; ++k) total += wts[k] * (cnt[k] > 0 ? sum[k] / cnt[k] : 0.0);
+  return {total};
+}
+
+TEST(SttrLoss, GradCheckEveryTermAgainstDoubleFiniteDifferences) {
+  const SttrCase c;
+  constexpr int N = SttrCase::N, H = SttrCase::H, W = SttrCase::W, h = SttrCase::h, w = SttrCase::w;
+  auto f = [](const std::vector<double>& v) { return std::vector<float>(v.begin(), v.end()); };
+  const Tensor gt = Tensor::fromHost(f(c.gt), {N, H, W});
+  const Tensor ol = Tensor::fromHost(f(c.occl), {N, H, W});
+  const Tensor orr = Tensor::fromHost(f(c.occr), {N, H, W});
+  const double all[4] = {1.0, 0.7, 1.3, 0.9};
+  for (int term = -1; term < 4; ++term) {
+    double wts[4];
+    for (int k = 0; k < 4; ++k) wts[k] = term < 0 ? all[k] : (k == term ? 1.0 : 0.0);
+    SttrLossOptions o;
+    o.w_rr = static_cast<float>(wts[0]);
+    o.w_l1_raw = static_cast<float>(wts[1]);
+    o.w_l1 = static_cast<float>(wts[2]);
+    o.w_occ_be = static_cast<float>(wts[3]);
+    EXPECT_TRUE(testing::gradCheck(
+        "sttrLosses",
+        [&](const std::vector<Tensor>& t) {
+          return sttrLosses(SttrLossInputs{t[0], t[1], t[2], t[3], gt, ol, orr}, o).total;
+        },
+        [&](const auto& in) { return refSttr(in, c, wts); },
+        {testing::GradInput{{N, h, w + 1, w + 1},
+                            testing::randomValues(N * h * (w + 1) * (w + 1), 0.05, 1.0, 42)},
+         testing::GradInput{{N, h, w}, testing::randomValues(N * h * w, 0.0, 12.0, 43)},
+         testing::GradInput{{N, H, W}, testing::randomValues(N * H * W, 0.0, 12.0, 44)},
+         testing::GradInput{{N, H, W}, testing::randomValues(N * H * W, 0.05, 0.95, 45)}},
+        testing::GradCheckOptions{.fwd_rtol = 1e-5, .fwd_atol = 1e-6}))
+        << "term " << term;
   }
 }
 
