@@ -8,6 +8,10 @@
 
 namespace endodepth::nets {
 
+bool isReservedName(const std::string& name) {
+  return name.rfind("__", 0) == 0;
+}
+
 Tensor Module::registerParameter(const std::string& name, const Shape& shape,
                                  const std::vector<float>& values) {
   for (const auto& [n, t] : params_) {
@@ -67,7 +71,7 @@ void Module::loadStateDict(const SafetensorsFile& file) {
     }
   }
   for (const auto& [name, t] : file.tensors) {
-    if (!params.count(name)) unexpected.push_back(name);
+    if (!params.count(name) && !isReservedName(name)) unexpected.push_back(name);
   }
   if (!missing.empty() || !unexpected.empty() || !misshaped.empty()) {
     std::string msg =

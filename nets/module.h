@@ -37,7 +37,8 @@ class Module {
   std::map<std::string, Tensor> stateDict() const;
 
   // Copies every tensor of `file` into the parameter of the same name. Throws endodepth::Error naming every
-  // missing, unexpected or mis-shaped tensor (all of them, not only the first) and the file.
+  // missing, unexpected or mis-shaped tensor (all of them, not only the first) and the file. Names starting with
+  // "__" are reserved for non-parameter content (a checkpoint's optimizer state) and ignored.
   void loadStateDict(const SafetensorsFile& file);
 
   void zeroGrad() const;
@@ -66,6 +67,9 @@ class Module {
 // Saves every parameter (F32) plus metadata, atomically (temporary file + rename).
 void saveWeights(const Module& module, const std::filesystem::path& path,
                  const std::map<std::string, std::string>& metadata = {});
+// True for names reserved for non-parameter content of weight files ("__optim__/...").
+bool isReservedName(const std::string& name);
+
 // Loads a safetensors weight file into the module (see Module::loadStateDict).
 void loadWeights(Module& module, const std::filesystem::path& path);
 

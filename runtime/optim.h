@@ -30,6 +30,8 @@ class AdamW {
 
   float lr() const { return options_.lr; }
   void setLr(float lr) { options_.lr = lr; }
+  // Replaces every hyperparameter (a resumed run restores the checkpoint's, as PyTorch's load_state_dict does).
+  void setOptions(const AdamWOptions& options) { options_ = options; }
   const AdamWOptions& options() const { return options_; }
   const std::vector<Tensor>& params() const { return params_; }
 

@@ -48,7 +48,7 @@ endodepth_add_test(test_kernels_attention SOURCES kernels/test_linear.cpp kernel
                    kernels/test_attention.cpp kernels/test_sinkhorn.cpp LABELS kernels)
 
 # --- nets ------------------------------------------------------------------------------------------------------------
-endodepth_add_test(test_nets SOURCES nets/test_module.cpp LIBS endodepth_nets LABELS nets)
+endodepth_add_test(test_nets SOURCES nets/test_module.cpp nets/test_checkpoint.cpp LIBS endodepth_nets LABELS nets)
 
 # --- command line ----------------------------------------------------------------------------------------------------
 endodepth_add_test(test_cli SOURCES cli/test_cli.cpp LABELS cli)
@@ -69,3 +69,4 @@ endodepth_add_test(test_loss_cli SOURCES loss/test_loss_cli.cpp LIBS endodepth_d
                    LABELS loss cli)
 target_compile_definitions(test_loss_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_loss_cli endodepth)
+
