@@ -7,6 +7,7 @@ add_library(endodepth_data STATIC
   fs.cpp
   image_io.cpp
   io_depth.cpp
+  plot.cpp
   rectify.cpp
   sanity.cpp
   synth.cpp

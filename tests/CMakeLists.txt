@@ -57,7 +57,7 @@ add_dependencies(test_cli endodepth)
 
 # --- data ------------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_data SOURCES data/test_io_depth.cpp data/test_calib.cpp data/test_rectify.cpp
-                   data/test_datasets.cpp data/test_synth.cpp LIBS endodepth_data LABELS data)
+                   data/test_datasets.cpp data/test_synth.cpp data/test_plot.cpp LIBS endodepth_data LABELS data)
 endodepth_add_test(test_data_cli SOURCES data/test_data_cli.cpp LIBS endodepth_data LABELS data)
 target_compile_definitions(test_data_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_data_cli endodepth)

@@ -1,0 +1,27 @@
+// Training curves as a PNG: one panel per group of series (e.g. losses, validation MAE/RMSE), drawn with OpenCV.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace endodepth::data {
+
+struct Series {
+  std::string name;
+  std::vector<double> x, y;  // non-finite y values are skipped
+};
+
+struct Panel {
+  std::string title;
+  std::string y_label;
+  bool log_y = false;  // logarithmic y axis (values <= 0 are skipped)
+  std::vector<Series> series;
+};
+
+// Draws the panels side by side (each `panel_width` x `height` pixels) with axes, ticks, a legend and the x label;
+// writes the PNG atomically. Throws endodepth::Error naming the file on failure. Empty panels are drawn with a note.
+void writeCurvesPng(const std::filesystem::path& path, const std::vector<Panel>& panels,
+                    const std::string& x_label = "step", int panel_width = 640, int height = 420);
+
+}  // namespace endodepth::data

@@ -1,0 +1,45 @@
+// Training-curve PNGs.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <opencv2/imgcodecs.hpp>
+
+#include "data/plot.h"
+
+namespace endodepth::data {
+namespace {
+
+TEST(Plot, WritesPanelsWithTheSeriesDrawn) {
+  const auto path =
+      std::filesystem::temp_directory_path() / ("endodepth_plot_" + std::to_string(::getpid()) + ".png");
+  Series loss{"loss", {}, {}}, val{"MAE", {}, {}};
+  for (int i = 1; i <= 50; ++i) {
+    loss.x.push_back(i);
+    loss.y.push_back(10.0 / i);
+  }
+  val.x = {10, 20, 30, 40, 50};
+  val.y = {5, 4, NAN, 3, 2.5};  // a missing value is skipped
+  writeCurvesPng(path, {Panel{"training losses", "", true, {loss}}, Panel{"validation", "mm", false, {val}},
+                        Panel{"empty", "", false, {}}});
+  const cv::Mat img = cv::imread(path.string(), cv::IMREAD_COLOR);
+  ASSERT_FALSE(img.empty());
+  EXPECT_EQ(img.cols, 3 * 640);
+  EXPECT_EQ(img.rows, 420);
+  // Each panel's first series is drawn in the first colour (RGB 31,119,180 -> BGR 180,119,31).
+  auto count = [&](cv::Rect r, cv::Vec3b bgr) {
+    int n = 0;
+    for (int y = r.y; y < r.y + r.height; ++y)
+      for (int x = r.x; x < r.x + r.width; ++x) n += img.at<cv::Vec3b>(y, x) == bgr ? 1 : 0;
+    return n;
+  };
+  EXPECT_GT(count({0, 0, 640, 420}, {180, 119, 31}), 100);
+  EXPECT_GT(count({640, 0, 640, 420}, {180, 119, 31}), 50);
+  EXPECT_EQ(count({1280, 0, 640, 420}, {180, 119, 31}), 0) << "the empty panel draws no series";
+  if (std::getenv("ENDODEPTH_KEEP_TEST_OUTPUT") == nullptr) std::filesystem::remove(path);
+}
+
+}  // namespace
+}  // namespace endodepth::data
