@@ -1,5 +1,10 @@
 add_executable(endodepth main.cpp common.cpp cmd_devices.cpp cmd_demo.cpp)
 target_link_libraries(endodepth PRIVATE endodepth_runtime CLI11::CLI11 endodepth_warnings)
+# Helpers shared by commands and their tests: progress lines, run logs.
+add_library(endodepth_cli_support STATIC run_log.cpp)
+target_include_directories(endodepth_cli_support PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(endodepth_cli_support PUBLIC endodepth_data fmt::fmt PRIVATE endodepth_warnings)
+target_link_libraries(endodepth PRIVATE endodepth_cli_support)
 # data/ commands (issue 5)
 target_sources(endodepth PRIVATE cmd_rectify.cpp cmd_synth.cpp)
 target_link_libraries(endodepth PRIVATE endodepth_data)

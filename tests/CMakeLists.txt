@@ -54,6 +54,7 @@ endodepth_add_test(test_nets SOURCES nets/test_module.cpp nets/test_checkpoint.c
 endodepth_add_test(test_cli SOURCES cli/test_cli.cpp LABELS cli)
 target_compile_definitions(test_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_cli endodepth)
+endodepth_add_test(test_run_log SOURCES cli/test_run_log.cpp LIBS endodepth_cli_support LABELS cli)
 
 # --- data ------------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_data SOURCES data/test_io_depth.cpp data/test_calib.cpp data/test_rectify.cpp
