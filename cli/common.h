@@ -26,5 +26,10 @@ void registerDemo(CLI::App& app);
 void registerSynth(CLI::App& app);
 void registerRectify(CLI::App& app);
 void registerLoss(CLI::App& app);
+void registerInfer(CLI::App& app);            // cli/cmd_infer.cpp (issue 9)
+void registerGrad(CLI::App& app);             // cli/cmd_grad.cpp (issue 9)
+void registerInitWeights(CLI::App& app);      // cli/cmd_init_weights.cpp (issue 9)
+void registerDespecular(CLI::App& app);       // cli/cmd_despecular.cpp (issue 6)
+void registerDespecularTrain(CLI::App& app);  // cli/cmd_despecular_train.cpp (issue 6)
 
 }  // namespace endodepth::cli

@@ -25,6 +25,11 @@ int main(int argc, char** argv) {
   endodepth::cli::registerSynth(app);
   endodepth::cli::registerRectify(app);
   endodepth::cli::registerLoss(app);
+  endodepth::cli::registerInfer(app);
+  endodepth::cli::registerGrad(app);
+  endodepth::cli::registerInitWeights(app);
+  endodepth::cli::registerDespecular(app);
+  endodepth::cli::registerDespecularTrain(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

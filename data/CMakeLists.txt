@@ -12,8 +12,12 @@ add_library(endodepth_data STATIC
   sanity.cpp
   synth.cpp
   synth_noise.cpp
+  specular.cpp  # issue 6: classical highlight detection + inpainting
 )
 target_include_directories(endodepth_data PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endodepth_data
   PUBLIC ${OpenCV_LIBS} fmt::fmt
   PRIVATE OpenEXR::OpenEXR nlohmann_json::nlohmann_json Eigen3::Eigen Threads::Threads endodepth_warnings)
+# issue 6: cv::inpaint (data/specular.cpp) lives in OpenCV's photo module.
+find_package(OpenCV 4 REQUIRED COMPONENTS photo)
+target_link_libraries(endodepth_data PUBLIC opencv_photo)

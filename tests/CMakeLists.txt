@@ -71,3 +71,22 @@ endodepth_add_test(test_loss_cli SOURCES loss/test_loss_cli.cpp LIBS endodepth_d
 target_compile_definitions(test_loss_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_loss_cli endodepth)
 
+# --- specular --------------------------------------------------------------------------------------------------------
+# Issue 6: classical highlight detection/inpainting, the BCE/L1 ops, the two-stage network, the despecular commands.
+endodepth_add_test(test_specular_classical SOURCES specular/test_specular_classical.cpp LIBS endodepth_data
+                   LABELS specular data)
+endodepth_add_test(test_specular_ops SOURCES specular/test_specular_ops.cpp LABELS specular kernels)
+# The network test also compiles the reusable stage (cli/cmd_despecular.cpp), which lives in the command's folder.
+endodepth_add_test(test_specular_net SOURCES specular/test_specular_net.cpp ../cli/cmd_despecular.cpp ../cli/common.cpp
+                   LIBS endodepth_nets endodepth_data CLI11::CLI11 LABELS specular nets)
+endodepth_add_test(test_specular_cli SOURCES specular/test_specular_cli.cpp LIBS endodepth_data LABELS specular cli)
+target_compile_definitions(test_specular_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_specular_cli endodepth)
+
+# --- nets: STTR ------------------------------------------------------------------------------------------------------
+# Issue 9: STTR-light against tests/reference/gen_sttr.py (names, seeded init, weight files, eval outputs, train
+# losses and every parameter's gradient).
+endodepth_add_test(test_sttr SOURCES nets/test_sttr.cpp LIBS endodepth_nets endodepth_loss endodepth_data
+                   nlohmann_json::nlohmann_json LABELS nets)
+target_compile_definitions(test_sttr PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_sttr endodepth)

@@ -1,0 +1,53 @@
+#include "cli/sttr_cli.h"
+
+#include <fmt/core.h>
+
+#include "data/image_io.h"
+#include "runtime/error.h"
+
+namespace endodepth::cli {
+
+StereoPair readSttrPair(const std::string& left, const std::string& right) {
+  StereoPair p;
+  p.left = data::readRgb8(left, "left image", true);
+  p.right = data::readRgb8(right, "right image", true);
+  if (p.left.size() != p.right.size()) {
+    throw Error(
+        fmt::format("--left {} is {}x{} but --right {} is {}x{} (width x height): the views must have "
+                    "the same size",
+                    left, p.left.cols, p.left.rows, right, p.right.cols, p.right.rows));
+  }
+  try {
+    nets::checkSttrInputSize(p.left.rows, p.left.cols, p.right.rows, p.right.cols);
+  } catch (const Error& e) {
+    throw Error(fmt::format("--left {}: {}", left, e.what()));
+  }
+  return p;
+}
+
+std::pair<Tensor, Tensor> sttrInputs(const StereoPair& pair) {
+  auto bytes = [](const cv::Mat& m) {
+    const cv::Mat c = m.isContinuous() ? m : m.clone();
+    return std::vector<std::uint8_t>(c.datastart, c.dataend);
+  };
+  return {nets::sttrNormalizeImages({bytes(pair.left)}, pair.left.rows, pair.left.cols),
+          nets::sttrNormalizeImages({bytes(pair.right)}, pair.right.rows, pair.right.cols)};
+}
+
+void addModelFlag(CLI::App& cmd, std::string& model) {
+  cmd.add_option("--model", model, "Network (only sttr-light)")->capture_default_str();
+}
+
+void checkModelName(const std::string& model) {
+  if (model != "sttr-light")
+    throw Error(fmt::format("--model {}: unknown model (available: sttr-light)", model));
+}
+
+std::unique_ptr<nets::SttrLight> loadSttrModel(const std::string& path) {
+  nets::Initializer init(0);
+  auto model = std::make_unique<nets::SttrLight>(init);
+  nets::loadSttrWeights(*model, path);
+  return model;
+}
+
+}  // namespace endodepth::cli

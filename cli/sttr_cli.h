@@ -1,0 +1,29 @@
+// Helpers shared by the STTR-light commands (infer, grad, init-weights): reading a stereo pair, building the
+// model.
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <memory>
+#include <opencv2/core.hpp>
+#include <string>
+
+#include "nets/sttr.h"
+
+namespace endodepth::cli {
+
+struct StereoPair {
+  cv::Mat left, right;  // CV_8UC3 RGB
+};
+
+// Reads two 8-bit RGB / RGBA / grey images (PNG, JPG, ...) and checks STTR-light's size rules (equal sizes,
+// at least 128 x 128); errors name the files.
+StereoPair readSttrPair(const std::string& left, const std::string& right);
+// The pair as normalised [1, 3, H, W] tensors.
+std::pair<Tensor, Tensor> sttrInputs(const StereoPair& pair);
+// Adds --model (only "sttr-light") to a subcommand.
+void addModelFlag(CLI::App& cmd, std::string& model);
+void checkModelName(const std::string& model);
+// A model with the weights of `path` (official names; see nets/sttr.h loadSttrWeights).
+std::unique_ptr<nets::SttrLight> loadSttrModel(const std::string& path);
+
+}  // namespace endodepth::cli

@@ -1,0 +1,103 @@
+#!/usr/bin/env python3
+"""Converts an official STTR-light checkpoint (mli0603/stereo-transformer, branch sttr-light: a .pth.tar whose
+state_dict is under the key "state_dict") to a safetensors weight file that `endodepth infer/grad` load, and back.
+
+    /usr/bin/python3 tools/convert_sttr_checkpoint.py sttr_light_sceneflow_pretrained_model.pth.tar W.safetensors
+    /usr/bin/python3 tools/convert_sttr_checkpoint.py --to-pth W.safetensors W.pth.tar   # for the official code
+
+Floating tensors are written as F32 under their official names (a "module." prefix left by DataParallel is
+removed); the BatchNorm `num_batches_tracked` buffers are kept as I64 (endodepth ignores exactly those). The reverse
+direction writes {"state_dict": ...} with the same names, which the official model loads with strict=True (our
+weight files carry the num_batches_tracked buffers for that reason). Needs torch and numpy only.
+"""
+import argparse
+import json
+import os
+import struct
+import sys
+
+import numpy as np
+import torch
+
+EXPECTED_PARAMETERS = 2333347
+_DT = {np.dtype("float32"): "F32", np.dtype("int64"): "I64"}
+_NP = {"F32": np.float32, "F64": np.float64, "I64": np.int64, "I32": np.int32, "U8": np.uint8}
+
+
+def write_safetensors(path, tensors, metadata):
+    header, blobs, off = {"__metadata__": metadata}, [], 0
+    for name in sorted(tensors):
+        a = np.array(tensors[name], order="C")  # (np.ascontiguousarray would turn a 0-d phi into [1])
+        b = a.astype(a.dtype.newbyteorder("<")).tobytes()
+        header[name] = {"dtype": _DT[a.dtype], "shape": list(a.shape), "data_offsets": [off, off + len(b)]}
+        blobs.append(b)
+        off += len(b)
+    h = json.dumps(header).encode()
+    h += b" " * ((8 - (8 + len(h)) % 8) % 8)
+    tmp = "%s.tmp.%d" % (path, os.getpid())
+    with open(tmp, "wb") as f:
+        f.write(struct.pack("<Q", len(h)))
+        f.write(h)
+        for b in blobs:
+            f.write(b)
+    os.replace(tmp, path)
+
+
+def read_safetensors(path):
+    with open(path, "rb") as f:
+        n = struct.unpack("<Q", f.read(8))[0]
+        header = json.loads(f.read(n))
+        data = f.read()
+    out = {}
+    for name, v in header.items():
+        if name == "__metadata__":
+            continue
+        b, e = v["data_offsets"]
+        out[name] = np.frombuffer(data[b:e], dtype=np.dtype(_NP[v["dtype"]]).newbyteorder("<")).reshape(v["shape"])
+    return out
+
+
+def to_safetensors(src, dst):
+    ckpt = torch.load(src, map_location="cpu")
+    if isinstance(ckpt, dict) and "state_dict" in ckpt:
+        sd = ckpt["state_dict"]
+    else:
+        sys.exit("%s: no 'state_dict' key (keys: %s)" % (src, ", ".join(map(str, list(ckpt)[:10]))))
+    tensors, params = {}, 0
+    for name, t in sd.items():
+        if name.startswith("module."):
+            name = name[len("module."):]
+        if not torch.is_tensor(t):
+            sys.exit("%s: entry %s is not a tensor" % (src, name))
+        if t.is_floating_point():
+            tensors[name] = t.detach().cpu().float().numpy()
+            params += t.numel()
+        elif name.endswith("num_batches_tracked"):
+            tensors[name] = t.detach().cpu().long().numpy()
+        else:
+            sys.exit("%s: tensor %s has dtype %s (expected floating point)" % (src, name, t.dtype))
+    if params != EXPECTED_PARAMETERS:
+        print("warning: %d parameters, STTR-light has %d" % (params, EXPECTED_PARAMETERS), file=sys.stderr)
+    write_safetensors(dst, tensors, {"format": "pt", "model": "sttr-light", "source": os.path.basename(src)})
+    print("%s: %d tensors, %d parameters" % (dst, len(tensors), params))
+
+
+def to_pth(src, dst):
+    sd = {k: torch.from_numpy(np.array(v)) for k, v in read_safetensors(src).items()}
+    tmp = "%s.tmp.%d" % (dst, os.getpid())
+    torch.save({"state_dict": sd}, tmp)
+    os.replace(tmp, dst)
+    print("%s: %d tensors" % (dst, len(sd)))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("src")
+    ap.add_argument("dst")
+    ap.add_argument("--to-pth", action="store_true", help="safetensors -> .pth.tar ({'state_dict': ...})")
+    a = ap.parse_args()
+    (to_pth if a.to_pth else to_safetensors)(a.src, a.dst)
+
+
+if __name__ == "__main__":
+    main()
