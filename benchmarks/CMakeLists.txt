@@ -1,7 +1,19 @@
 find_package(benchmark REQUIRED)
 add_executable(endodepth_bench bench_main.cpp)
-target_link_libraries(endodepth_bench PRIVATE endodepth_runtime benchmark::benchmark Eigen3::Eigen Threads::Threads
-                      endodepth_warnings)
+target_link_libraries(endodepth_bench PRIVATE endodepth_runtime endodepth_loss benchmark::benchmark Eigen3::Eigen
+                      Threads::Threads endodepth_warnings)
+# CLBlast as an optional reference (BM_ClBlastGemm): Debian's libclblast-dev; the benchmark is left out without it.
+option(ENDODEPTH_BENCH_CLBLAST "Add BM_ClBlastGemm when CLBlast is installed" ON)
+if(ENDODEPTH_BENCH_CLBLAST)
+  find_package(CLBlast CONFIG QUIET)
+  if(CLBlast_FOUND)
+    message(STATUS "endodepth_bench: CLBlast ${CLBlast_VERSION} found, BM_ClBlastGemm enabled")
+    target_link_libraries(endodepth_bench PRIVATE clblast)
+    target_compile_definitions(endodepth_bench PRIVATE ENDODEPTH_HAVE_CLBLAST)
+  else()
+    message(STATUS "endodepth_bench: CLBlast not found, BM_ClBlastGemm left out")
+  endif()
+endif()
 find_package(OpenMP)
 if(OpenMP_CXX_FOUND)
   target_link_libraries(endodepth_bench PRIVATE OpenMP::OpenMP_CXX)  # Eigen's multi-threaded GEMM

@@ -39,6 +39,67 @@ __kernel void im2col(__global const float* x, const int C, const int H, const in
   }
 }
 
+// im2col straight into the packed B panels of kernels/gemm_packed.cl (runtime/gemm_packed.h), so that the GEMM
+// needs no packing pass: panels[n][nt][r][j] = col[n][r][nt * nr + j] (r < Kp, j < nr). Each work-item takes a
+// segment of CNN_SEG output pixels of one row oy and one column-matrix row r, split into the runs that stay inside
+// one panel. r varies fastest between work-items, so a work-group writes consecutive rows of the same panels
+// (contiguous memory). items = N * Ho * ceil(Wo / CNN_SEG) * K. The padding (rows r >= K, pixels >= Ho Wo) is not
+// written here: the host zero-fills the panels first when they have any.
+__kernel void im2col_panel(__global const float* x, const int C, const int H, const int W, const int kh,
+                           const int kw, const int sh, const int sw, const int ph, const int pw, const int Ho,
+                           const int Wo, const int Kp, const int Nt, const int nr, __global float* panels,
+                           const int items) {
+  const int q = get_global_id(0);
+  if (q >= items) return;
+  const int K = C * kh * kw;
+  const int segs = (Wo + CNN_SEG - 1) / CNN_SEG;
+  const int r = q % K;
+  const int t = q / K;
+  const int sg = t % segs;
+  const int t2 = t / segs;
+  const int oy = t2 % Ho;
+  const int n = t2 / Ho;
+  const int b = sg * CNN_SEG, e = min(b + CNN_SEG, Wo);
+  const int kx = r % kw;
+  const int ky = (r / kw) % kh;
+  const int c = r / (kw * kh);
+  const int iy = oy * sh - ph + ky;
+  const bool row_in = iy >= 0 && iy < H;
+  __global const float* in = x + (((long)n * C + c) * H + (row_in ? iy : 0)) * W;
+  __global float* base = panels + ((long)n * Nt * Kp + r) * nr;
+  int ox = b;
+  while (ox < e) {
+    const int p = oy * Wo + ox;
+    const int nt = p / nr, j0 = p - nt * nr;
+    const int len = min(e - ox, nr - j0);
+    __global float* out = base + (long)nt * Kp * nr + j0 - ox;  // out[ox'] for ox' in [ox, ox + len)
+    if (!row_in) {
+      for (int o = ox; o < ox + len; ++o) out[o] = 0.0f;
+    } else {
+      for (int o = ox; o < ox + len; ++o) {
+        const int ix = o * sw - pw + kx;
+        out[o] = (ix >= 0 && ix < W) ? in[ix] : 0.0f;
+      }
+    }
+    ox += len;
+  }
+}
+
+// wf[ci][co][ky][kx] = w[co][ci][kh - 1 - ky][kw - 1 - kx]: the kernel of the stride-1 input gradient as a
+// correlation of the output gradient. n = Cout * Cin * kh * kw.
+__kernel void conv_weight_flip(__global const float* w, const int Cout, const int Cin, const int kh, const int kw,
+                               __global float* wf, const int n) {
+  const int i = get_global_id(0);
+  if (i >= n) return;
+  const int kx = i % kw;
+  int t = i / kw;
+  const int ky = t % kh;
+  t /= kh;
+  const int co = t % Cout;
+  const int ci = t / Cout;
+  wf[i] = w[((co * Cin + ci) * kh + (kh - 1 - ky)) * kw + (kw - 1 - kx)];
+}
+
 // The adjoint of im2col: dst[n][c][iy][ix] = beta * dst + sum of the column entries that im2col reads from that
 // pixel (+ bias[c] when has_bias). Each pixel gathers its entries in a fixed (ky, kx) order (no atomics).
 // Row segments over the rows (n, c, iy) of dst, each W long.
@@ -92,13 +153,37 @@ __kernel void bias_add(__global float* y, __global const float* bias, const int 
   for (int i = b; i < e; ++i) p[i] += v;
 }
 
-// db[c] = beta * db[c] + sum over n, i of g[n][c][i]. One work-group of CNN_GROUP per channel.
-__kernel void channel_sum(__global const float* g, const int N, const int C, const int HW, const float beta,
-                          __global float* db) {
-  __local float s[CNN_GROUP];
-  const int c = get_group_id(0);
-  const float v = channel_sum_of(s, g, N, C, HW, c);
-  if (get_local_id(0) == 0) ACCUMULATE(db[c], beta, v);
+// db[c] = beta * db[c] + sum over n, i of g[n][c][i], in two passes with a fixed order (no barriers, so PoCL
+// runs both without work-group synchronisation):
+// channel_sum_partial: one work-item per (n, c, chunk of CHSUM_CHUNK elements) sums its chunk with 8 interleaved
+//   accumulators (element i into accumulator i % 8, combined pairwise) into partials[(c * N + n) * chunks + k];
+// channel_sum_final: one work-item per channel sums its N * chunks partials in order.
+#define CHSUM_CHUNK 2048
+__kernel void channel_sum_partial(__global const float* g, const int N, const int C, const int HW, const int chunks,
+                                  __global float* partials) {
+  const int q = get_global_id(0);
+  if (q >= N * C * chunks) return;
+  const int k = q % chunks;
+  const int nc = q / chunks;  // n * C + c
+  const int c = nc % C, n = nc / C;
+  __global const float* p = g + (long)nc * HW;
+  const int b = k * CHSUM_CHUNK, e = min(b + CHSUM_CHUNK, HW);
+  float a[8] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+  int i = b;
+  for (; i + 8 <= e; i += 8) {
+    for (int j = 0; j < 8; ++j) a[j] += p[i + j];
+  }
+  for (int j = 0; i < e; ++i, ++j) a[j] += p[i];
+  partials[((long)c * N + n) * chunks + k] = ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
+}
+
+__kernel void channel_sum_final(__global const float* partials, const int C, const int count, const float beta,
+                                __global float* db) {
+  const int c = get_global_id(0);
+  if (c >= C) return;
+  float acc = 0.0f;
+  for (int i = 0; i < count; ++i) acc += partials[(long)c * count + i];
+  ACCUMULATE(db[c], beta, acc);
 }
 
 // Weight norm (PyTorch weight_norm, dim = 0): w[o] = g[o] * v[o] / |v[o]| with the norm over the K = numel / O

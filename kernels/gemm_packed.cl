@@ -106,6 +106,36 @@ __kernel void gemm_pack_b(const int N, const int K, const int Kp, __global const
              dst + ((size_t)(n0 / GEMM_NR) * Kp + other) * GEMM_NR + n0 % GEMM_NR);
     return;
   }
+  // Fast path for a transposed (column-major) B, B(k, n) = src[n * sbn + k] (the weight gradient's col^T): the
+  // work-item of column n = 16 j loads 16 k of each of 16 columns and writes the 16 x 16 block transposed, 16
+  // consecutive columns per k; the other 15 columns' work-items have nothing left to do.
+  if (along_k && sbk == 1 && run * PACK_RUN + PACK_RUN <= K) {
+    const int n16 = other / 16 * 16;
+    if (n16 + 16 <= N) {
+      if (other != n16) return;  // done by the block's first column
+      const int k0 = run * PACK_RUN;
+      float16 r[16];
+      for (int i = 0; i < 16; ++i) r[i] = vload16(0, src + (size_t)(other + i) * sbn + k0);
+      __global float* d = dst + ((size_t)(other / GEMM_NR) * Kp + k0) * GEMM_NR + other % GEMM_NR;
+      vstore16((float16)(r[0].s0, r[1].s0, r[2].s0, r[3].s0, r[4].s0, r[5].s0, r[6].s0, r[7].s0, r[8].s0, r[9].s0, r[10].s0, r[11].s0, r[12].s0, r[13].s0, r[14].s0, r[15].s0), 0, d + 0 * GEMM_NR);
+      vstore16((float16)(r[0].s1, r[1].s1, r[2].s1, r[3].s1, r[4].s1, r[5].s1, r[6].s1, r[7].s1, r[8].s1, r[9].s1, r[10].s1, r[11].s1, r[12].s1, r[13].s1, r[14].s1, r[15].s1), 0, d + 1 * GEMM_NR);
+      vstore16((float16)(r[0].s2, r[1].s2, r[2].s2, r[3].s2, r[4].s2, r[5].s2, r[6].s2, r[7].s2, r[8].s2, r[9].s2, r[10].s2, r[11].s2, r[12].s2, r[13].s2, r[14].s2, r[15].s2), 0, d + 2 * GEMM_NR);
+      vstore16((float16)(r[0].s3, r[1].s3, r[2].s3, r[3].s3, r[4].s3, r[5].s3, r[6].s3, r[7].s3, r[8].s3, r[9].s3, r[10].s3, r[11].s3, r[12].s3, r[13].s3, r[14].s3, r[15].s3), 0, d + 3 * GEMM_NR);
+      vstore16((float16)(r[0].s4, r[1].s4, r[2].s4, r[3].s4, r[4].s4, r[5].s4, r[6].s4, r[7].s4, r[8].s4, r[9].s4, r[10].s4, r[11].s4, r[12].s4, r[13].s4, r[14].s4, r[15].s4), 0, d + 4 * GEMM_NR);
+      vstore16((float16)(r[0].s5, r[1].s5, r[2].s5, r[3].s5, r[4].s5, r[5].s5, r[6].s5, r[7].s5, r[8].s5, r[9].s5, r[10].s5, r[11].s5, r[12].s5, r[13].s5, r[14].s5, r[15].s5), 0, d + 5 * GEMM_NR);
+      vstore16((float16)(r[0].s6, r[1].s6, r[2].s6, r[3].s6, r[4].s6, r[5].s6, r[6].s6, r[7].s6, r[8].s6, r[9].s6, r[10].s6, r[11].s6, r[12].s6, r[13].s6, r[14].s6, r[15].s6), 0, d + 6 * GEMM_NR);
+      vstore16((float16)(r[0].s7, r[1].s7, r[2].s7, r[3].s7, r[4].s7, r[5].s7, r[6].s7, r[7].s7, r[8].s7, r[9].s7, r[10].s7, r[11].s7, r[12].s7, r[13].s7, r[14].s7, r[15].s7), 0, d + 7 * GEMM_NR);
+      vstore16((float16)(r[0].s8, r[1].s8, r[2].s8, r[3].s8, r[4].s8, r[5].s8, r[6].s8, r[7].s8, r[8].s8, r[9].s8, r[10].s8, r[11].s8, r[12].s8, r[13].s8, r[14].s8, r[15].s8), 0, d + 8 * GEMM_NR);
+      vstore16((float16)(r[0].s9, r[1].s9, r[2].s9, r[3].s9, r[4].s9, r[5].s9, r[6].s9, r[7].s9, r[8].s9, r[9].s9, r[10].s9, r[11].s9, r[12].s9, r[13].s9, r[14].s9, r[15].s9), 0, d + 9 * GEMM_NR);
+      vstore16((float16)(r[0].sa, r[1].sa, r[2].sa, r[3].sa, r[4].sa, r[5].sa, r[6].sa, r[7].sa, r[8].sa, r[9].sa, r[10].sa, r[11].sa, r[12].sa, r[13].sa, r[14].sa, r[15].sa), 0, d + 10 * GEMM_NR);
+      vstore16((float16)(r[0].sb, r[1].sb, r[2].sb, r[3].sb, r[4].sb, r[5].sb, r[6].sb, r[7].sb, r[8].sb, r[9].sb, r[10].sb, r[11].sb, r[12].sb, r[13].sb, r[14].sb, r[15].sb), 0, d + 11 * GEMM_NR);
+      vstore16((float16)(r[0].sc, r[1].sc, r[2].sc, r[3].sc, r[4].sc, r[5].sc, r[6].sc, r[7].sc, r[8].sc, r[9].sc, r[10].sc, r[11].sc, r[12].sc, r[13].sc, r[14].sc, r[15].sc), 0, d + 12 * GEMM_NR);
+      vstore16((float16)(r[0].sd, r[1].sd, r[2].sd, r[3].sd, r[4].sd, r[5].sd, r[6].sd, r[7].sd, r[8].sd, r[9].sd, r[10].sd, r[11].sd, r[12].sd, r[13].sd, r[14].sd, r[15].sd), 0, d + 13 * GEMM_NR);
+      vstore16((float16)(r[0].se, r[1].se, r[2].se, r[3].se, r[4].se, r[5].se, r[6].se, r[7].se, r[8].se, r[9].se, r[10].se, r[11].se, r[12].se, r[13].se, r[14].se, r[15].se), 0, d + 14 * GEMM_NR);
+      vstore16((float16)(r[0].sf, r[1].sf, r[2].sf, r[3].sf, r[4].sf, r[5].sf, r[6].sf, r[7].sf, r[8].sf, r[9].sf, r[10].sf, r[11].sf, r[12].sf, r[13].sf, r[14].sf, r[15].sf), 0, d + 15 * GEMM_NR);
+      return;
+    }
+  }
   for (int j = 0; j < PACK_RUN; ++j) {
     const int n = along_k ? other : run * PACK_RUN + j;
     const int k = along_k ? run * PACK_RUN + j : other;
@@ -115,18 +145,12 @@ __kernel void gemm_pack_b(const int N, const int K, const int Kp, __global const
   }
 }
 
-// Global size (Mt, Nt, batch), local size (1, 1, 1). Consecutive work-groups share a B panel (mt varies fastest).
-// C[b] at C + oc + b * scb, row-major with leading dimension ldc.
-__kernel void gemm_tile(const int M, const int N, const int K, const float alpha, __global const float* Ap,
-                        __global const float* Bp, const float beta, __global float* C, const int oc,
-                        const int scb, const int ldc, const int Mt, const int Nt) {
-  const int mt = get_global_id(0);
-  const int nt = get_global_id(1);
-  const int b = get_global_id(2);
-  if (mt >= Mt || nt >= Nt) return;
-  __global const float* a = Ap + (size_t)(b * Mt + mt) * K * GEMM_MR;
-  __global const float* bp = Bp + (size_t)(b * Nt + nt) * K * GEMM_NR;
-
+// The register tile of C at (mt, nt) of batch entry b: `a` is the A panel (k-major, GEMM_MR per k), `bp` the first
+// of the tile's GEMM_NR columns of B at k = 0, `bs` the distance between consecutive k of B (GEMM_NR in a packed
+// panel, the leading dimension when B is read in place).
+inline void tile_compute(const int M, const int N, const int K, const float alpha, __global const float* a,
+                         __global const float* bp, const int bs, const float beta, __global float* C, const int oc,
+                         const int scb, const int ldc, const int mt, const int nt, const int b) {
   float16 acc[GEMM_MR][GEMM_NV];
 #pragma unroll
   for (int r = 0; r < GEMM_MR; ++r) {
@@ -139,7 +163,7 @@ __kernel void gemm_tile(const int M, const int N, const int K, const float alpha
     for (int u = 0; u < GEMM_KU; ++u) {
       float16 bv[GEMM_NV];
 #pragma unroll
-      for (int v = 0; v < GEMM_NV; ++v) bv[v] = vload16(0, bp + (k + u) * GEMM_NR + 16 * v);
+      for (int v = 0; v < GEMM_NV; ++v) bv[v] = vload16(0, bp + (size_t)(k + u) * bs + 16 * v);
 #pragma unroll
       for (int r = 0; r < GEMM_MR; ++r) {
         const float16 av = (float16)(a[(k + u) * GEMM_MR + r]);
@@ -151,7 +175,7 @@ __kernel void gemm_tile(const int M, const int N, const int K, const float alpha
   for (; k < K; ++k) {
     float16 bv[GEMM_NV];
 #pragma unroll
-    for (int v = 0; v < GEMM_NV; ++v) bv[v] = vload16(0, bp + k * GEMM_NR + 16 * v);
+    for (int v = 0; v < GEMM_NV; ++v) bv[v] = vload16(0, bp + (size_t)k * bs + 16 * v);
 #pragma unroll
     for (int r = 0; r < GEMM_MR; ++r) {
       const float16 av = (float16)(a[k * GEMM_MR + r]);
@@ -190,10 +214,43 @@ __kernel void gemm_tile(const int M, const int N, const int K, const float alpha
   }
 }
 
+// Global size (Mt, Nt, batch), local size (1, 1, 1). Consecutive work-groups share a B panel (mt varies fastest).
+// C[b] at C + oc + b * scb, row-major with leading dimension ldc.
+// The panels start at Ap + oap and Bp + obp (a batch entry of a larger panel buffer, and/or the first k of a
+// k-chunk); ks is the panels' depth (their K), K the number of k this launch sums (K <= ks: a deep product runs as
+// k-chunks that stay in the cache, see runtime/ops_gemm.cpp).
+__kernel void gemm_tile(const int M, const int N, const int K, const int ks, const float alpha,
+                        __global const float* Ap, const int oap, __global const float* Bp, const int obp,
+                        const float beta, __global float* C, const int oc, const int scb, const int ldc, const int Mt,
+                        const int Nt) {
+  const int mt = get_global_id(0);
+  const int nt = get_global_id(1);
+  const int b = get_global_id(2);
+  if (mt >= Mt || nt >= Nt) return;
+  tile_compute(M, N, K, alpha, Ap + oap + (size_t)(b * Mt + mt) * ks * GEMM_MR,
+               Bp + obp + (size_t)(b * Nt + nt) * ks * GEMM_NR, GEMM_NR, beta, C, oc, scb, ldc, mt, nt, b);
+}
+
+// The same tile with a row-major B read in place (no packing): B(b, k, n) = B[ob + b * sbb + k * ldb + n], for
+// N a multiple of GEMM_NR (every tile full). Saves the packing pass of the thin products (conv: M = Cout,
+// B = the column matrix), where packing B costs as much as the product. Consecutive work-groups (mt fastest)
+// read the same GEMM_NR-wide strip of B, which stays in the cache.
+__kernel void gemm_tile_direct_b(const int M, const int N, const int K, const float alpha, __global const float* Ap,
+                                 __global const float* B, const int ob, const int sbb, const int ldb,
+                                 const float beta, __global float* C, const int oc, const int scb, const int ldc,
+                                 const int Mt, const int Nt) {
+  const int mt = get_global_id(0);
+  const int nt = get_global_id(1);
+  const int b = get_global_id(2);
+  if (mt >= Mt || nt >= Nt) return;
+  tile_compute(M, N, K, alpha, Ap + (size_t)(b * Mt + mt) * K * GEMM_MR,
+               B + ob + (size_t)b * sbb + (size_t)nt * GEMM_NR, ldb, beta, C, oc, scb, ldc, mt, nt, b);
+}
+
 // Global size (Nt * 16, Mt * 16, batch), local size (16, 16, 1); GEMM_MR = GEMM_NR = 64; Kp % GEMM_KB == 0.
 __kernel void gemm_local(const int M, const int N, const int Kp, const float alpha, __global const float* Ap,
-                         __global const float* Bp, const float beta, __global float* C, const int oc,
-                         const int scb, const int ldc, const int Mt, const int Nt) {
+                         const int oap, __global const float* Bp, const int obp, const float beta,
+                         __global float* C, const int oc, const int scb, const int ldc, const int Mt, const int Nt) {
   __local float As[GEMM_KB * 64];
   __local float Bs[GEMM_KB * 64];
   const int tx = get_local_id(0);  // n direction
@@ -201,8 +258,8 @@ __kernel void gemm_local(const int M, const int N, const int Kp, const float alp
   const int nt = get_group_id(0);
   const int mt = get_group_id(1);
   const int b = get_global_id(2);
-  __global const float* a = Ap + (size_t)(b * Mt + mt) * Kp * 64;
-  __global const float* bp = Bp + (size_t)(b * Nt + nt) * Kp * 64;
+  __global const float* a = Ap + oap + (size_t)(b * Mt + mt) * Kp * 64;
+  __global const float* bp = Bp + obp + (size_t)(b * Nt + nt) * Kp * 64;
   const int t = ty * 16 + tx;
   float acc[4][4];
   for (int i = 0; i < 4; ++i)

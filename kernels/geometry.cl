@@ -23,21 +23,6 @@ inline int depth_valid(const float d) { return isfinite(d) && d > 0.0f; }
 inline float sobel_wx(const int a, const int b) { return (float)(b * (2 - (a < 0 ? -a : a))) * 0.125f; }
 inline float sobel_wy(const int a, const int b) { return (float)(a * (2 - (b < 0 ? -b : b))) * 0.125f; }
 
-// Sobel gradients of the point image of depth map `d` (one image, offset already applied) at interior (x, y).
-inline void point_sobel(__global const float* d, const int x, const int y, const int W, const float fx,
-                        const float fy, const float cx, const float cy, float3* gx, float3* gy) {
-  float3 sx = (float3)(0.0f), sy = (float3)(0.0f);
-  for (int a = -1; a <= 1; ++a) {
-    for (int b = -1; b <= 1; ++b) {
-      const float3 p = d[(y + a) * W + (x + b)] * pixel_ray(x + b, y + a, fx, fy, cx, cy);
-      sx += sobel_wx(a, b) * p;
-      sy += sobel_wy(a, b) * p;
-    }
-  }
-  *gx = sx;
-  *gy = sy;
-}
-
 // n = c / max(|c|, eps); returns |c|.
 inline float3 normalise(const float3 c, float* len) {
   *len = length(c);
@@ -198,80 +183,110 @@ __kernel void depth_to_disp_bwd(__global const float* gdisp, __global const floa
 //
 // aux planes (each B*H*W floats, plane p at aux + p * BHW):
 //   0-2 predicted normal n^, 3-5 GT normal n, 6-8 predicted Gx^, 9-11 predicted Gy^, 12 |c^|, 13 normal-valid flag.
-// terms rows (each B*H*W): 0 valid flag, 1 p2p term, 2 normal-valid flag, 3 alignment term 1 - <n^, n>,
-//   4 number of smoothness pairs starting here (right and down neighbours), 5 their sum of 1 - <n^(u), n^(u')>.
+// terms (summed per segment, see op_terms): 0 valid flag, 1 p2p term, 2 normal-valid flag, 3 alignment term
+//   1 - <n^, n>, 4 number of smoothness pairs starting here (right and down neighbours), 5 their sum of
+//   1 - <n^(u), n^(u')>.
 #define OP_AUX_PLANES 14
 #define OP_TERM_ROWS 6
 
-// Normal-valid: interior and all 9 GT pixels of the 3x3 neighbourhood valid.
-inline int normal_valid(__global const float* g, const int x, const int y, const int H, const int W) {
-  if (x < 1 || y < 1 || x > W - 2 || y > H - 2) return 0;
-  for (int a = -1; a <= 1; ++a)
-    for (int b = -1; b <= 1; ++b)
-      if (!depth_valid(g[(y + a) * W + (x + b)])) return 0;
-  return 1;
-}
-
+// Normal-valid: interior and all 9 GT pixels of the 3x3 neighbourhood valid (op_normals). The Sobel gradients
+// of a point image there: the ray components of the 3 columns and 3 rows computed once, the 9 taps in (a, b)
+// order.
+// Branch-free (the validity is a select, neighbour indices are clamped into the image), so that PoCL vectorises
+// across work-items; valid pixels compute exactly what the branchy form computes (same operations, same order).
 __kernel void op_normals(__global const float* pred, __global const float* gt, const int B, const int H,
                          const int W, const float fx, const float fy, const float cx, const float cy,
                          __global float* aux) {
-  const int i = get_global_id(0);
-  const int HW = H * W, N = B * HW;
-  if (i >= N) return;
-  const int b = i / HW, r = i - b * HW, y = r / W, x = r - y * W;
+  const int x = get_global_id(0), y = get_global_id(1), b = get_global_id(2);
+  if (x >= W) return;
+  const int HW = H * W, N = B * HW, r = y * W + x, i = b * HW + r;
   __global const float* g = gt + b * HW;
   __global const float* p = pred + b * HW;
-  float3 np = (float3)(0.0f), ng = (float3)(0.0f), gxp = (float3)(0.0f), gyp = (float3)(0.0f);
-  float lenp = 0.0f, flag = 0.0f;
-  if (normal_valid(g, x, y, H, W)) {
-    float3 gxg, gyg;
-    float leng;
-    point_sobel(g, x, y, W, fx, fy, cx, cy, &gxg, &gyg);
-    ng = normalise(cross(gxg, gyg), &leng);
-    point_sobel(p, x, y, W, fx, fy, cx, cy, &gxp, &gyp);
-    np = normalise(cross(gxp, gyp), &lenp);
-    flag = 1.0f;
+  // Clamped centre, so that the 3 x 3 neighbourhood is inside the image (border pixels are invalid anyway).
+  const int xc = clamp(x, 1, max(W - 2, 1)), yc = clamp(y, 1, max(H - 2, 1));
+  int ok = x >= 1 && y >= 1 && x <= W - 2 && y <= H - 2;
+  if (W < 3 || H < 3) ok = 0;
+  float rx[3], ry[3];
+  for (int t = 0; t < 3; ++t) {
+    rx[t] = ((float)(xc + t - 1) - cx) / fx;
+    ry[t] = ((float)(yc + t - 1) - cy) / fy;
   }
-  store3(aux + i, N, np);
-  store3(aux + 3 * N + i, N, ng);
-  store3(aux + 6 * N + i, N, gxp);
-  store3(aux + 9 * N + i, N, gyp);
-  aux[12 * N + i] = lenp;
-  aux[13 * N + i] = flag;
+  float3 sgx = (float3)(0.0f), sgy = (float3)(0.0f), spx = (float3)(0.0f), spy = (float3)(0.0f);
+  for (int a = -1; a <= 1; ++a) {
+    for (int c = -1; c <= 1; ++c) {
+      const int o = (W < 3 || H < 3) ? r : (yc + a) * W + (xc + c);
+      const float dg = g[o], dp = p[o];
+      ok = ok & depth_valid(dg);
+      const float3 ray = (float3)(rx[c + 1], ry[a + 1], 1.0f);
+      const float3 pg = dg * ray, pp = dp * ray;
+      const float wx = sobel_wx(a, c), wy = sobel_wy(a, c);
+      sgx += wx * pg;
+      sgy += wy * pg;
+      spx += wx * pp;
+      spy += wy * pp;
+    }
+  }
+  float leng, lenp;
+  const float3 ng = normalise(cross(sgx, sgy), &leng);
+  const float3 np = normalise(cross(spx, spy), &lenp);
+  const float3 z = (float3)(0.0f);
+  store3(aux + i, N, ok ? np : z);
+  store3(aux + 3 * N + i, N, ok ? ng : z);
+  store3(aux + 6 * N + i, N, ok ? spx : z);
+  store3(aux + 9 * N + i, N, ok ? spy : z);
+  aux[12 * N + i] = ok ? lenp : 0.0f;
+  aux[13 * N + i] = ok ? 1.0f : 0.0f;
 }
 
+// Per-pixel terms, summed per image row (in x order) into partials[t * nrows + row] for the OP_TERM_ROWS terms t,
+// row = b H + y; the host sums the B H partials of each term in a fixed order (loss/rows.h), so the per-pixel term
+// planes are never written or read back. One work-item per row.
 __kernel void op_terms(__global const float* pred, __global const float* gt, __global const float* aux,
                        const int B, const int H, const int W, const float fx, const float fy, const float cx,
-                       const float cy, __global float* terms) {
-  const int i = get_global_id(0);
-  const int HW = H * W, N = B * HW;
-  if (i >= N) return;
-  const int b = i / HW, r = i - b * HW, y = r / W, x = r - y * W;
-  const float dg = gt[i];
-  const int valid = depth_valid(dg);
-  const float3 ray = pixel_ray(x, y, fx, fy, cx, cy);
-  const float p2p = valid ? fabs(pred[i] - dg) * (fabs(ray.x) + fabs(ray.y) + 1.0f) : 0.0f;
-  const int nv = aux[13 * N + i] != 0.0f;
-  float align = 0.0f, pairs = 0.0f, smooth = 0.0f;
-  if (nv) {
-    const float3 np = load3(aux + i, N);
-    align = 1.0f - dot(np, load3(aux + 3 * N + i, N));
-    if (x + 1 < W && aux[13 * N + i + 1] != 0.0f) {
-      pairs += 1.0f;
-      smooth += 1.0f - dot(np, load3(aux + i + 1, N));
-    }
-    if (y + 1 < H && aux[13 * N + i + W] != 0.0f) {
-      pairs += 1.0f;
-      smooth += 1.0f - dot(np, load3(aux + i + W, N));
-    }
+                       const float cy, __global float* partials) {
+  const int row = get_global_id(0);
+  const int nrows = max(B * H, 1);  // the host's partials hold at least one row (zeros for an empty map)
+  if (row >= nrows) return;
+  if (B * H == 0) {
+    for (int t = 0; t < OP_TERM_ROWS; ++t) partials[t] = 0.0f;
+    return;
   }
-  (void)b;
-  terms[i] = valid ? 1.0f : 0.0f;
-  terms[N + i] = p2p;
-  terms[2 * N + i] = nv ? 1.0f : 0.0f;
-  terms[3 * N + i] = align;
-  terms[4 * N + i] = pairs;
-  terms[5 * N + i] = smooth;
+  const int HW = H * W, N = B * HW;
+  const int y = row % H;
+  const float ry = ((float)y - cy) / fy;
+  float t0 = 0.0f, t1 = 0.0f, t2 = 0.0f, t3 = 0.0f, t4 = 0.0f, t5 = 0.0f;
+  for (int x = 0, i = row * W; x < W; ++x, ++i) {
+    const float dg = gt[i];
+    const int valid = depth_valid(dg);
+    const float rx = ((float)x - cx) / fx;
+    const float p2p = valid ? fabs(pred[i] - dg) * (fabs(rx) + fabs(ry) + 1.0f) : 0.0f;
+    const int nv = aux[13 * N + i] != 0.0f;
+    float align = 0.0f, pairs = 0.0f, smooth = 0.0f;
+    if (nv) {
+      const float3 np = load3(aux + i, N);
+      align = 1.0f - dot(np, load3(aux + 3 * N + i, N));
+      if (x + 1 < W && aux[13 * N + i + 1] != 0.0f) {
+        pairs += 1.0f;
+        smooth += 1.0f - dot(np, load3(aux + i + 1, N));
+      }
+      if (y + 1 < H && aux[13 * N + i + W] != 0.0f) {
+        pairs += 1.0f;
+        smooth += 1.0f - dot(np, load3(aux + i + W, N));
+      }
+    }
+    t0 += valid ? 1.0f : 0.0f;
+    t1 += p2p;
+    t2 += nv ? 1.0f : 0.0f;
+    t3 += align;
+    t4 += pairs;
+    t5 += smooth;
+  }
+  partials[row] = t0;
+  partials[nrows + row] = t1;
+  partials[2 * nrows + row] = t2;
+  partials[3 * nrows + row] = t3;
+  partials[4 * nrows + row] = t4;
+  partials[5 * nrows + row] = t5;
 }
 
 // sums: the OP_TERM_ROWS row sums. One work-item. Empty sets give 0.
@@ -312,12 +327,11 @@ __kernel void op_bwd_weights(__global const float* g_op, __global const float* g
 //   dGx^ = Gy^ x dc, dGy^ = dc x Gx^. gG planes: 0-2 dGx^, 3-5 dGy^ (0 where not normal-valid).
 __kernel void op_bwd_normals(__global const float* aux, __global const float* w, const int B, const int H,
                              const int W, __global float* gG) {
-  const int i = get_global_id(0);
-  const int HW = H * W, N = B * HW;
-  if (i >= N) return;
+  const int x = get_global_id(0), y = get_global_id(1), b = get_global_id(2);
+  if (x >= W) return;
+  const int HW = H * W, N = B * HW, i = b * HW + y * W + x;
   float3 dgx = (float3)(0.0f), dgy = (float3)(0.0f);
   if (aux[13 * N + i] != 0.0f) {
-    const int r = i % HW, y = r / W, x = r - y * W;
     float3 nb = (float3)(0.0f);
     if (x > 0 && aux[13 * N + i - 1] != 0.0f) nb += load3(aux + i - 1, N);
     if (x + 1 < W && aux[13 * N + i + 1] != 0.0f) nb += load3(aux + i + 1, N);
@@ -335,28 +349,31 @@ __kernel void op_bwd_normals(__global const float* aux, __global const float* w,
 
 // dpred(v) = <dP(v), ray(v)> + w0 sign(pred - gt) (|rx| + |ry| + 1) [v valid], with
 //   dP(v) = sum over u = v - (a, b) of Sx[a+1][b+1] dGx^(u) + Sy[a+1][b+1] dGy^(u) (dG is 0 off normal-valid u).
+// Branch-free over the 9 taps (clamped indices, the out-of-image taps selected away), so that PoCL vectorises.
 __kernel void op_bwd_depth(__global const float* pred, __global const float* gt, __global const float* gG,
                            __global const float* w, const int B, const int H, const int W, const float fx,
                            const float fy, const float cx, const float cy, const float beta,
                            __global float* dpred) {
-  const int i = get_global_id(0);
-  const int HW = H * W, N = B * HW;
-  if (i >= N) return;
-  const int r = i % HW, y = r / W, x = r - y * W;
+  const int x = get_global_id(0), y = get_global_id(1), b0 = get_global_id(2);
+  if (x >= W) return;
+  const int HW = H * W, N = B * HW, base = b0 * HW, i = base + y * W + x;
   float3 dP = (float3)(0.0f);
   for (int a = -1; a <= 1; ++a) {
     const int uy = y - a;
-    if (uy < 1 || uy > H - 2) continue;
+    const int in_y = uy >= 1 && uy <= H - 2;
+    const int cy_ = clamp(uy, 0, H - 1);
     for (int b = -1; b <= 1; ++b) {
       const int ux = x - b;
-      if (ux < 1 || ux > W - 2) continue;
-      const int u = i - a * W - b;
-      dP += sobel_wx(a, b) * load3(gG + u, N) + sobel_wy(a, b) * load3(gG + 3 * N + u, N);
+      const int in_x = ux >= 1 && ux <= W - 2;
+      const int u = base + cy_ * W + clamp(ux, 0, W - 1);
+      const float3 t = sobel_wx(a, b) * load3(gG + u, N) + sobel_wy(a, b) * load3(gG + 3 * N + u, N);
+      dP += (in_x && in_y) ? t : (float3)(0.0f);
     }
   }
   const float3 ray = pixel_ray(x, y, fx, fy, cx, cy);
   float v = dot(dP, ray);
   const float dg = gt[i];
-  if (depth_valid(dg)) v += w[0] * sign(pred[i] - dg) * (fabs(ray.x) + fabs(ray.y) + 1.0f);
+  const float p2p = w[0] * sign(pred[i] - dg) * (fabs(ray.x) + fabs(ray.y) + 1.0f);
+  v += depth_valid(dg) ? p2p : 0.0f;
   ACCUMULATE(dpred[i], beta, v);
 }

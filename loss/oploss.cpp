@@ -20,6 +20,19 @@ constexpr const char* kFile = "geometry.cl";
 constexpr int kAuxPlanes = 14;  // OP_AUX_PLANES
 constexpr int kTermRows = 6;    // OP_TERM_ROWS
 
+// A per-pixel kernel over (x, y, b) = (get_global_id(0), 1, 2), x padded to the work-group width: no index
+// division per pixel, and consecutive work-items read consecutive pixels (PoCL vectorises across them).
+template <typename... Args>
+void launchPixels(const char* name, const DepthDims& d, const Args&... args) {
+  if (d.B == 0 || d.H == 0 || d.W == 0) return;
+  auto& ctx = Context::global();
+  cl::Kernel k = ctx.kernel(kFile, name);
+  ctx.launch(name, k,
+             cl::NDRange(roundUp(static_cast<std::size_t>(d.W), loss_detail::kLocal),
+                         static_cast<std::size_t>(d.H), static_cast<std::size_t>(d.B)),
+             cl::NDRange(loss_detail::kLocal, 1, 1), args...);
+}
+
 }  // namespace
 
 OPLoss opLoss(const Tensor& pred, const Tensor& gt, const Intrinsics& K, const OPLossOptions& o) {
@@ -35,12 +48,14 @@ OPLoss opLoss(const Tensor& pred, const Tensor& gt, const Intrinsics& K, const O
   const DepthDims d = depthDims(pred, op);
   const int N = d.B * d.H * d.W;
   Tensor aux = Tensor::empty({kAuxPlanes, std::max(N, 1)});
-  Tensor terms = Tensor::empty({kTermRows, std::max(N, 1)});
-  launch1d(kFile, "op_normals", N, pred.buffer(), gt.buffer(), d.B, d.H, d.W, K.fx, K.fy, K.cx, K.cy,
-           aux.buffer());
-  launch1d(kFile, "op_terms", N, pred.buffer(), gt.buffer(), aux.buffer(), d.B, d.H, d.W, K.fx, K.fy, K.cx,
-           K.cy, terms.buffer());
-  Tensor sums = loss_detail::rowSums(terms, kTermRows, N);
+  // The terms are summed per image row by op_terms; the row sums of those partials are small.
+  const int nrows = std::max(d.B * d.H, 1);
+  Tensor partials = Tensor::empty({kTermRows, nrows});
+  launchPixels("op_normals", d, pred.buffer(), gt.buffer(), d.B, d.H, d.W, K.fx, K.fy, K.cx, K.cy,
+               aux.buffer());
+  launch1d(kFile, "op_terms", nrows, pred.buffer(), gt.buffer(), aux.buffer(), d.B, d.H, d.W, K.fx, K.fy,
+           K.cx, K.cy, partials.buffer());
+  Tensor sums = loss_detail::rowSums(partials, kTermRows, nrows);
   OPLoss out{Tensor::empty({}), Tensor::empty({}), Tensor::empty({}), Tensor::empty({5})};
   launchSingle(kFile, "op_finalize", sums.buffer(), o.alpha1, o.alpha2, o.beta, out.op.buffer(),
                out.p2p.buffer(), out.n2n.buffer(), out.stats.buffer());
@@ -56,10 +71,10 @@ OPLoss opLoss(const Tensor& pred, const Tensor& gt, const Intrinsics& K, const O
              launchSingle(kFile, "op_bwd_weights", g_op.buffer(), g_p2p.buffer(), g_n2n.buffer(),
                           stats.buffer(), o.alpha1, o.alpha2, o.beta, w.buffer());
              Tensor gG = Tensor::empty({6, std::max(N, 1)});
-             launch1d(kFile, "op_bwd_normals", N, aux.buffer(), w.buffer(), d.B, d.H, d.W, gG.buffer());
+             launchPixels("op_bwd_normals", d, aux.buffer(), w.buffer(), d.B, d.H, d.W, gG.buffer());
              GradSlot s = gradSlot(pred);
-             launch1d(kFile, "op_bwd_depth", N, pred.buffer(), gt.buffer(), gG.buffer(), w.buffer(), d.B, d.H,
-                      d.W, K.fx, K.fy, K.cx, K.cy, s.beta, s.grad.buffer());
+             launchPixels("op_bwd_depth", d, pred.buffer(), gt.buffer(), gG.buffer(), w.buffer(), d.B, d.H,
+                          d.W, K.fx, K.fy, K.cx, K.cy, s.beta, s.grad.buffer());
            });
   }
   return out;

@@ -4,12 +4,18 @@
 //   y[n] = Wm col[n] (+ bias);  dcol[n] = Wm^T G[n], dx = col2im(dcol);  dW = sum_n G[n] col[n]^T.
 // conv-transpose2d, with Wm = w as [Cin, K' = Cout kh kw] and the output plane as the "image" of im2col:
 //   col[n] = Wm^T x[n], y = col2im(col) (+ bias);  dx[n] = Wm im2col(G)[n];  dW = sum_n x[n] im2col(G)[n]^T.
-// The column matrices of the backward are recomputed rather than kept from the forward (memory over time).
+// The column matrices of the backward are recomputed rather than kept from the forward (memory over time). When
+// the GEMM reads packed panels (runtime/gemm_packed.h), the forward's im2col writes col directly in the panel
+// layout, so its column matrix is written once and never packed. (The weight gradient's col^T as panels was
+// slower on PoCL than im2col + the transposed packing fast path: 160-210 vs 130-150 ms under load.)
 // Every gradient is written in one rounding (beta 0 overwrite / 1 accumulate), so accumulation is exact.
 #include "runtime/ops_conv.h"
 
+#include <algorithm>
+
 #include "runtime/autograd.h"
 #include "runtime/gemm.h"
+#include "runtime/gemm_packed.h"
 #include "runtime/ops_cnn_common.h"
 
 namespace endodepth {
@@ -33,6 +39,19 @@ Tensor im2col(const Tensor& x, const Geo& g) {
   return col;
 }
 
+// The column matrix written directly as the GEMM's B panels ([K, P] per image), when the GEMM variant reads
+// panels (runtime/gemm_packed.h).
+PackedB im2colPanels(const Tensor& x, const Geo& g) {
+  PackedB pb = allocPackedB(g.N, g.P(), g.K());
+  cnn::toInt(std::int64_t{g.N} * pb.Nt * pb.Kp * pb.nr, "im2col_panel");
+  if (pb.Kp != g.K() || g.P() % pb.nr != 0) fillInto(pb.panels, 0.0f);  // padding rows / pixels
+  const std::int64_t items = std::int64_t{g.N} * g.Ho * ((g.Wo + cnn::kSeg - 1) / cnn::kSeg) * g.K();
+  cnn::launch(kFile, "im2col_panel", cl::NDRange(roundUp(cnn::sz(items), cnn::kLocal)), x.buffer(), g.C, g.H,
+              g.W, g.kh, g.kw, g.sh, g.sw, g.ph, g.pw, g.Ho, g.Wo, pb.Kp, pb.Nt, pb.nr, pb.panels.buffer(),
+              cnn::toInt(items, "im2col_panel"));
+  return pb;
+}
+
 void col2im(const Tensor& col, const Geo& g, float beta, const Tensor& dst, const Tensor& bias) {
   const bool has_bias = bias.defined();
   cnn::launchRows(kFile, "col2im", std::int64_t{g.N} * g.C * g.H, g.W, col.buffer(), g.C, g.H, g.W, g.kh,
@@ -40,8 +59,18 @@ void col2im(const Tensor& col, const Geo& g, float beta, const Tensor& dst, cons
                   has_bias ? bias.buffer() : col.buffer(), has_bias ? 1 : 0);
 }
 
+constexpr int kChannelChunk = 2048;  // CHSUM_CHUNK in conv.cl
+
 void channelSum(const Tensor& g, int N, int C, int HW, float beta, const Tensor& db) {
-  cnn::launchPerChannel(kFile, "channel_sum", C, g.buffer(), N, C, HW, beta, db.buffer());
+  const int chunks = std::max((HW + kChannelChunk - 1) / kChannelChunk, 1);
+  const std::int64_t items = std::int64_t{N} * C * chunks;
+  const Tensor partials = Tensor::empty({C, std::max(N * chunks, 1)});
+  if (items > 0) {
+    cnn::launch(kFile, "channel_sum_partial", cl::NDRange(roundUp(cnn::sz(items), cnn::kLocal)), g.buffer(),
+                N, C, HW, chunks, partials.buffer());
+  }
+  cnn::launch(kFile, "channel_sum_final", cl::NDRange(roundUp(cnn::sz(C), cnn::kLocal)), partials.buffer(), C,
+              N * chunks, beta, db.buffer());
 }
 
 void checkBias(const char* op, const Tensor& bias, std::int64_t cout) {
@@ -96,6 +125,8 @@ Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2d
   const GemmOutput yo{&y.buffer(), 0, Cout * P, P};
   if (g.identity()) {
     gemm(g.N, Cout, P, K, 1.0f, wm, GemmOperand::rowMajor(x.buffer(), K, P, false, true), 0.0f, yo);
+  } else if (gemmUsesPackedB()) {  // im2col writes the GEMM's panels: no column matrix, no packing pass
+    gemmPackedB(g.N, Cout, 1.0f, wm, im2colPanels(x, g), 0.0f, yo);
   } else {
     const Tensor col = im2col(x, g);
     gemm(g.N, Cout, P, K, 1.0f, wm, GemmOperand::rowMajor(col.buffer(), K, P, false, true), 0.0f, yo);
@@ -115,6 +146,24 @@ Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2d
         if (g.identity()) {
           gemm(g.N, K, P, Cout, 1.0f, wt.transposed(), gm, s.beta,
                GemmOutput{&s.grad.buffer(), 0, K * HW, HW});
+        } else if (gemmUsesPackedB() && g.sh == 1 && g.sw == 1 && g.ph <= g.kh - 1 && g.pw <= g.kw - 1) {
+          // Stride 1: dx is the correlation of G (padded by k - 1 - p) with the flipped, transposed kernel, so
+          // it runs as a forward convolution (im2col of G into panels, one product straight into dx): no
+          // [K, P] dcol written and read back by col2im.
+          const Tensor wf = Tensor::empty({g.C, Cout, g.kh, g.kw});
+          const int nw = Cout * K;
+          cnn::launch(kFile, "conv_weight_flip", cl::NDRange(roundUp(cnn::sz(nw), cnn::kLocal)), w.buffer(),
+                      Cout, g.C, g.kh, g.kw, wf.buffer(), nw);
+          Geo gg = g;
+          gg.C = Cout;
+          gg.H = g.Ho;
+          gg.W = g.Wo;
+          gg.ph = g.kh - 1 - g.ph;
+          gg.pw = g.kw - 1 - g.pw;
+          gg.Ho = g.H;
+          gg.Wo = g.W;
+          gemmPackedB(g.N, g.C, 1.0f, GemmOperand::rowMajor(wf.buffer(), g.C, Cout * g.kh * g.kw),
+                      im2colPanels(G, gg), s.beta, GemmOutput{&s.grad.buffer(), 0, g.C * HW, HW});
         } else {
           const Tensor dcol = Tensor::empty({g.N, K, P});
           gemm(g.N, K, P, Cout, 1.0f, wt.transposed(), gm, 0.0f, GemmOutput{&dcol.buffer(), 0, K * P, P});

@@ -1,4 +1,4 @@
-// Matrix products: kernels/gemm.cl.
+// Matrix products: kernels/gemm.cl (naive) and kernels/gemm_packed.cl (packed / local, runtime/gemm_tuning.h).
 //
 // Every product is expressed through strided operand views, so transposes and the backward pass need no
 // copies: with G = dL/dC,
@@ -12,6 +12,7 @@
 #include "runtime/context.h"
 #include "runtime/error.h"
 #include "runtime/gemm.h"
+#include "runtime/gemm_packed.h"
 #include "runtime/gemm_tuning.h"
 #include "runtime/ops.h"
 
@@ -50,51 +51,99 @@ void launchNaive(int batch, int M, int N, int K, float alpha, const GemmOperand&
 
 // The packed paths: pack both operands into zero-padded panels, then either one register tile per work-item
 // ("packed", CPUs) or 64 x 64 local-memory tiles per 16 x 16 work-group ("local", GPUs).
-void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float alpha, const GemmOperand& a,
-                  const GemmOperand& b, float beta, const cl::Buffer& c, int c_offset, int c_batch_stride,
-                  int ldc) {
+const auto sz = [](int v) { return static_cast<std::size_t>(v); };
+// Each packing work-item copies a run of kPackRun elements along the operand's contiguous dimension.
+constexpr int kPackRun = 16;  // PACK_RUN in gemm_packed.cl
+std::size_t runs(int n) {
+  return sz((n + kPackRun - 1) / kPackRun);
+}
+
+int paddedK(const GemmConfig& cfg, int K) {
+  return cfg.variant == "local" ? (K + cfg.kb - 1) / cfg.kb * cfg.kb : K;
+}
+
+Tensor packA(const GemmConfig& cfg, int batch, int M, int K, const GemmOperand& a) {
   auto& ctx = Context::global();
-  const bool local = cfg.variant == "local";
-  const std::string opts = cfg.buildOptions();
-  const int Mt = (M + cfg.mr - 1) / cfg.mr;
-  const int Nt = (N + cfg.nr - 1) / cfg.nr;
-  const int Kp = local ? (K + cfg.kb - 1) / cfg.kb * cfg.kb : K;
-  const Tensor ap = Tensor::empty({batch, Mt * cfg.mr, Kp});
-  const Tensor bp = Tensor::empty({batch, Nt * cfg.nr, Kp});
-  const auto sz = [](int v) { return static_cast<std::size_t>(v); };
-  // Each packing work-item copies a run of kPackRun elements along the operand's contiguous dimension.
-  constexpr int kPackRun = 16;  // PACK_RUN in gemm_packed.cl
-  const auto runs = [&](int n) { return sz((n + kPackRun - 1) / kPackRun); };
+  const int Mt = (M + cfg.mr - 1) / cfg.mr, Kp = paddedK(cfg, K);
+  Tensor ap = Tensor::empty({batch, Mt * cfg.mr, Kp});
   const bool a_along_k = std::abs(a.col_stride) <= std::abs(a.row_stride);
-  const bool b_along_k = std::abs(b.row_stride) < std::abs(b.col_stride);
-  cl::Kernel pa = ctx.kernel(kPackedFile, "gemm_pack_a", opts);
+  cl::Kernel pa = ctx.kernel(kPackedFile, "gemm_pack_a", cfg.buildOptions());
   ctx.launch("gemm_pack_a", pa,
              a_along_k ? cl::NDRange(runs(Kp), sz(Mt * cfg.mr), sz(batch))
                        : cl::NDRange(runs(Mt * cfg.mr), sz(Kp), sz(batch)),
              cl::NDRange(8, 8, 1), M, K, Kp, *a.buf, a.offset, a.batch_stride, a.row_stride, a.col_stride,
              ap.buffer(), Mt, a_along_k ? 1 : 0);
+  return ap;
+}
+
+// Depth of the k-chunks of a deep "packed" product: a chunk of a B panel (32 columns) is 128 KiB, so the tiles
+// that share it (mt fastest) find it in L2 instead of streaming the whole panel from memory once per tile row.
+constexpr int kChunkK = 1024;
+
+// The tiles of C from packed A (batch entries from a_entry on) and packed B (from b_entry on). split: C may
+// receive the product as several k-chunk sums (C is overwritten, beta 0, or an internal temporary), which the
+// "packed" variant does for K > 2 kChunkK; otherwise the product is added to C in one rounding.
+void launchTiles(const GemmConfig& cfg, int batch, int M, int N, int K, float alpha, const Tensor& ap,
+                 int a_entry, const Tensor& bp, int b_entry, float beta, const cl::Buffer& c, int c_offset,
+                 int c_batch_stride, int ldc, bool split = false) {
+  auto& ctx = Context::global();
+  const int Mt = (M + cfg.mr - 1) / cfg.mr, Nt = (N + cfg.nr - 1) / cfg.nr, Kp = paddedK(cfg, K);
+  const int oap = a_entry * Mt * cfg.mr * Kp, obp = b_entry * Nt * cfg.nr * Kp;
+  const std::string opts = cfg.buildOptions();
+  if (cfg.variant == "local") {
+    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_local", opts);
+    ctx.launch("gemm_local", t, cl::NDRange(sz(Nt * 16), sz(Mt * 16), sz(batch)), cl::NDRange(16, 16, 1), M,
+               N, Kp, alpha, ap.buffer(), oap, bp.buffer(), obp, beta, c, c_offset, c_batch_stride, ldc, Mt,
+               Nt);
+  } else {
+    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_tile", opts);
+    const int chunk = split && K > 2 * kChunkK ? kChunkK : K;
+    for (int k0 = 0; k0 < K; k0 += chunk) {
+      ctx.launch("gemm_tile", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N,
+                 std::min(chunk, K - k0), K, alpha, ap.buffer(), oap + k0 * cfg.mr, bp.buffer(),
+                 obp + k0 * cfg.nr, k0 == 0 ? beta : 1.0f, c, c_offset, c_batch_stride, ldc, Mt, Nt);
+    }
+  }
+}
+
+void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float alpha, const GemmOperand& a,
+                  const GemmOperand& b, float beta, const cl::Buffer& c, int c_offset, int c_batch_stride,
+                  int ldc, bool split) {
+  auto& ctx = Context::global();
+  const bool local = cfg.variant == "local";
+  const std::string opts = cfg.buildOptions();
+  const int Mt = (M + cfg.mr - 1) / cfg.mr;
+  const int Nt = (N + cfg.nr - 1) / cfg.nr;
+  const int Kp = paddedK(cfg, K);
+  const Tensor ap = packA(cfg, batch, M, K, a);
+  // A thin product with a row-major B may read B in place (gemm_tile_direct_b) when the tuning entry asks for it
+  // (direct_b_max_m): no packing pass, but strided rows of B (slower on PoCL, see docs/performance.md).
+  const bool direct_b = !local && M <= cfg.direct_b_max_m && b.col_stride == 1 && b.row_stride > 0 &&
+                        b.batch_stride >= 0 && N % cfg.nr == 0;
+  if (direct_b) {
+    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_tile_direct_b", opts);
+    ctx.launch("gemm_tile_direct_b", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N, K,
+               alpha, ap.buffer(), *b.buf, b.offset, b.batch_stride, b.row_stride, beta, c, c_offset,
+               c_batch_stride, ldc, Mt, Nt);
+    return;
+  }
+  const Tensor bp = Tensor::empty({batch, Nt * cfg.nr, Kp});
+  const bool b_along_k = std::abs(b.row_stride) < std::abs(b.col_stride);
   cl::Kernel pb = ctx.kernel(kPackedFile, "gemm_pack_b", opts);
   ctx.launch("gemm_pack_b", pb,
              b_along_k ? cl::NDRange(runs(Kp), sz(Nt * cfg.nr), sz(batch))
                        : cl::NDRange(runs(Nt * cfg.nr), sz(Kp), sz(batch)),
              cl::NDRange(8, 8, 1), N, K, Kp, *b.buf, b.offset, b.batch_stride, b.row_stride, b.col_stride,
              bp.buffer(), Nt, b_along_k ? 1 : 0);
-  if (local) {
-    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_local", opts);
-    ctx.launch("gemm_local", t, cl::NDRange(sz(Nt * 16), sz(Mt * 16), sz(batch)), cl::NDRange(16, 16, 1), M,
-               N, Kp, alpha, ap.buffer(), bp.buffer(), beta, c, c_offset, c_batch_stride, ldc, Mt, Nt);
-  } else {
-    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_tile", opts);
-    ctx.launch("gemm_tile", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N, K, alpha,
-               ap.buffer(), bp.buffer(), beta, c, c_offset, c_batch_stride, ldc, Mt, Nt);
-  }
+  launchTiles(cfg, batch, M, N, K, alpha, ap, 0, bp, 0, beta, c, c_offset, c_batch_stride, ldc, split);
 }
 
+// split: C may receive the product in several roundings (see launchTiles).
 void launchProduct(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b,
-                   float beta, const cl::Buffer& c, int c_offset, int c_batch_stride, int ldc) {
+                   float beta, const cl::Buffer& c, int c_offset, int c_batch_stride, int ldc, bool split) {
   const GemmConfig& cfg = Context::global().gemmConfig();
   if (cfg.variant == "packed" || cfg.variant == "local") {
-    launchPacked(cfg, batch, M, N, K, alpha, a, b, beta, c, c_offset, c_batch_stride, ldc);
+    launchPacked(cfg, batch, M, N, K, alpha, a, b, beta, c, c_offset, c_batch_stride, ldc, split);
   } else {
     launchNaive(batch, M, N, K, alpha, a, b, beta, c, c_offset, c_batch_stride, ldc);
   }
@@ -115,7 +164,7 @@ void gemm(int batch, int M, int N, int K, float alpha, const GemmOperand& a, con
     return;
   }
   if (c.batch_stride != 0 || batch == 1) {
-    launchProduct(batch, M, N, K, alpha, a, b, beta, *c.buf, c.offset, c.batch_stride, c.ldc);
+    launchProduct(batch, M, N, K, alpha, a, b, beta, *c.buf, c.offset, c.batch_stride, c.ldc, beta == 0.0f);
     return;
   }
   // Summed over the batch: entry by entry into a temporary, which is then added to C in one rounding (two
@@ -125,7 +174,51 @@ void gemm(int batch, int M, int N, int K, float alpha, const GemmOperand& a, con
     GemmOperand ai = a, bi = b;
     ai.offset += i * a.batch_stride;
     bi.offset += i * b.batch_stride;
-    launchProduct(1, M, N, K, alpha, ai, bi, i == 0 ? 0.0f : 1.0f, sum.buffer(), 0, 0, N);
+    launchProduct(1, M, N, K, alpha, ai, bi, i == 0 ? 0.0f : 1.0f, sum.buffer(), 0, 0, N, true);
+  }
+  cl::Kernel k = ctx.kernel(kFile, "add_matrix");
+  ctx.launch("add_matrix", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
+             cl::NDRange(kTile, kTile), M, N, sum.buffer(), beta, *c.buf, c.offset, c.ldc);
+}
+
+bool gemmUsesPackedB() {
+  const GemmConfig& cfg = Context::global().gemmConfig();
+  return cfg.variant == "packed" || cfg.variant == "local";
+}
+
+PackedB allocPackedB(int batch, int N, int K) {
+  const GemmConfig& cfg = Context::global().gemmConfig();
+  if (!gemmUsesPackedB()) throw Error("allocPackedB: the GEMM variant '" + cfg.variant + "' reads no panels");
+  PackedB p;
+  p.batch = batch;
+  p.N = N;
+  p.K = K;
+  p.nr = cfg.nr;
+  p.Nt = (N + cfg.nr - 1) / cfg.nr;
+  p.Kp = paddedK(cfg, K);
+  p.panels = Tensor::empty({batch, p.Nt * p.nr, std::max(p.Kp, 1)});
+  return p;
+}
+
+void gemmPackedB(int batch, int M, float alpha, const GemmOperand& a, const PackedB& b, float beta,
+                 const GemmOutput& c) {
+  const int N = b.N, K = b.K;
+  if (M <= 0 || N <= 0 || batch <= 0) return;
+  if (K == 0 || batch != b.batch)
+    throw Error("gemmPackedB: empty K or a batch that differs from the panels'");
+  const GemmConfig& cfg = Context::global().gemmConfig();
+  const Tensor ap = packA(cfg, batch, M, K, a);
+  if (c.batch_stride != 0 || batch == 1) {
+    launchTiles(cfg, batch, M, N, K, alpha, ap, 0, b.panels, 0, beta, *c.buf, c.offset, c.batch_stride,
+                c.ldc);
+    return;
+  }
+  // Summed over the batch, as gemm(): entry by entry into a temporary, added to C in one rounding.
+  auto& ctx = Context::global();
+  const Tensor sum = Tensor::empty({M, N});
+  for (int i = 0; i < batch; ++i) {
+    launchTiles(cfg, 1, M, N, K, alpha, ap, i, b.panels, i, i == 0 ? 0.0f : 1.0f, sum.buffer(), 0, 0, N,
+                true);
   }
   cl::Kernel k = ctx.kernel(kFile, "add_matrix");
   ctx.launch("add_matrix", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),

@@ -28,10 +28,11 @@ endodepth_add_test(test_toolkit SOURCES support/test_toolkit.cpp LABELS toolkit)
 
 # --- kernels ---------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_kernels_basic SOURCES kernels/test_elementwise.cpp kernels/test_reduce.cpp
-                   kernels/test_gemm.cpp kernels/test_optim.cpp kernels/test_layout.cpp LABELS kernels)
+                   kernels/test_gemm.cpp kernels/test_gemm_paths.cpp kernels/test_optim.cpp kernels/test_layout.cpp
+                   LABELS kernels)
 # Every GEMM variant on this device, not only the one its tuning entry picks (the GPU's local-memory kernel runs on
 # PoCL too): the GEMM tests again under ENDODEPTH_GEMM.
-foreach(variant naive local local:8 packed:8x32x4 packed:5x16x3)
+foreach(variant naive local local:8 packed:8x32x4 packed:5x16x3 packed:8x32x4:d256 packed:5x16x3:d100000)
   string(REPLACE ":" "_" vname "${variant}")
   add_test(NAME GemmVariant.${vname} COMMAND test_kernels_basic --gtest_filter=Gemm*:Shapes/Gemm*)
   set_tests_properties(GemmVariant.${vname} PROPERTIES ENVIRONMENT "ENDODEPTH_GEMM=${variant}" LABELS kernels)
