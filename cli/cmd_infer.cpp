@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include "cli/cmd_despecular.h"
 #include "cli/common.h"
 #include "cli/sttr_cli.h"
 #include "data/calib.h"
@@ -28,6 +29,7 @@ namespace {
 struct InferOptions {
   std::string model = "sttr-light", weights, left, right, out, calib;
   DeviceFlags device;
+  DespecularFlags despecular;  // --despecular none|classical|net, applied to both views before matching
 };
 
 cv::Mat toMat(const std::vector<float>& v, int h, int w) {
@@ -102,7 +104,7 @@ std::size_t writePly(const data::fs::path& path, const cv::Mat& depth, const cv:
 
 void runInfer(const InferOptions& o) {
   checkModelName(o.model);
-  const StereoPair pair = readSttrPair(o.left, o.right);
+  StereoPair pair = readSttrPair(o.left, o.right);
   data::Camera cam;
   if (!o.calib.empty()) {
     cam = data::readCalibJson(o.calib).camera;
@@ -114,6 +116,11 @@ void runInfer(const InferOptions& o) {
   }
   data::fs::create_directories(o.out);
   applyDeviceFlags(o.device);
+  const Despecularizer stage(o.despecular);
+  if (stage.enabled()) {
+    pair.left = stage.apply(pair.left);
+    pair.right = stage.apply(pair.right);
+  }
   auto model = loadSttrModel(o.weights);
   model->eval();
   const int H = pair.left.rows, W = pair.left.cols;
@@ -127,6 +134,7 @@ void runInfer(const InferOptions& o) {
   data::writePfm(dir / "occlusion.pfm", occ);
   nlohmann::json j;
   j["model"] = o.model;
+  j["despecular"] = despecularMethodName(stage.method());
   j["width"] = W;
   j["height"] = H;
   j["disparity"] = (dir / "disparity.pfm").string();
@@ -168,6 +176,7 @@ void registerInfer(CLI::App& app) {
   cmd->add_option("--out", o.out, "Output folder (created)")->required();
   cmd->add_option("--calib", o.calib,
                   "Rectified calibration calib.json (fx, fy, cx, cy, baseline_mm, doffs)");
+  addDespecularFlags(*cmd, o.despecular);
   addDeviceFlags(*cmd, o.device);
   cmd->callback([] { runInfer(o); });
 }

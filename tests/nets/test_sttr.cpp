@@ -335,6 +335,19 @@ TEST(SttrCli, InitWeightsInferAndGradMatchTheReference) {
   EXPECT_GE(double(within) / (H * W), 0.99);
   EXPECT_TRUE(std::filesystem::exists(dir / "inf" / "occlusion.pfm"));
 
+  // The specularity stage runs on both views before matching (issue 6); a network without weights is an error.
+  r = runCli("infer --model sttr-light --weights " + d + "w.safetensors --left " + d + "left.png --right " +
+                 d + "right.png --out " + d + "inf_spec --despecular classical",
+             dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["despecular"], "classical");
+  EXPECT_TRUE(std::filesystem::exists(dir / "inf_spec" / "disparity.pfm"));
+  r = runCli("infer --model sttr-light --weights " + d + "w.safetensors --left " + d + "left.png --right " +
+                 d + "right.png --out " + d + "inf_net --despecular net",
+             dir);
+  EXPECT_NE(r.status, 0);
+  EXPECT_NE(r.err.find("despecular"), std::string::npos) << r.err;
+
   r = runCli("grad --model sttr-light --weights " + d + "w.safetensors --left " + d + "left.png --right " +
                  d + "right.png --disparity " + d + "gt.pfm --occlusion " + d + "occ.png --occlusion-right " +
                  d + "occr.png --out " + d + "g.safetensors",
