@@ -1,21 +1,19 @@
-add_executable(endodepth main.cpp common.cpp cmd_devices.cpp cmd_demo.cpp)
-target_link_libraries(endodepth PRIVATE endodepth_runtime CLI11::CLI11 endodepth_warnings)
-# Helpers shared by commands and their tests: progress lines, run logs.
-add_library(endodepth_cli_support STATIC run_log.cpp)
+# Code shared by the commands and their tests: device flags, progress lines and run logs, the specularity stage.
+add_library(endodepth_cli_support STATIC common.cpp run_log.cpp cmd_despecular.cpp)
 target_include_directories(endodepth_cli_support PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(endodepth_cli_support PUBLIC endodepth_data fmt::fmt PRIVATE endodepth_warnings)
-target_link_libraries(endodepth PRIVATE endodepth_cli_support)
-# data/ commands (issue 5)
-target_sources(endodepth PRIVATE cmd_rectify.cpp cmd_synth.cpp)
-target_link_libraries(endodepth PRIVATE endodepth_data)
+target_link_libraries(endodepth_cli_support PUBLIC endodepth_runtime endodepth_nets endodepth_data CLI11::CLI11 fmt::fmt
+                      PRIVATE nlohmann_json::nlohmann_json endodepth_warnings)
+
+# The endodepth command: one cmd_*.cpp per subcommand.
+add_executable(endodepth
+  main.cpp
+  cmd_devices.cpp cmd_demo.cpp                               # runtime
+  cmd_rectify.cpp cmd_synth.cpp                              # data (issue 5)
+  cmd_loss.cpp                                               # losses (issue 4)
+  cmd_despecular_train.cpp                                   # specularity (issue 6; `despecular` is in the library)
+  cmd_infer.cpp cmd_grad.cpp cmd_init_weights.cpp sttr_cli.cpp  # STTR-light (issue 9)
+)
+target_link_libraries(endodepth PRIVATE endodepth_cli_support endodepth_runtime endodepth_nets endodepth_loss
+                      endodepth_data CLI11::CLI11 nlohmann_json::nlohmann_json endodepth_warnings)
 target_compile_definitions(endodepth PRIVATE ENDODEPTH_VERSION="${PROJECT_VERSION}")
 install(TARGETS endodepth RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-# loss command (issue 4)
-target_sources(endodepth PRIVATE cmd_loss.cpp)
-target_link_libraries(endodepth PRIVATE endodepth_loss endodepth_data nlohmann_json::nlohmann_json)
-# specularity removal commands (issue 6)
-target_sources(endodepth PRIVATE cmd_despecular.cpp cmd_despecular_train.cpp)
-target_link_libraries(endodepth PRIVATE endodepth_nets endodepth_data nlohmann_json::nlohmann_json)
-# STTR-light commands (issue 9)
-target_sources(endodepth PRIVATE cmd_infer.cpp cmd_grad.cpp cmd_init_weights.cpp sttr_cli.cpp)
-target_link_libraries(endodepth PRIVATE endodepth_nets endodepth_loss endodepth_data nlohmann_json::nlohmann_json)

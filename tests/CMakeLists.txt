@@ -77,9 +77,9 @@ add_dependencies(test_loss_cli endodepth)
 endodepth_add_test(test_specular_classical SOURCES specular/test_specular_classical.cpp LIBS endodepth_data
                    LABELS specular data)
 endodepth_add_test(test_specular_ops SOURCES specular/test_specular_ops.cpp LABELS specular kernels)
-# The network test also compiles the reusable stage (cli/cmd_despecular.cpp), which lives in the command's folder.
-endodepth_add_test(test_specular_net SOURCES specular/test_specular_net.cpp ../cli/cmd_despecular.cpp ../cli/common.cpp
-                   LIBS endodepth_nets endodepth_data CLI11::CLI11 LABELS specular nets)
+# The network test also checks the reusable stage (cli/cmd_despecular.h, in endodepth_cli_support).
+endodepth_add_test(test_specular_net SOURCES specular/test_specular_net.cpp LIBS endodepth_cli_support
+                   LABELS specular nets)
 endodepth_add_test(test_specular_cli SOURCES specular/test_specular_cli.cpp LIBS endodepth_data LABELS specular cli)
 target_compile_definitions(test_specular_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_specular_cli endodepth)
