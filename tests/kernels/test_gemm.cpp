@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include "runtime/ops.h"
+#include "tests/kernels/gemm_reference.h"
 #include "tests/support/compare.h"
 #include "tests/support/fixtures.h"
 #include "tests/support/gradcheck.h"
@@ -20,29 +21,6 @@ using testing::randomValues;
 constexpr const char* kFix = "basic.safetensors";
 
 // Host reference of matmul in double: a is [Ba?, r, c], b likewise; batch 0 entries are shared.
-std::vector<double> refMatmul(const std::vector<double>& a, const Shape& sa, const std::vector<double>& b,
-                              const Shape& sb, bool ta, bool tb) {
-  const bool a3 = sa.size() == 3, b3 = sb.size() == 3;
-  const std::int64_t batch = a3 ? sa[0] : (b3 ? sb[0] : 1);
-  const std::int64_t ar = sa[sa.size() - 2], ac = sa.back(), br = sb[sb.size() - 2], bc = sb.back();
-  const std::int64_t M = ta ? ac : ar, K = ta ? ar : ac, N = tb ? br : bc;
-  std::vector<double> c(static_cast<std::size_t>(batch * M * N), 0.0);
-  for (std::int64_t z = 0; z < batch; ++z) {
-    const double* A = a.data() + (a3 ? z * ar * ac : 0);
-    const double* B = b.data() + (b3 ? z * br * bc : 0);
-    for (std::int64_t m = 0; m < M; ++m)
-      for (std::int64_t n = 0; n < N; ++n) {
-        double acc = 0.0;
-        for (std::int64_t k = 0; k < K; ++k) {
-          const double av = ta ? A[k * ac + m] : A[m * ac + k];
-          const double bv = tb ? B[n * bc + k] : B[k * bc + n];
-          acc += av * bv;
-        }
-        c[static_cast<std::size_t>((z * M + m) * N + n)] = acc;
-      }
-  }
-  return c;
-}
 
 struct Case {
   Shape a, b;
@@ -56,7 +34,7 @@ TEST_P(GemmGrad, ForwardAndGradients) {
   const auto na = static_cast<std::size_t>(shapeNumel(c.a)), nb = static_cast<std::size_t>(shapeNumel(c.b));
   EXPECT_TRUE(testing::gradCheck(
       "matmul", [&](const std::vector<Tensor>& t) { return matmul(t[0], t[1], c.ta, c.tb); },
-      [&](const auto& in) { return refMatmul(in[0], c.a, in[1], c.b, c.ta, c.tb); },
+      [&](const auto& in) { return testing::refMatmul(in[0], c.a, in[1], c.b, c.ta, c.tb); },
       {GradInput{c.a, randomValues(na, -1, 1, 21)}, GradInput{c.b, randomValues(nb, -1, 1, 22)}},
       testing::GradCheckOptions{.fwd_rtol = 1e-5, .fwd_atol = 1e-6}));
 }
@@ -103,8 +81,8 @@ TEST(Gemm, LargerOddSizesAgainstDouble) {
   for (std::size_t i = 0; i < b.size(); ++i) br[i] = static_cast<float>(b[i]);
   const Tensor C =
       matmul(Tensor::fromHost({a.begin(), a.end()}, sa), Tensor::fromHost({b.begin(), b.end()}, sb));
-  EXPECT_TRUE(
-      testing::allClose(C.toHost(), refMatmul(ar, sa, br, sb, false, false), 1e-4, 1e-5, "131x257x67"));
+  EXPECT_TRUE(testing::allClose(C.toHost(), testing::refMatmul(ar, sa, br, sb, false, false), 1e-4, 1e-5,
+                                "131x257x67"));
 }
 
 }  // namespace

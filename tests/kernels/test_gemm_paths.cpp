@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "runtime/ops.h"
+#include "tests/kernels/gemm_reference.h"
 #include "tests/support/compare.h"
 #include "tests/support/gradcheck.h"
 
@@ -21,27 +22,6 @@ struct PathCase {
   Shape a, b;
   bool ta, tb;
 };
-
-std::vector<double> reference(const std::vector<double>& a, const Shape& sa, const std::vector<double>& b,
-                              const Shape& sb, bool ta, bool tb) {
-  const bool a3 = sa.size() == 3, b3 = sb.size() == 3;
-  const std::int64_t batch = a3 ? sa[0] : (b3 ? sb[0] : 1);
-  const std::int64_t ar = sa[sa.size() - 2], ac = sa.back(), br = sb[sb.size() - 2], bc = sb.back();
-  const std::int64_t M = ta ? ac : ar, K = ta ? ar : ac, N = tb ? br : bc;
-  std::vector<double> c(static_cast<std::size_t>(batch * M * N), 0.0);
-  for (std::int64_t z = 0; z < batch; ++z) {
-    const double* A = a.data() + (a3 ? z * ar * ac : 0);
-    const double* B = b.data() + (b3 ? z * br * bc : 0);
-    for (std::int64_t m = 0; m < M; ++m)
-      for (std::int64_t n = 0; n < N; ++n) {
-        double acc = 0.0;
-        for (std::int64_t k = 0; k < K; ++k)
-          acc += (ta ? A[k * ac + m] : A[m * ac + k]) * (tb ? B[n * bc + k] : B[k * bc + n]);
-        c[static_cast<std::size_t>((z * M + m) * N + n)] = acc;
-      }
-  }
-  return c;
-}
 
 class GemmPaths : public ::testing::TestWithParam<PathCase> {};
 
@@ -58,7 +38,8 @@ TEST_P(GemmPaths, MatchesReference) {
   // fp32 rounding of a K-term sum grows with K: 1e-5 absolute up to K = 500, proportionally beyond.
   const double K = static_cast<double>(c.ta ? c.a[c.a.size() - 2] : c.a.back());
   const double atol = 1e-5 * std::max(1.0, K / 500.0);
-  EXPECT_TRUE(allClose(out.toHost(), reference(a32, c.a, b32, c.b, c.ta, c.tb), 1e-5, atol, "matmul"));
+  EXPECT_TRUE(
+      allClose(out.toHost(), testing::refMatmul(a32, c.a, b32, c.b, c.ta, c.tb), 1e-5, atol, "matmul"));
 }
 
 INSTANTIATE_TEST_SUITE_P(
