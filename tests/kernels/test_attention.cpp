@@ -223,39 +223,5 @@ TEST(PositionEncoding, MatchesPyTorchAndDouble) {
   }
 }
 
-// Timing at the STTR-light size of one 256x512 pair (1/4 resolution: W = 128, 64 rows per image, left + right
-// stacked for self-attention): run with --gtest_also_run_disabled_tests.
-TEST(AttentionPerf, DISABLED_SelfAttentionAt256x512) {
-  if (!Context::created()) Context::configure(ContextOptions{.device_spec = "", .profiling = true});
-  const int B = 128, W = 128, C = 128;
-  const auto rnd = [](std::size_t n, std::uint32_t seed, double a) {
-    const auto v = randomValues(n, -a, a, seed);
-    return std::vector<float>(v.begin(), v.end());
-  };
-  const Tensor x = Tensor::fromHost(rnd(B * W * C, 1, 1.0), {B, W, C}, true);
-  const RelAttentionWeights w{Tensor::fromHost(rnd(3 * C * C, 2, 0.1), {3 * C, C}, true),
-                              Tensor::fromHost(rnd(3 * C, 3, 0.1), {3 * C}, true),
-                              Tensor::fromHost(rnd(C * C, 4, 0.1), {C, C}, true),
-                              Tensor::fromHost(rnd(C, 5, 0.1), {C}, true)};
-  const Tensor pos = relativePositionEncoding(W, C);
-  RelAttentionOptions opt;
-  for (int rep = 0; rep < 2; ++rep) {
-    Context::global().finish();
-    const auto t0 = std::chrono::steady_clock::now();
-    const auto r = multiheadAttentionRelative(x, x, pos, w, opt);
-    Context::global().finish();
-    const auto t1 = std::chrono::steady_clock::now();
-    r.out.backward(Tensor::full({B, W, C}, 1e-3f));
-    Context::global().finish();
-    const auto t2 = std::chrono::steady_clock::now();
-    std::printf("self-attention B=%d W=%d C=%d: forward %.3f s, backward %.3f s\n", B, W, C,
-                std::chrono::duration<double>(t1 - t0).count(),
-                std::chrono::duration<double>(t2 - t1).count());
-    if (rep == 0) Context::global().profiler().reset();
-  }
-  if (Context::global().profiler().enabled())
-    std::printf("%s\n", Context::global().profiler().report().c_str());
-}
-
 }  // namespace
 }  // namespace endodepth

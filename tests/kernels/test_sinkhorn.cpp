@@ -211,35 +211,3 @@ TEST(DisparityRegressionReference, MatchesPyTorch) {
 
 }  // namespace
 }  // namespace endodepth
-
-namespace endodepth {
-namespace {
-
-// Timing at the STTR-light size of one 256x512 pair (64 rows of W = 128 at 1/4 resolution): run with
-// --gtest_also_run_disabled_tests.
-TEST(MatchingPerf, DISABLED_OptimalTransportAndRegressionAt256x512) {
-  if (!Context::created()) Context::configure(ContextOptions{.device_spec = "", .profiling = true});
-  const int H = 64, W = 128;
-  const auto v = randomValues(static_cast<std::size_t>(H) * W * W, -3, 3, 61);
-  const Tensor attn = Tensor::fromHost(std::vector<float>(v.begin(), v.end()), {1, H, W, W}, true);
-  const Tensor phi = Tensor::fromHost({0.0f}, {}, true);
-  for (int rep = 0; rep < 2; ++rep) {
-    Context::global().finish();
-    const auto t0 = std::chrono::steady_clock::now();
-    const Tensor plan = optimalTransport(attn, phi, 10);
-    const auto r = disparityRegression(plan, Tensor(), 4.0f);
-    Context::global().finish();
-    const auto t1 = std::chrono::steady_clock::now();
-    r.disparity.backward(Tensor::full({1, H, W}, 1.0f));
-    Context::global().finish();
-    const auto t2 = std::chrono::steady_clock::now();
-    std::printf("optimal transport + regression [1, %d, %d, %d]: forward %.3f s, backward %.3f s\n", H, W, W,
-                std::chrono::duration<double>(t1 - t0).count(),
-                std::chrono::duration<double>(t2 - t1).count());
-    if (rep == 0) Context::global().profiler().reset();
-  }
-  std::printf("%s\n", Context::global().profiler().report().c_str());
-}
-
-}  // namespace
-}  // namespace endodepth
