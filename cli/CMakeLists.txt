@@ -1,7 +1,7 @@
 # Code shared by the commands and their tests: device flags, progress lines and run logs, the specularity stage.
-add_library(endodepth_cli_support STATIC common.cpp run_log.cpp cmd_despecular.cpp)
+add_library(endodepth_cli_support STATIC common.cpp run_log.cpp cmd_despecular.cpp sttr_step.cpp)
 target_include_directories(endodepth_cli_support PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(endodepth_cli_support PUBLIC endodepth_runtime endodepth_nets endodepth_data CLI11::CLI11 fmt::fmt
+target_link_libraries(endodepth_cli_support PUBLIC endodepth_runtime endodepth_nets endodepth_loss endodepth_data CLI11::CLI11 fmt::fmt
                       PRIVATE nlohmann_json::nlohmann_json endodepth_warnings)
 
 # The endodepth command: one cmd_*.cpp per subcommand.

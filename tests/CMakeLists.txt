@@ -56,6 +56,8 @@ endodepth_add_test(test_cli SOURCES cli/test_cli.cpp LABELS cli)
 target_compile_definitions(test_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_cli endodepth)
 endodepth_add_test(test_run_log SOURCES cli/test_run_log.cpp LIBS endodepth_cli_support LABELS cli)
+# The STTR-light objective and prediction helpers shared by train, eval, ablation, demo and bench.
+endodepth_add_test(test_sttr_step SOURCES cli/test_sttr_step.cpp LIBS endodepth_cli_support LABELS cli nets)
 
 # --- data ------------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_data SOURCES data/test_io_depth.cpp data/test_calib.cpp data/test_rectify.cpp

@@ -1,0 +1,232 @@
+#include "cli/sttr_step.h"
+
+#include <fmt/core.h>
+
+#include <cmath>
+#include <sstream>
+
+#include "runtime/autograd.h"
+#include "runtime/error.h"
+#include "runtime/ops.h"
+#include "runtime/ops_tensor.h"
+
+namespace endodepth::cli {
+namespace {
+
+std::vector<std::uint8_t> bytesOf(const cv::Mat& m) {
+  const cv::Mat c = m.isContinuous() ? m : m.clone();
+  return {c.datastart, c.dataend};
+}
+
+void appendFloats(std::vector<float>& dst, const cv::Mat& m) {
+  cv::Mat f;
+  m.convertTo(f, CV_32F);
+  if (!f.isContinuous()) f = f.clone();
+  dst.insert(dst.end(), f.ptr<float>(), f.ptr<float>() + f.total());
+}
+
+cv::Mat toMat(const std::vector<float>& v, int h, int w) {
+  cv::Mat m(h, w, CV_32FC1);
+  std::copy(v.begin(), v.end(), m.ptr<float>());
+  return m;
+}
+
+StereoRig rigOf(const data::Camera& c, float disp_min) {
+  StereoRig r;
+  r.fx = static_cast<float>(c.fx);
+  r.baseline = static_cast<float>(c.baseline_mm);
+  r.doffs = static_cast<float>(c.doffs);
+  r.disp_min = disp_min;
+  return r;
+}
+
+}  // namespace
+
+SttrBatch makeSttrBatch(const std::vector<data::Sample>& samples) {
+  if (samples.empty()) throw Error("makeSttrBatch: no sample");
+  SttrBatch b;
+  b.n = static_cast<int>(samples.size());
+  b.height = samples[0].left.rows;
+  b.width = samples[0].left.cols;
+  std::vector<std::vector<std::uint8_t>> lefts, rights;
+  std::vector<float> disp, depth, occ;
+  for (const data::Sample& s : samples) {
+    if (s.left.rows != b.height || s.left.cols != b.width || s.right.size() != s.left.size()) {
+      throw Error(fmt::format("{}: the views are {}x{} / {}x{} but the batch is {}x{} (width x height)",
+                              s.name, s.left.cols, s.left.rows, s.right.cols, s.right.rows, b.width,
+                              b.height));
+    }
+    if (!s.hasGt()) throw Error(fmt::format("{}: no ground truth (a training sample needs GT)", s.name));
+    nets::checkSttrInputSize(s.left.rows, s.left.cols, s.right.rows, s.right.cols);
+    lefts.push_back(bytesOf(s.left));
+    rights.push_back(bytesOf(s.right));
+    appendFloats(disp, s.disparity_px);
+    appendFloats(depth, s.depth_mm);
+    if (s.occlusion.empty()) {
+      occ.insert(occ.end(), s.left.total(), 0.0f);
+    } else {
+      for (int y = 0; y < s.occlusion.rows; ++y)
+        for (int x = 0; x < s.occlusion.cols; ++x)
+          occ.push_back(s.occlusion.at<std::uint8_t>(y, x) != 0 ? 1.0f : 0.0f);
+    }
+    b.rigs.push_back(rigOf(s.camera, 1e-2f));
+    b.intrinsics.push_back(Intrinsics{static_cast<float>(s.camera.fx), static_cast<float>(s.camera.fy),
+                                      static_cast<float>(s.camera.cx), static_cast<float>(s.camera.cy)});
+    b.rigs.back().validate(s.name.c_str());
+    b.intrinsics.back().validate(s.name);
+    b.valid_pixels.push_back(cv::countNonZero(s.valid));
+    b.names.push_back(s.name);
+  }
+  b.left = nets::sttrNormalizeImages(lefts, b.height, b.width);
+  b.right = nets::sttrNormalizeImages(rights, b.height, b.width);
+  b.gt_disp = Tensor::fromHost(disp, {b.n, b.height, b.width});
+  b.gt_depth = Tensor::fromHost(depth, {b.n, b.height, b.width});
+  b.occ_mask = Tensor::fromHost(occ, {b.n, b.height, b.width});
+  return b;
+}
+
+void SttrLossConfig::parseSttrWeights(const std::string& spec) {
+  std::stringstream ss(spec);
+  std::string term;
+  while (std::getline(ss, term, ',')) {
+    if (term.empty()) continue;
+    const auto colon = term.find(':');
+    if (colon == std::string::npos) {
+      throw Error(fmt::format("--loss '{}': term '{}' is not name:weight (names rr, l1_raw, l1, occ_be)",
+                              spec, term));
+    }
+    const std::string name = term.substr(0, colon);
+    float w = 0.0f;
+    try {
+      std::size_t used = 0;
+      w = std::stof(term.substr(colon + 1), &used);
+      if (used != term.size() - colon - 1) throw std::invalid_argument("trailing");
+    } catch (const std::exception&) {
+      throw Error(fmt::format("--loss '{}': the weight of '{}' is not a number", spec, name));
+    }
+    if (!std::isfinite(w) || w < 0) {
+      throw Error(fmt::format("--loss '{}': the weight of '{}' must be finite and >= 0", spec, name));
+    }
+    if (name == "rr") {
+      sttr.w_rr = w;
+    } else if (name == "l1_raw") {
+      sttr.w_l1_raw = w;
+    } else if (name == "l1") {
+      sttr.w_l1 = w;
+    } else if (name == "occ_be") {
+      sttr.w_occ_be = w;
+    } else {
+      throw Error(fmt::format("--loss '{}': unknown term '{}' (names rr, l1_raw, l1, occ_be)", spec, name));
+    }
+  }
+}
+
+std::string SttrLossConfig::sttrWeightsString() const {
+  return fmt::format("rr:{},l1_raw:{},l1:{},occ_be:{}", sttr.w_rr, sttr.w_l1_raw, sttr.w_l1, sttr.w_occ_be);
+}
+
+SttrObjective sttrObjective(const nets::SttrLight& model, const SttrBatch& batch, const SttrLossConfig& cfg,
+                            bool always_op) {
+  SttrObjective o;
+  o.out = model.forward(batch.left, batch.right, batch.occ_mask);
+  SttrLossInputs in;
+  in.attn = o.out.attn_ot;
+  in.disp_low = o.out.disp_low;
+  in.disp = o.out.disp;
+  in.occ = o.out.occ;
+  in.gt_disp = batch.gt_disp;
+  in.occ_mask = batch.occ_mask;
+  in.occ_mask_right = batch.occ_mask_right;
+  o.sttr = sttrLosses(in, cfg.sttr);
+  o.total = o.sttr.total;
+  if (cfg.op_weight > 0.0f || always_op) {
+    for (int i = 0; i < batch.n; ++i) {
+      const Tensor disp_i = batch.n == 1 ? o.out.disp : narrow(o.out.disp, 0, i, 1);
+      const Tensor gt_i = batch.n == 1 ? batch.gt_depth : narrow(batch.gt_depth, 0, i, 1);
+      StereoRig rig = batch.rigs[static_cast<std::size_t>(i)];
+      rig.disp_min = cfg.disp_min;
+      const OPLoss l =
+          opLoss(dispToDepth(disp_i, rig), gt_i, batch.intrinsics[static_cast<std::size_t>(i)], cfg.op);
+      o.op = o.op.defined() ? add(o.op, l.op) : l.op;
+      o.p2p = o.p2p.defined() ? add(o.p2p, l.p2p) : l.p2p;
+      o.n2n = o.n2n.defined() ? add(o.n2n, l.n2n) : l.n2n;
+    }
+    if (batch.n > 1) {
+      const float inv = 1.0f / static_cast<float>(batch.n);
+      o.op = scale(o.op, inv);
+      o.p2p = scale(o.p2p, inv);
+      o.n2n = scale(o.n2n, inv);
+    }
+    if (cfg.op_weight > 0.0f) o.total = add(o.total, scale(o.op, cfg.op_weight));
+  }
+  return o;
+}
+
+SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, const cv::Mat& right,
+                           const data::Camera& camera) {
+  nets::checkSttrInputSize(left.rows, left.cols, right.rows, right.cols);
+  NoGradGuard no_grad;
+  const int H = left.rows, W = left.cols;
+  const Tensor l = nets::sttrNormalizeImages({bytesOf(left)}, H, W);
+  const Tensor r = nets::sttrNormalizeImages({bytesOf(right)}, H, W);
+  const nets::SttrOutput out = model.forward(l, r);
+  SttrPrediction p;
+  p.disparity = toMat(out.disp.toHost(), H, W);
+  p.occlusion = toMat(out.occ.toHost(), H, W);
+  p.depth = depthFromDisparity(p.disparity, camera);
+  return p;
+}
+
+cv::Mat depthFromDisparity(const cv::Mat& disparity, const data::Camera& camera, float disp_min) {
+  CV_Assert(disparity.type() == CV_32FC1);
+  cv::Mat depth(disparity.size(), CV_32FC1, cv::Scalar(0));
+  const double fb = camera.fx * camera.baseline_mm;
+  for (int y = 0; y < disparity.rows; ++y) {
+    const float* d = disparity.ptr<float>(y);
+    float* z = depth.ptr<float>(y);
+    for (int x = 0; x < disparity.cols; ++x) {
+      const double dd = static_cast<double>(d[x]) + camera.doffs;
+      z[x] = std::isfinite(dd) && dd > disp_min ? static_cast<float>(fb / dd) : 0.0f;
+    }
+  }
+  return depth;
+}
+
+FrameMetrics frameMetrics(const cv::Mat& disparity, const cv::Mat& depth, const cv::Mat& occlusion,
+                          const data::Sample& sample, float max_depth, float max_disp) {
+  if (!sample.hasGt()) throw Error(fmt::format("{}: no ground truth to evaluate against", sample.name));
+  const int H = sample.left.rows, W = sample.left.cols;
+  auto check = [&](const cv::Mat& m, const char* what) {
+    if (m.rows != H || m.cols != W || m.type() != CV_32FC1) {
+      throw Error(fmt::format("{}: the predicted {} is {}x{} (type {}) but the sample is {}x{} CV_32FC1",
+                              sample.name, what, m.cols, m.rows, m.type(), W, H));
+    }
+  };
+  check(disparity, "disparity");
+  check(depth, "depth");
+  auto tensorOf = [&](const cv::Mat& m) {
+    std::vector<float> v;
+    appendFloats(v, m);
+    return Tensor::fromHost(v, {H, W});
+  };
+  NoGradGuard no_grad;
+  FrameMetrics f;
+  f.depth = depthMetrics(tensorOf(depth), tensorOf(sample.depth_mm), max_depth);
+  const Tensor gt_disp = tensorOf(sample.disparity_px);
+  if (sample.occlusion.empty()) {
+    f.disp = disparityMetrics(tensorOf(disparity), gt_disp, {}, {}, max_disp);
+  } else {
+    // Occluded GT pixels are left out of EPE / 3-px; without a predicted occlusion (e.g. SGBM) there is no IoU.
+    const bool has_pred = !occlusion.empty();
+    if (has_pred) check(occlusion, "occlusion");
+    const Tensor occ_pred = has_pred ? tensorOf(occlusion) : Tensor::zeros({H, W});
+    f.disp = disparityMetrics(tensorOf(disparity), gt_disp, occ_pred, tensorOf(sample.occlusion), max_disp);
+    if (!has_pred) {
+      f.disp.has_occlusion = false;
+      f.disp.inter_occ = f.disp.union_occ = f.disp.inter_noc = f.disp.union_noc = 0;
+    }
+  }
+  return f;
+}
+
+}  // namespace endodepth::cli

@@ -1,0 +1,99 @@
+// The STTR-light training objective and inference on dataset samples, shared by `train`, `eval`, `ablation`,
+// `demo` and `bench` (and their tests):
+//
+//   SttrBatch b = makeSttrBatch({sample});             // host Sample(s) -> device tensors (one size)
+//   SttrObjective obj = sttrObjective(model, b, cfg);  // training-mode forward, STTR losses + w * L_OP
+//   obj.total.backward();                              // then clipGradNorm + AdamW::step
+//
+//   SttrPrediction p = predictSttr(model, left, right, camera);   // eval-mode forward (no tape), host maps
+//   FrameMetrics m = frameMetrics(p.disparity, p.depth, p.occlusion, sample, max_depth, max_disp);
+//
+// L_OP is computed on depth from the predicted full-resolution disparity (after the context adjustment layer),
+// Z = fx * B / max(disp + doffs, disp_min) (DESIGN.md section 6), against the sample's GT depth with the sample's
+// intrinsics (a crop shifts cx, cy: each sample of a batch has its own; the OP loss of a batch is the mean of the
+// samples' OP losses).
+#pragma once
+
+#include <cstdint>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "data/calib.h"
+#include "data/datasets.h"
+#include "loss/depth.h"
+#include "loss/geometry.h"
+#include "loss/metrics.h"
+#include "loss/oploss.h"
+#include "loss/sttr_loss.h"
+#include "nets/sttr.h"
+
+namespace endodepth::cli {
+
+// Device tensors of N samples of one size.
+struct SttrBatch {
+  int n = 0, height = 0, width = 0;
+  Tensor left, right;           // [N, 3, H, W] normalised as the official loader (sttrNormalizeImages)
+  Tensor gt_disp;               // [N, H, W] px, 0 = invalid
+  Tensor gt_depth;              // [N, H, W] mm, 0 = invalid
+  Tensor occ_mask;              // [N, H, W] 1 = left pixel occluded (all 0 when the dataset has no occlusion)
+  Tensor occ_mask_right;        // undefined (our datasets carry no right-view occlusion)
+  std::vector<StereoRig> rigs;  // per sample: fx, baseline, doffs
+  std::vector<Intrinsics> intrinsics;      // per sample: fx, fy, cx, cy
+  std::vector<std::int64_t> valid_pixels;  // per sample: GT pixels
+  std::vector<std::string> names;
+};
+
+// Samples must have GT (Sample::hasGt) and equal sizes (errors name the sample).
+SttrBatch makeSttrBatch(const std::vector<data::Sample>& samples);
+
+// Which losses and with what weights. The four STTR losses are `sttr.w_*` (official weights 1); the OP loss adds
+// op_weight * (alpha1 * L_p2p + alpha2 * L_n2n) (the paper: 0.05, 1, 1, beta 0.1).
+struct SttrLossConfig {
+  SttrLossOptions sttr;
+  float op_weight = 0.0f;
+  OPLossOptions op;
+  float disp_min = 1e-2f;  // the disparity clamp of the depth conversion, px
+
+  // "rr:1,l1_raw:1,l1:1,occ_be:1" (any subset; unnamed terms keep their weight); throws naming the bad term.
+  void parseSttrWeights(const std::string& spec);
+  std::string sttrWeightsString() const;
+};
+
+struct SttrObjective {
+  nets::SttrOutput out;
+  SttrLosses sttr;      // rr, l1_raw, l1, occ_be, total (weighted), counts
+  Tensor op, p2p, n2n;  // batch means (undefined when op_weight == 0 and !always_op)
+  Tensor total;         // sttr.total + op_weight * op: the value to minimise
+};
+
+// The training-mode forward (the model's train()/eval() state is the caller's) with the GT occlusion mask, the
+// STTR losses and, when cfg.op_weight > 0 or `always_op`, the OP loss (recorded on the tape so it can be logged
+// even with weight 0).
+SttrObjective sttrObjective(const nets::SttrLight& model, const SttrBatch& batch, const SttrLossConfig& cfg,
+                            bool always_op = false);
+
+// Host maps of one prediction (CV_32FC1, the image size).
+struct SttrPrediction {
+  cv::Mat disparity;  // px
+  cv::Mat occlusion;  // probability
+  cv::Mat depth;      // mm, 0 where the disparity is at or below the clamp (no meaningful depth)
+};
+
+// Eval-mode forward of one rectified pair (CV_8UC3 RGB, same size, >= 128 x 128) without a tape. The caller sets
+// model.eval() for the official inference rule.
+SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, const cv::Mat& right,
+                           const data::Camera& camera);
+
+// Host depth from disparity: fx * B / (d + doffs) where d + doffs > disp_min, else 0.
+cv::Mat depthFromDisparity(const cv::Mat& disparity, const data::Camera& camera, float disp_min = 1e-2f);
+
+struct FrameMetrics {
+  DepthMetrics depth;     // mm, GT <= max_depth when max_depth > 0
+  DisparityMetrics disp;  // EPE, 3-px error (non-occluded GT pixels), occlusion IoU when both maps exist
+};
+// Metrics of one frame against a sample with GT. `occlusion` may be empty (no IoU).
+FrameMetrics frameMetrics(const cv::Mat& disparity, const cv::Mat& depth, const cv::Mat& occlusion,
+                          const data::Sample& sample, float max_depth = 0.0f, float max_disp = 0.0f);
+
+}  // namespace endodepth::cli
