@@ -1,88 +1,146 @@
-// `endodepth demo`: a short end-to-end exercise of the runtime - device choice, kernel loading, autograd
-// through matmul/ReLU/element-wise ops/mean, gradient clipping and AdamW - fitting a small two-layer network
-// to a random teacher network. It prints progress and checks that the loss fell.
+// `endodepth demo`: the product's main job on the embedded default dataset, end to end and small enough for two
+// CPU cores (the README's Quick start runs it):
+//   1. render a small synthetic endoscopic stereo set (data/synth.h): training and test pairs with exact GT;
+//   2. train STTR-light with STTR's losses + 0.05 L_OP (cli/trainer.h), validating on the test pairs;
+//   3. evaluate the untrained (seeded) model, the trained model and OpenCV's StereoSGBM on the test pairs
+//      (cli/evaluation.h) and print the comparison in the paper's Table 1 layout;
+//   4. leave depth maps (EXR + colour PNG), error maps, coloured point clouds (PLY), log.csv and curves.png in --out.
+// It fails (non-zero exit) when training did not lower the test depth MAE below the untrained model's.
 #include <fmt/core.h>
 
 #include <chrono>
-#include <random>
+#include <memory>
+#include <tuple>
 
 #include "cli/common.h"
-#include "runtime/autograd.h"
+#include "cli/evaluation.h"
+#include "cli/sttr_cli.h"
+#include "cli/trainer.h"
+#include "data/datasets.h"
+#include "data/fs.h"
+#include "data/synth.h"
 #include "runtime/context.h"
-#include "runtime/ops.h"
-#include "runtime/optim.h"
+#include "runtime/error.h"
 
 namespace endodepth::cli {
 namespace {
 
 struct DemoOptions {
   DeviceFlags dev;
-  int steps = 200;
-  int batch = 256;
-  int hidden = 64;
-  unsigned seed = 1;
+  std::string out = "demo";
+  std::string size = "192x128";  // W x H, as `endodepth synth --size`
+  int train_pairs = 96, test_pairs = 8;
+  std::int64_t steps = 300;
+  float lr = 1e-4f;
+  float op_weight = 0.05f;
+  std::uint64_t seed = 1;
+  bool quiet = false;
 };
 
-std::vector<float> randn(std::mt19937& rng, std::size_t n, float stddev) {
-  std::normal_distribution<float> d(0.0f, stddev);
-  std::vector<float> v(n);
-  for (auto& x : v) x = d(rng);
-  return v;
+double secondsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 void runDemo(const DemoOptions& o) {
+  if (o.steps <= 0) throw Error(fmt::format("--steps {}: must be > 0", o.steps));
+  if (o.train_pairs < 1) throw Error(fmt::format("--train-pairs {}: must be >= 1", o.train_pairs));
+  if (o.test_pairs < 1) throw Error(fmt::format("--test-pairs {}: must be >= 1", o.test_pairs));
+  data::SynthParams sp;
+  {
+    const auto x = o.size.find('x');
+    try {
+      if (x == std::string::npos) throw std::invalid_argument("no x");
+      std::size_t a = 0, b = 0;
+      sp.width = std::stoi(o.size.substr(0, x), &a);
+      sp.height = std::stoi(o.size.substr(x + 1), &b);
+      if (a != x || b != o.size.size() - x - 1) throw std::invalid_argument("trailing");
+    } catch (const std::exception&) {
+      throw Error(fmt::format("--size {}: expected WxH, e.g. 192x128", o.size));
+    }
+    if (sp.width < nets::kSttrMinSize || sp.height < nets::kSttrMinSize) {
+      throw Error(fmt::format("--size {}: STTR-light needs at least {}x{}", o.size, nets::kSttrMinSize,
+                              nets::kSttrMinSize));
+    }
+    sp.validate();
+  }
   applyDeviceFlags(o.dev);
   auto& ctx = Context::global();
-  fmt::print("endodepth demo on [{}] {} ({}, {})\n", ctx.device().id(), ctx.device().name,
-             ctx.device().platform_name, ctx.device().opencl_c_version);
-  const int in = 16, out = 4;
-  std::mt19937 rng(o.seed);
-  // Teacher: t = relu(X A) B; student has its own random weights.
-  const Tensor X = Tensor::fromHost(randn(rng, static_cast<std::size_t>(o.batch) * in, 1.0f), {o.batch, in});
-  Tensor target;
-  {
-    NoGradGuard ng;
-    const Tensor A = Tensor::fromHost(randn(rng, in * 32, 0.5f), {in, 32});
-    const Tensor B = Tensor::fromHost(randn(rng, 32 * out, 0.5f), {32, out});
-    target = matmul(relu(matmul(X, A)), B);
-  }
-  Tensor W1 =
-      Tensor::fromHost(randn(rng, static_cast<std::size_t>(in) * o.hidden, 0.25f), {in, o.hidden}, true);
-  Tensor W2 =
-      Tensor::fromHost(randn(rng, static_cast<std::size_t>(o.hidden) * out, 0.1f), {o.hidden, out}, true);
-  AdamW opt({W1, W2}, AdamWOptions{.lr = 1e-2f, .weight_decay = 1e-4f});
-  const Tensor neg_target = scale(target, -1.0f);
-
-  float first = 0.0f, last = 0.0f;
   const auto t0 = std::chrono::steady_clock::now();
-  for (int step = 1; step <= o.steps; ++step) {
-    const Tensor pred = matmul(relu(matmul(X, W1)), W2);
-    const Tensor diff = add(pred, neg_target);
-    const Tensor loss = mean(mul(diff, diff));
-    opt.zeroGrad();
-    loss.backward();
-    const Tensor coef = clipGradNorm(opt.params(), 10.0f);
-    opt.step(coef);
-    if (step == 1 || step % 25 == 0 || step == o.steps) {
-      const float l = loss.item();  // synchronises; only when printing
-      if (step == 1) first = l;
-      last = l;
-      const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      const double rate = step / el;
-      fmt::print("step {:4d}/{}  loss {:.6f}  {:.1f} steps/s  ETA {:.1f} s\n", step, o.steps, l, rate,
-                 (o.steps - step) / rate);
-    }
+  fmt::print("endodepth demo on [{}] {} ({}, OpenCL C {})\n", ctx.device().id(), ctx.device().name,
+             ctx.device().platform_name, ctx.device().opencl_c_version);
+  const data::fs::path out(o.out), train_dir = out / "data" / "train", test_dir = out / "data" / "test";
+
+  fmt::print("[1/3] synthetic endoscopic stereo data: {} training + {} test pairs at {}x{} -> {}\n",
+             o.train_pairs, o.test_pairs, sp.width, sp.height, (out / "data").string());
+  data::writeSynthDataset(train_dir, sp, static_cast<std::size_t>(o.train_pairs), o.seed);
+  data::writeSynthDataset(test_dir, sp, static_cast<std::size_t>(o.test_pairs), o.seed + 1000003);
+  fmt::print("      {:.1f} s\n", secondsSince(t0));
+
+  TrainConfig tc;
+  tc.dataset = "synthetic";
+  tc.data = train_dir;
+  tc.val_data = test_dir;
+  tc.out = out / "run";
+  tc.steps = o.steps;
+  tc.crop_h = 0;  // whole images
+  tc.crop_w = 0;
+  tc.lr = o.lr;
+  tc.loss.op_weight = o.op_weight;
+  tc.seed = o.seed;
+  tc.val_every = static_cast<int>(std::max<std::int64_t>(1, o.steps / 5));
+  tc.checkpoint_every = tc.val_every;
+  tc.quiet = o.quiet;
+  fmt::print("[2/3] training STTR-light with STTR's losses + {} L_OP: {} steps, lr {}, seed {} -> {}\n",
+             o.op_weight, o.steps, o.lr, o.seed, tc.out.string());
+  const TrainResult tr = runTraining(tc);
+
+  fmt::print("[3/3] evaluation on the {} test pairs\n", o.test_pairs);
+  const std::unique_ptr<data::Dataset> test = data::openDataset(test_dir, "folder");
+  EvalOptions eo;
+  eo.kind_label = "synthetic";
+  eo.dataset_root = test_dir.string();
+  eo.progress = !o.quiet;
+  eo.save_frames = std::min(3, o.test_pairs);
+  std::vector<TableRow> rows;
+  {
+    nets::Initializer init(0);
+    auto untrained = std::make_shared<nets::SttrLight>(init);
+    nets::initSttrWeights(*untrained, o.seed);
+    untrained->eval();
+    SttrPredictor p(untrained, "STTR-light, untrained");
+    eo.out.clear();  // no frames for the untrained model
+    rows.push_back({p.name(), evaluate(*test, p, eo)});
   }
-  const auto stats = ctx.pool()->stats();
+  {
+    auto model = std::shared_ptr<nets::SttrLight>(loadSttrModel(tr.final_weights.string()));
+    model->eval();
+    SttrPredictor p(model, "STTR-light + L_OP");
+    eo.out = out / "eval" / "sttr";
+    rows.push_back({p.name(), evaluate(*test, p, eo)});
+    writeEvalOutputs(eo.out, rows.back().result);
+  }
+  {
+    SgbmPredictor p;
+    eo.out = out / "eval" / "sgbm";
+    rows.push_back({"StereoSGBM", evaluate(*test, p, eo)});
+    writeEvalOutputs(eo.out, rows.back().result);
+  }
+  fmt::print("\n{}\n", formatTable(rows));
+  const double before = rows[0].result.all.depth.mae(), after = rows[1].result.all.depth.mae();
   fmt::print(
-      "loss {:.6f} -> {:.6f} ({:.1f}x lower); {} program builds; device memory peak {:.2f} MiB, {} driver "
-      "allocations, {} pool reuses\n",
-      first, last, first / std::max(last, 1e-30f), ctx.programBuilds(),
-      static_cast<double>(stats.peak_bytes_in_use) / (1 << 20), stats.driver_allocations, stats.reuses);
+      "training: {} steps at {:.2f} s/step; test depth MAE {:.2f} mm -> {:.2f} mm, RMSE {:.2f} -> {:.2f} mm, "
+      "EPE {:.2f} -> {:.2f} px\n",
+      tr.final_step, tr.seconds_per_step, before, after, rows[0].result.all.depth.rmse(),
+      rows[1].result.all.depth.rmse(), rows[0].result.all.disp.epe(), rows[1].result.all.disp.epe());
+  fmt::print(
+      "outputs: {} (curves.png, log.csv, final.safetensors), {} (depth maps, error maps, PLY point "
+      "clouds, metrics.json/csv)\n",
+      tr.run_dir.string(), (out / "eval").string());
+  fmt::print("total {:.1f} min\n", secondsSince(t0) / 60.0);
   printProfileIfEnabled(o.dev);
-  if (!(last < 0.5f * first)) {
-    throw Error(fmt::format("demo: the loss did not fall ({} -> {}); the device's kernels may be broken",
-                            first, last));
+  if (!(after < before)) {
+    throw Error(
+        fmt::format("demo: training did not lower the test depth MAE ({:.3f} -> {:.3f} mm)", before, after));
   }
   fmt::print("demo OK\n");
 }
@@ -91,14 +149,22 @@ void runDemo(const DemoOptions& o) {
 
 void registerDemo(CLI::App& app) {
   static DemoOptions o;
-  auto* cmd = app.add_subcommand("demo",
-                                 "Exercise the runtime end to end: fit a small network with autograd and "
-                                 "AdamW on the chosen device");
+  auto* cmd = app.add_subcommand(
+      "demo",
+      "The main job on the embedded synthetic dataset: render stereo pairs, train STTR-light with the OP "
+      "loss, "
+      "evaluate it against its untrained self and StereoSGBM, write depth maps, point clouds and curves");
+  cmd->add_option("--out", o.out, "Output folder")->capture_default_str();
+  cmd->add_option("--size", o.size, "Image size WxH (at least 128x128)")->capture_default_str();
+  cmd->add_option("--train-pairs", o.train_pairs, "Training pairs to render")->capture_default_str();
+  cmd->add_option("--test-pairs", o.test_pairs, "Test pairs to render")->capture_default_str();
+  cmd->add_option("--steps", o.steps, "Training steps")->capture_default_str();
+  cmd->add_option("--lr", o.lr, "AdamW learning rate")->capture_default_str();
+  cmd->add_option("--op-weight", o.op_weight, "Weight of the OP loss")->capture_default_str();
+  cmd->add_option("--seed", o.seed, "Seed of the data, the initialisation and the training")
+      ->capture_default_str();
+  cmd->add_flag("--quiet", o.quiet, "No per-step progress (the summary is still printed)");
   addDeviceFlags(*cmd, o.dev);
-  cmd->add_option("--steps", o.steps, "Optimizer steps")->check(CLI::PositiveNumber)->capture_default_str();
-  cmd->add_option("--batch", o.batch, "Samples")->check(CLI::PositiveNumber)->capture_default_str();
-  cmd->add_option("--hidden", o.hidden, "Hidden units")->check(CLI::PositiveNumber)->capture_default_str();
-  cmd->add_option("--seed", o.seed, "Random seed")->capture_default_str();
   cmd->callback([] { runDemo(o); });
 }
 

@@ -2,14 +2,11 @@
 // Writes the full-resolution disparity (after the context adjustment layer) and occlusion as PFM and, with a
 // rectified calibration, depth in mm (EXR and PFM), a depth colour map and a coloured point cloud (PLY).
 #include <fmt/core.h>
-#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <fstream>
 #include <nlohmann/json.hpp>
-#include <opencv2/imgproc.hpp>
 #include <string>
 #include <vector>
 
@@ -19,6 +16,7 @@
 #include "data/calib.h"
 #include "data/image_io.h"
 #include "data/io_depth.h"
+#include "data/visualize.h"
 #include "loss/depth.h"
 #include "runtime/autograd.h"
 #include "runtime/error.h"
@@ -36,70 +34,6 @@ cv::Mat toMat(const std::vector<float>& v, int h, int w) {
   cv::Mat m(h, w, CV_32FC1);
   std::copy(v.begin(), v.end(), m.ptr<float>());
   return m;
-}
-
-// Depth colour map: turbo over the 2nd..98th percentile of the valid depths (near = red), invalid black.
-cv::Mat colourDepth(const cv::Mat& depth) {
-  std::vector<float> valid;
-  for (int i = 0; i < static_cast<int>(depth.total()); ++i) {
-    const float z = depth.ptr<float>()[i];
-    if (std::isfinite(z) && z > 0) valid.push_back(z);
-  }
-  cv::Mat rgb(depth.size(), CV_8UC3, cv::Scalar(0, 0, 0));
-  if (valid.empty()) return rgb;
-  std::sort(valid.begin(), valid.end());
-  const float lo = valid[valid.size() * 2 / 100],
-              hi = valid[std::min(valid.size() - 1, valid.size() * 98 / 100)];
-  cv::Mat grey(depth.size(), CV_8UC1, cv::Scalar(0));
-  const float span = std::max(hi - lo, 1e-6f);
-  for (int i = 0; i < static_cast<int>(depth.total()); ++i) {
-    const float z = depth.ptr<float>()[i];
-    const float t = std::clamp((z - lo) / span, 0.0f, 1.0f);
-    grey.ptr<std::uint8_t>()[i] = static_cast<std::uint8_t>(std::lround(255.0f * (1.0f - t)));
-  }
-  cv::Mat bgr;
-  cv::applyColorMap(grey, bgr, cv::COLORMAP_TURBO);
-  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-  for (int i = 0; i < static_cast<int>(depth.total()); ++i) {
-    const float z = depth.ptr<float>()[i];
-    if (!(std::isfinite(z) && z > 0)) rgb.at<cv::Vec3b>(i / depth.cols, i % depth.cols) = cv::Vec3b(0, 0, 0);
-  }
-  return rgb;
-}
-
-// Binary little-endian PLY of the valid, non-occluded pixels, coloured by the left image; temp file + rename.
-std::size_t writePly(const data::fs::path& path, const cv::Mat& depth, const cv::Mat& occ, const cv::Mat& rgb,
-                     const data::Camera& cam) {
-  struct Point {
-    float x, y, z;
-    std::uint8_t r, g, b;
-  };
-  std::vector<Point> pts;
-  for (int y = 0; y < depth.rows; ++y) {
-    for (int x = 0; x < depth.cols; ++x) {
-      const float z = depth.at<float>(y, x);
-      if (!(std::isfinite(z) && z > 0) || occ.at<float>(y, x) > 0.5f) continue;
-      const cv::Vec3b c = rgb.at<cv::Vec3b>(y, x);
-      pts.push_back({static_cast<float>((x - cam.cx) * z / cam.fx),
-                     static_cast<float>((y - cam.cy) * z / cam.fy), z, c[0], c[1], c[2]});
-    }
-  }
-  const data::fs::path tmp = path.string() + fmt::format(".tmp.{}", ::getpid());
-  {
-    std::ofstream f(tmp, std::ios::binary);
-    if (!f) throw Error(fmt::format("{}: cannot open for writing", tmp.string()));
-    f << "ply\nformat binary_little_endian 1.0\ncomment endodepth infer (STTR-light), units mm\n"
-      << "element vertex " << pts.size()
-      << "\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\n"
-         "property uchar blue\nend_header\n";
-    for (const Point& p : pts) {
-      f.write(reinterpret_cast<const char*>(&p.x), 12);
-      f.write(reinterpret_cast<const char*>(&p.r), 3);
-    }
-    if (!f) throw Error(fmt::format("{}: write failed", tmp.string()));
-  }
-  data::fs::rename(tmp, path);
-  return pts.size();
 }
 
 void runInfer(const InferOptions& o) {
@@ -151,8 +85,9 @@ void runInfer(const InferOptions& o) {
     }
     data::writeExr(dir / "depth.exr", depth);
     data::writePfm(dir / "depth.pfm", depth);
-    data::writeImage8(dir / "depth_color.png", colourDepth(depth));
-    j["points"] = writePly(dir / "points.ply", depth, occ, pair.left, cam);
+    data::writeImage8(dir / "depth_color.png", data::colourDepth(depth));
+    j["points"] = data::writePly(dir / "points.ply", depth, occ, pair.left, cam,
+                                 "endodepth infer (STTR-light), units mm");
     j["depth"] = (dir / "depth.exr").string();
   }
   fmt::print("{}\n", j.dump());

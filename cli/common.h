@@ -22,7 +22,9 @@ void printProfileIfEnabled(const DeviceFlags& flags);
 
 // Subcommand registration; each lives in its own cmd_*.cpp.
 void registerDevices(CLI::App& app);
-void registerDemo(CLI::App& app);
+void registerSelftest(CLI::App& app);  // cli/cmd_selftest.cpp: the runtime exercised end to end
+void registerDemo(CLI::App& app);      // cli/cmd_demo.cpp: synthetic data, training, evaluation (issue 8)
+void registerAblation(CLI::App& app);  // cli/cmd_ablation.cpp: the paper's Table 1 ablation (issue 8)
 void registerSynth(CLI::App& app);
 void registerRectify(CLI::App& app);
 void registerLoss(CLI::App& app);
@@ -31,5 +33,7 @@ void registerGrad(CLI::App& app);             // cli/cmd_grad.cpp (issue 9)
 void registerInitWeights(CLI::App& app);      // cli/cmd_init_weights.cpp (issue 9)
 void registerDespecular(CLI::App& app);       // cli/cmd_despecular.cpp (issue 6)
 void registerDespecularTrain(CLI::App& app);  // cli/cmd_despecular_train.cpp (issue 6)
+void registerTrain(CLI::App& app);            // cli/cmd_train.cpp (issue 8)
+void registerEval(CLI::App& app);             // cli/cmd_eval.cpp (issue 8)
 
 }  // namespace endodepth::cli

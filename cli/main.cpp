@@ -21,7 +21,9 @@ int main(int argc, char** argv) {
       "Run `endodepth <command> --help` for a command's options. Environment: ENDODEPTH_DEVICE (device "
       "choice), ENDODEPTH_KERNELS (kernel folder), POCL_CACHE_DIR (PoCL's compiled-kernel cache).");
   endodepth::cli::registerDevices(app);
+  endodepth::cli::registerSelftest(app);
   endodepth::cli::registerDemo(app);
+  endodepth::cli::registerAblation(app);
   endodepth::cli::registerSynth(app);
   endodepth::cli::registerRectify(app);
   endodepth::cli::registerLoss(app);
@@ -30,6 +32,8 @@ int main(int argc, char** argv) {
   endodepth::cli::registerInitWeights(app);
   endodepth::cli::registerDespecular(app);
   endodepth::cli::registerDespecularTrain(app);
+  endodepth::cli::registerTrain(app);
+  endodepth::cli::registerEval(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -13,6 +13,7 @@ add_library(endodepth_data STATIC
   synth.cpp
   synth_noise.cpp
   specular.cpp  # issue 6: classical highlight detection + inpainting
+  visualize.cpp  # issue 8: depth/error colour maps, PLY (infer, eval)
 )
 target_include_directories(endodepth_data PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endodepth_data

@@ -3,7 +3,8 @@ include(GoogleTest)
 
 # The test toolkit every kernel test uses: finite-difference gradient checks in double precision, comparison helpers
 # that report the worst element, and the reader of PyTorch-generated fixtures (tests/reference/data/*.safetensors).
-add_library(endodepth_testing STATIC support/compare.cpp support/gradcheck.cpp support/fixtures.cpp)
+add_library(endodepth_testing STATIC support/compare.cpp support/gradcheck.cpp support/fixtures.cpp
+            support/cli_run.cpp)
 target_include_directories(endodepth_testing PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endodepth_testing PUBLIC endodepth_runtime GTest::gtest Eigen3::Eigen PRIVATE endodepth_warnings)
 target_compile_definitions(endodepth_testing PUBLIC
@@ -16,8 +17,14 @@ function(endodepth_add_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE endodepth_testing GTest::gtest_main endodepth_warnings ${T_LIBS})
-  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
-                       PROPERTIES LABELS "${T_LABELS}" TIMEOUT 600)
+  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  # Labels are set after discovery: gtest_discover_tests' PROPERTIES flattens a list, so only the first label of
+  # "LABELS a b" would survive.
+  set(labels_file "${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake")
+  file(WRITE "${labels_file}" "foreach(t IN LISTS ${name}_TESTS)\n"
+                              "  set_tests_properties(\"\${t}\" PROPERTIES LABELS \"${T_LABELS}\")\n"
+                              "endforeach()\n")
+  set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES "${labels_file}")
 endfunction()
 
 # --- runtime ---------------------------------------------------------------------------------------------------------
@@ -56,12 +63,29 @@ endodepth_add_test(test_cli SOURCES cli/test_cli.cpp LABELS cli)
 target_compile_definitions(test_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_cli endodepth)
 endodepth_add_test(test_run_log SOURCES cli/test_run_log.cpp LIBS endodepth_cli_support LABELS cli)
+# Issue 8: `endodepth train` (exact resume, kill during a checkpoint write, non-finite stop, skipped samples).
+endodepth_add_test(test_train SOURCES cli/test_train.cpp LIBS endodepth_cli_support endodepth_data LABELS cli train)
+target_compile_definitions(test_train PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_train endodepth)
 # The STTR-light objective and prediction helpers shared by train, eval, ablation, demo and bench.
 endodepth_add_test(test_sttr_step SOURCES cli/test_sttr_step.cpp LIBS endodepth_cli_support LABELS cli nets)
+# `demo` (the Quick start's main job) and `ablation` through the real command, tiny budgets.
+endodepth_add_test(test_demo SOURCES cli/test_demo.cpp LIBS nlohmann_json::nlohmann_json LABELS cli train)
+target_compile_definitions(test_demo PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_demo endodepth)
+
+# `endodepth eval` and cli/evaluation.h (issue 8): oracle / offset metrics, pixel-weighted merging, SGBM and
+# STTR-light through the command, argument errors.
+endodepth_add_test(test_eval SOURCES cli/test_eval.cpp LIBS endodepth_cli_support nlohmann_json::nlohmann_json
+                   LABELS cli eval)
+target_compile_definitions(test_eval PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_eval endodepth)
 
 # --- data ------------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_data SOURCES data/test_io_depth.cpp data/test_calib.cpp data/test_rectify.cpp
                    data/test_datasets.cpp data/test_synth.cpp data/test_plot.cpp LIBS endodepth_data LABELS data)
+# data/visualize.h (issue 8): colour maps, error maps, PLY.
+endodepth_add_test(test_visualize SOURCES data/test_visualize.cpp LIBS endodepth_data LABELS data)
 endodepth_add_test(test_data_cli SOURCES data/test_data_cli.cpp LIBS endodepth_data LABELS data)
 target_compile_definitions(test_data_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_data_cli endodepth)

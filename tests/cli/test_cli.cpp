@@ -1,11 +1,11 @@
 // The endodepth command as a user runs it: exit codes, help, errors, and the cross-process kernel cache.
 #include <gtest/gtest.h>
-#include <sys/wait.h>
 
-#include <array>
 #include <cstdio>
 #include <filesystem>
 #include <string>
+
+#include "tests/support/cli_run.h"
 
 #ifndef ENDODEPTH_BINARY
 #define ENDODEPTH_BINARY "endodepth"
@@ -15,20 +15,10 @@ namespace fs = std::filesystem;
 
 namespace {
 
-struct Result {
-  int status;
-  std::string out;  // stdout and stderr together
-};
+using Result = endodepth::testing::CliResult;
 
 Result run(const std::string& args, const std::string& env = "") {
-  const std::string cmd = env + " " + std::string(ENDODEPTH_BINARY) + " " + args + " 2>&1";
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (p == nullptr) return {-1, "popen failed"};
-  std::string out;
-  std::array<char, 4096> buf{};
-  while (std::fgets(buf.data(), buf.size(), p) != nullptr) out += buf.data();
-  const int st = ::pclose(p);
-  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, out};
+  return endodepth::testing::runCli(ENDODEPTH_BINARY, args, env);
 }
 
 TEST(Cli, VersionAndHelp) {
@@ -37,7 +27,7 @@ TEST(Cli, VersionAndHelp) {
   EXPECT_NE(v.out.find("endodepth 0."), std::string::npos) << v.out;
   const Result h = run("--help");
   EXPECT_EQ(h.status, 0);
-  for (const char* sub : {"devices", "demo"}) {
+  for (const char* sub : {"devices", "selftest", "demo", "train", "eval", "ablation"}) {
     EXPECT_NE(h.out.find(sub), std::string::npos) << h.out;
     const Result s = run(std::string(sub) + " --help");
     EXPECT_EQ(s.status, 0) << sub;
@@ -48,6 +38,7 @@ TEST(Cli, VersionAndHelp) {
 TEST(Cli, NoOrUnknownSubcommandFails) {
   EXPECT_NE(run("").status, 0);
   EXPECT_NE(run("frobnicate").status, 0);
+  EXPECT_NE(run("selftest --steps -3").status, 0);
   EXPECT_NE(run("demo --steps -3").status, 0);
 }
 
@@ -62,7 +53,7 @@ TEST(Cli, DevicesListsEveryField) {
 
 TEST(Cli, BadDeviceChoiceIsAClearError) {
   for (const std::string& args :
-       {std::string("devices --device 7:7"), std::string("demo --device 7:7 --steps 1")}) {
+       {std::string("devices --device 7:7"), std::string("selftest --device 7:7 --steps 1")}) {
     const Result r = run(args);
     EXPECT_EQ(r.status, 1) << r.out;
     EXPECT_NE(r.out.find("device '7:7' matches no OpenCL device"), std::string::npos) << r.out;
@@ -73,17 +64,17 @@ TEST(Cli, BadDeviceChoiceIsAClearError) {
   EXPECT_NE(e.out.find("'bogus' is not a valid device choice"), std::string::npos) << e.out;
 }
 
-TEST(Cli, DemoTrainsAndProfiles) {
-  const Result r = run("demo --steps 60 --profile");
+TEST(Cli, SelftestTrainsAndProfiles) {
+  const Result r = run("selftest --steps 60 --profile");
   ASSERT_EQ(r.status, 0) << r.out;
-  EXPECT_NE(r.out.find("demo OK"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("selftest OK"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("ETA"), std::string::npos);
   EXPECT_NE(r.out.find("gemm_"), std::string::npos) << "the profile table lists kernels: " << r.out;
   EXPECT_NE(r.out.find("adamw_step"), std::string::npos);
 }
 
 TEST(Cli, MissingKernelFolderIsAClearError) {
-  const Result r = run("demo --steps 1", "ENDODEPTH_KERNELS=/nonexistent/kernels");
+  const Result r = run("selftest --steps 1", "ENDODEPTH_KERNELS=/nonexistent/kernels");
   EXPECT_EQ(r.status, 1);
   EXPECT_NE(r.out.find("ENDODEPTH_KERNELS='/nonexistent/kernels' is not a directory"), std::string::npos)
       << r.out;
@@ -98,11 +89,11 @@ TEST(Cli, CompiledKernelsPersistAcrossProcessesInPoclCache) {
   fs::remove_all(cache);
   fs::create_directories(cache);
   const std::string env = "POCL_CACHE_DIR=" + cache.string() + " ENDODEPTH_DEVICE=pocl";
-  ASSERT_EQ(run("demo --steps 30", env).status, 0);
+  ASSERT_EQ(run("selftest --steps 30", env).status, 0);
   std::size_t files = 0;
   for (const auto& e : fs::recursive_directory_iterator(cache)) files += e.is_regular_file() ? 1 : 0;
   EXPECT_GT(files, 0u) << "PoCL wrote compiled programs to POCL_CACHE_DIR";
-  ASSERT_EQ(run("demo --steps 30", env).status, 0) << "a second process runs from the cache";
+  ASSERT_EQ(run("selftest --steps 30", env).status, 0) << "a second process runs from the cache";
   fs::remove_all(cache);
 }
 

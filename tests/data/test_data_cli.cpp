@@ -3,11 +3,11 @@
 
 #include <cstdio>
 #include <fstream>
-#include <sstream>
 
 #include "data/calib.h"
 #include "data/datasets.h"
 #include "tests/data/data_test_util.h"
+#include "tests/support/cli_run.h"
 
 #ifndef ENDODEPTH_BINARY
 #error "ENDODEPTH_BINARY must name the endodepth executable"
@@ -19,15 +19,10 @@ namespace {
 using test::ScratchDir;
 
 // Runs the binary with `args`; returns the exit status and the combined output.
-int run(const std::string& args, std::string& output, const ScratchDir& dir) {
-  const fs::path log = dir / "log.txt";
-  const std::string cmd = std::string(ENDODEPTH_BINARY) + " " + args + " > " + log.string() + " 2>&1";
-  const int rc = std::system(cmd.c_str());
-  std::ifstream f(log);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  output = ss.str();
-  return WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+int run(const std::string& args, std::string& output, const ScratchDir& /*dir*/) {
+  const testing::CliResult r = testing::runCli(ENDODEPTH_BINARY, args);
+  output = r.out;
+  return r.status;
 }
 
 TEST(DataCli, SynthWritesADataset) {

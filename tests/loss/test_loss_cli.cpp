@@ -2,9 +2,7 @@
 // the losses, 1e-3 relative (max |error| / max |gradient|) on the --grad image), PFM / EXR (channel Z or Y) /
 // 16-bit PNG inputs, and clear errors with a non-zero exit.
 #include <gtest/gtest.h>
-#include <sys/wait.h>
 
-#include <array>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -14,6 +12,7 @@
 #include <string>
 
 #include "data/io_depth.h"
+#include "tests/support/cli_run.h"
 #include "tests/support/compare.h"
 #include "tests/support/fixtures.h"
 
@@ -28,26 +27,11 @@ namespace {
 
 constexpr const char* kFix = "oploss.safetensors";
 
-struct Result {
-  int status;
-  std::string out, err;
-};
+using Result = testing::CliResult;
 
-Result run(const std::string& args, const fs::path& dir) {
-  const fs::path errf = dir / "stderr.txt";
-  const std::string cmd = std::string(ENDODEPTH_BINARY) + " " + args + " 2>" + errf.string();
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (p == nullptr) return {-1, "", "popen failed"};
-  std::string out;
-  std::array<char, 4096> buf{};
-  while (std::fgets(buf.data(), buf.size(), p) != nullptr) out += buf.data();
-  const int st = ::pclose(p);
-  std::string err;
-  if (FILE* f = std::fopen(errf.c_str(), "r")) {
-    while (std::fgets(buf.data(), buf.size(), f) != nullptr) err += buf.data();
-    std::fclose(f);
-  }
-  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, out, err};
+// stdout (the JSON) and stderr apart.
+Result run(const std::string& args, const fs::path& /*dir*/) {
+  return testing::runCli(ENDODEPTH_BINARY, args, "", true);
 }
 
 class LossCli : public ::testing::Test {

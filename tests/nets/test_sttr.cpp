@@ -22,7 +22,6 @@
 #include <string>
 #include <vector>
 
-#include <array>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
@@ -34,6 +33,7 @@
 #include "runtime/error.h"
 #include "runtime/ops_scalar_affine.h"
 #include "runtime/safetensors.h"
+#include "tests/support/cli_run.h"
 #include "tests/support/fixtures.h"
 #include "tests/support/gradcheck.h"
 
@@ -274,25 +274,11 @@ TEST(SttrParity, TrainLossesAndGradientsMatchFloat64Reference) {
 
 // --- the commands ------------------------------------------------------------------------------------------
 
-struct RunResult {
-  int status;
-  std::string out, err;
-};
+using RunResult = testing::CliResult;
 
-RunResult runCli(const std::string& args, const std::filesystem::path& dir) {
-  const auto errf = dir / "stderr.txt";
-  const std::string cmd = std::string(ENDODEPTH_BINARY) + " " + args + " 2>" + errf.string();
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (p == nullptr) return {-1, "", "popen failed"};
-  std::string out, err;
-  std::array<char, 4096> buf{};
-  while (std::fgets(buf.data(), buf.size(), p) != nullptr) out += buf.data();
-  const int st = ::pclose(p);
-  if (FILE* f = std::fopen(errf.c_str(), "r")) {
-    while (std::fgets(buf.data(), buf.size(), f) != nullptr) err += buf.data();
-    std::fclose(f);
-  }
-  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, out, err};
+// stdout (the JSON) and stderr apart.
+RunResult runCli(const std::string& args, const std::filesystem::path& /*dir*/) {
+  return testing::runCli(ENDODEPTH_BINARY, args, "", true);
 }
 
 TEST(SttrCli, InitWeightsInferAndGradMatchTheReference) {

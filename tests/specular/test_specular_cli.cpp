@@ -1,8 +1,6 @@
 // `endodepth despecular` and `endodepth despecular-train` as a user runs them: outputs, exit codes, errors.
 #include <gtest/gtest.h>
-#include <sys/wait.h>
 
-#include <array>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -10,6 +8,7 @@
 
 #include "data/image_io.h"
 #include "data/synth.h"
+#include "tests/support/cli_run.h"
 
 #ifndef ENDODEPTH_BINARY
 #define ENDODEPTH_BINARY "endodepth"
@@ -19,20 +18,10 @@ namespace fs = std::filesystem;
 
 namespace {
 
-struct Result {
-  int status;
-  std::string out;
-};
+using Result = endodepth::testing::CliResult;
 
 Result run(const std::string& args) {
-  const std::string cmd = std::string(ENDODEPTH_BINARY) + " " + args + " 2>&1";
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (p == nullptr) return {-1, "popen failed"};
-  std::string out;
-  std::array<char, 4096> buf{};
-  while (std::fgets(buf.data(), buf.size(), p) != nullptr) out += buf.data();
-  const int st = ::pclose(p);
-  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, out};
+  return endodepth::testing::runCli(ENDODEPTH_BINARY, args);
 }
 
 bool contains(const std::string& s, const std::string& part) {

@@ -1,0 +1,272 @@
+// `endodepth ablation`: the paper's ablation (Table 1) on one dataset - STTR-light trained with STTR's losses
+// only, plus L_p2p, plus L_n2n, plus L_OP (= alpha1 L_p2p + alpha2 L_n2n), each with the same seed,
+// initialisation, sample order, augmentations and step budget, then evaluated on the same test frames and printed
+// as one table (docs/ablation.md).
+//
+//   OUT/<variant>/          the run folder of each variant (cli/trainer.h) and its evaluation (eval/)
+//   OUT/pretrain/           the optional shared pre-training run (--pretrain-steps; STTR's losses only)
+//   OUT/ablation.md         the table (Markdown) with the budget, seed and settings
+//   OUT/ablation.json/.csv  every variant's ALL figures and per-sequence figures
+#include <fmt/core.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <tuple>
+
+#include "cli/common.h"
+#include "cli/evaluation.h"
+#include "cli/sttr_cli.h"
+#include "cli/trainer.h"
+#include "data/fs.h"
+#include "runtime/error.h"
+
+namespace endodepth::cli {
+namespace {
+
+struct AblationFlags {
+  DeviceFlags dev;
+  std::string dataset = "synthetic";
+  std::string data, test, out = "ablation", init;
+  std::string crop = "0x0";
+  std::int64_t steps = 300;
+  std::int64_t pretrain_steps = 0;
+  float lr = 1e-4f;
+  float op_weight = 0.05f;
+  float beta = 0.1f;
+  std::uint64_t seed = 1;
+  double test_split = 0.1;
+  int val_every = 0;
+  int test_max = 0;
+  float max_depth = -1.0f;
+  std::string only;  // comma-separated subset of variant keys
+  DespecularFlags despecular;
+  bool quiet = false;
+};
+
+struct Variant {
+  std::string key, label;
+  float op_weight, alpha1, alpha2;
+};
+
+// The four rows of the paper's Table 1.
+std::vector<Variant> variants(float w) {
+  return {{"sttr", "STTR", 0.0f, 1.0f, 1.0f},
+          {"p2p", "STTR+L_p2p", w, 1.0f, 0.0f},
+          {"n2n", "STTR+L_n2n", w, 0.0f, 1.0f},
+          {"op", "STTR+L_OP", w, 1.0f, 1.0f}};
+}
+
+std::vector<Variant> selected(const AblationFlags& f) {
+  std::vector<Variant> all = variants(f.op_weight);
+  if (f.only.empty()) return all;
+  std::vector<Variant> out;
+  std::stringstream ss(f.only);
+  std::string key;
+  while (std::getline(ss, key, ',')) {
+    const auto it = std::find_if(all.begin(), all.end(), [&](const Variant& v) { return v.key == key; });
+    if (it == all.end()) {
+      throw Error(fmt::format("--only {}: unknown variant '{}' (variants: sttr, p2p, n2n, op)", f.only, key));
+    }
+    out.push_back(*it);
+  }
+  if (out.empty()) throw Error(fmt::format("--only '{}': no variant", f.only));
+  return out;
+}
+
+TrainConfig baseConfig(const AblationFlags& f, const data::fs::path& out) {
+  TrainConfig c;
+  c.dataset = f.dataset;
+  c.data = f.data;
+  c.out = out;
+  c.init = f.init;
+  c.steps = f.steps;
+  c.lr = f.lr;
+  c.seed = f.seed;
+  c.loss.op.beta = f.beta;
+  c.despecular = f.despecular;
+  c.quiet = f.quiet;
+  c.max_depth = f.max_depth;
+  if (f.crop == "0x0") {
+    c.crop_h = c.crop_w = 0;  // the whole image
+  } else {
+    std::tie(c.crop_h, c.crop_w) = parseHxW(f.crop, "--crop");
+  }
+  if (!f.test.empty()) {
+    c.val_data = f.test;
+  } else {
+    c.val_split = f.test_split;
+  }
+  c.val_every = f.val_every;
+  c.val_max_samples = f.test_max;
+  return c;
+}
+
+void runAblation(AblationFlags& f) {
+  if (f.steps <= 0) throw Error(fmt::format("--steps {}: must be > 0", f.steps));
+  if (f.pretrain_steps < 0) throw Error(fmt::format("--pretrain-steps {}: must be >= 0", f.pretrain_steps));
+  if (!(f.op_weight > 0.0f)) throw Error(fmt::format("--op-weight {}: must be > 0", f.op_weight));
+  if (f.test.empty() && !(f.test_split > 0.0 && f.test_split <= 0.5)) {
+    throw Error(
+        fmt::format("--test-split {}: must be in (0, 0.5] when no --test folder is given", f.test_split));
+  }
+  const std::vector<Variant> vs = selected(f);
+  const data::fs::path out(f.out);
+  // Validate every configuration before the first step (a typo should not cost a run).
+  baseConfig(f, out / "check").validate();
+  data::fs::create_directories(out);
+  applyDeviceFlags(f.dev);
+  const auto t0 = std::chrono::steady_clock::now();
+
+  std::string init = f.init;
+  if (f.pretrain_steps > 0) {
+    TrainConfig pre = baseConfig(f, out / "pretrain");
+    pre.steps = f.pretrain_steps;
+    pre.loss.op_weight = 0.0f;
+    pre.val_every = 0;
+    if (!f.quiet)
+      fmt::print(stderr, "ablation: shared pre-training, {} steps (STTR losses)\n", f.pretrain_steps);
+    const TrainResult r = runTraining(pre);
+    init = r.final_weights.string();
+  }
+
+  // The test frames: --test, else the held-out tail of --data (the trainer's validation split).
+  const std::string kind = f.dataset == "synthetic" ? "folder" : f.dataset;
+  const std::unique_ptr<data::Dataset> test_set = data::openDataset(f.test.empty() ? f.data : f.test, kind);
+  EvalOptions eo;
+  eo.kind_label = f.dataset;
+  eo.dataset_root = f.test.empty() ? f.data : f.test;
+  eo.max_depth = f.max_depth >= 0.0f ? f.max_depth : defaultMaxDepth(kind);
+  eo.progress = !f.quiet;
+  eo.save_frames = 2;
+  std::size_t first = 0;
+  if (f.test.empty()) {
+    const std::size_t n = test_set->size();
+    const auto held = static_cast<std::size_t>(std::ceil(f.test_split * static_cast<double>(n)));
+    first = n - std::max<std::size_t>(held, 1);
+  }
+  struct Subset final : data::Dataset {
+    const data::Dataset& base;
+    std::size_t first, count;
+    Subset(const data::Dataset& b, std::size_t f0, std::size_t c) : base(b), first(f0), count(c) {}
+    std::string kind() const override { return base.kind(); }
+    std::size_t size() const override { return count; }
+    std::string name(std::size_t i) const override { return base.name(first + i); }
+    data::Sample load(std::size_t i) const override { return base.load(first + i); }
+  };
+  const std::size_t count =
+      f.test_max > 0 ? std::min<std::size_t>(f.test_max, test_set->size() - first) : test_set->size() - first;
+  const Subset test_frames(*test_set, first, count);
+  const Despecularizer stage(f.despecular);
+  eo.despecular = stage.enabled() ? &stage : nullptr;
+
+  std::vector<TableRow> rows;
+  nlohmann::json jv = nlohmann::json::array();
+  for (const Variant& v : vs) {
+    TrainConfig c = baseConfig(f, out / v.key);
+    c.init = init;
+    c.loss.op_weight = v.op_weight;
+    c.loss.op.alpha1 = v.alpha1;
+    c.loss.op.alpha2 = v.alpha2;
+    if (!f.quiet) {
+      fmt::print(stderr, "ablation: {} ({} steps, op weight {}, alpha1 {}, alpha2 {})\n", v.label, c.steps,
+                 v.op_weight, v.alpha1, v.alpha2);
+    }
+    const TrainResult tr = runTraining(c);
+    auto model = std::shared_ptr<nets::SttrLight>(loadSttrModel(tr.final_weights.string()));
+    model->eval();
+    SttrPredictor predictor(model, v.label);
+    eo.out = out / v.key / "eval";
+    const EvalResult er = evaluate(test_frames, predictor, eo);
+    writeEvalOutputs(eo.out, er);
+    rows.push_back({v.label, er});
+    jv.push_back({{"variant", v.key},
+                  {"label", v.label},
+                  {"op_weight", v.op_weight},
+                  {"alpha1", v.alpha1},
+                  {"alpha2", v.alpha2},
+                  {"steps", tr.final_step},
+                  {"seconds_per_step", tr.seconds_per_step},
+                  {"mae_mm", er.all.depth.mae()},
+                  {"rmse_mm", er.all.depth.rmse()},
+                  {"epe_px", er.all.disp.epe()},
+                  {"bad3", er.all.disp.badRate()},
+                  {"weights", tr.final_weights.string()},
+                  {"metrics", (eo.out / "metrics.json").string()}});
+  }
+  const double minutes = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / 60.0;
+
+  const std::string settings = fmt::format(
+      "dataset {} ({}), test {} ({} frames), {} steps per variant{}, crop {}, lr {}, OP weight {}, beta {}, "
+      "seed "
+      "{}, init {}, despecular {}; {:.1f} min in all",
+      f.dataset, f.data, f.test.empty() ? fmt::format("last {:.0f}% of --data", 100 * f.test_split) : f.test,
+      count, f.steps,
+      f.pretrain_steps > 0 ? fmt::format(" after {} shared pre-training steps", f.pretrain_steps) : "",
+      f.crop == "0x0" ? "whole image" : f.crop, f.lr, f.op_weight, f.beta, f.seed,
+      f.init.empty() ? "seeded" : f.init, f.despecular.method, minutes);
+  TableOptions md;
+  md.style = TableStyle::Markdown;
+  const std::string table = formatTable(rows);
+  fmt::print("{}\n{}\n", settings, table);
+  data::writeFileAtomic(out / "ablation.md",
+                        fmt::format("# Ablation\n\n{}\n\n{}\n", settings, formatTable(rows, md)));
+  nlohmann::json j;
+  j["settings"] = settings;
+  j["steps"] = f.steps;
+  j["pretrain_steps"] = f.pretrain_steps;
+  j["seed"] = f.seed;
+  j["variants"] = jv;
+  data::writeFileAtomic(out / "ablation.json", j.dump(2) + "\n");
+  std::string csv = "variant,label,mae_mm,rmse_mm,epe_px,bad3\n";
+  for (const auto& v : jv) {
+    csv += fmt::format("{},{},{:.6f},{:.6f},{:.6f},{:.6f}\n", v["variant"].get<std::string>(),
+                       v["label"].get<std::string>(), v["mae_mm"].get<double>(), v["rmse_mm"].get<double>(),
+                       v["epe_px"].get<double>(), v["bad3"].get<double>());
+  }
+  data::writeFileAtomic(out / "ablation.csv", csv);
+  printProfileIfEnabled(f.dev);
+}
+
+}  // namespace
+
+void registerAblation(CLI::App& app) {
+  static AblationFlags f;
+  auto* cmd = app.add_subcommand("ablation",
+                                 "The paper's ablation: train STTR-light with STTR's losses, +L_p2p, +L_n2n "
+                                 "and +L_OP (same seed, init and "
+                                 "budget), evaluate each on the same test frames and print the Table-1-style "
+                                 "comparison (docs/ablation.md)");
+  cmd->add_option("--dataset", f.dataset, "Dataset kind (as for train)")->capture_default_str();
+  cmd->add_option("--data", f.data, "Training dataset folder")->required();
+  cmd->add_option("--test", f.test, "Test dataset folder (default: the last --test-split of --data)");
+  cmd->add_option("--test-split", f.test_split, "Share of --data held out as test frames without --test")
+      ->capture_default_str();
+  cmd->add_option("--test-max", f.test_max, "Evaluate at most N test frames (0 = all)")
+      ->capture_default_str();
+  cmd->add_option("--out", f.out, "Output folder")->capture_default_str();
+  cmd->add_option("--steps", f.steps, "Optimizer steps per variant")->capture_default_str();
+  cmd->add_option("--pretrain-steps", f.pretrain_steps,
+                  "Shared pre-training steps with STTR's losses before the variants fine-tune (0 = none)")
+      ->capture_default_str();
+  cmd->add_option("--init", f.init, "Initial weights for every variant (default: seeded init)");
+  cmd->add_option("--crop", f.crop, "Training crop HxW (0x0 = whole image)")->capture_default_str();
+  cmd->add_option("--lr", f.lr, "AdamW learning rate")->capture_default_str();
+  cmd->add_option("--op-weight", f.op_weight, "Weight w of the OP terms in the +L variants")
+      ->capture_default_str();
+  cmd->add_option("--beta", f.beta, "OP loss: weight of the normal smoothness term")->capture_default_str();
+  cmd->add_option("--seed", f.seed, "Seed of every variant")->capture_default_str();
+  cmd->add_option("--val-every", f.val_every, "Validate on the test frames every N steps (0 = at the end)")
+      ->capture_default_str();
+  cmd->add_option("--max-depth", f.max_depth, "Depth cap of the metrics in mm (< 0: the dataset's default)")
+      ->capture_default_str();
+  cmd->add_option("--only", f.only, "Comma-separated subset of the variants sttr, p2p, n2n, op");
+  cmd->add_flag("--quiet", f.quiet, "No progress output");
+  addDespecularFlags(*cmd, f.despecular);
+  addDeviceFlags(*cmd, f.dev);
+  cmd->callback([] { runAblation(f); });
+}
+
+}  // namespace endodepth::cli

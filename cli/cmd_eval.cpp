@@ -1,0 +1,211 @@
+// `endodepth eval`: depth MAE / RMSE per sequence and ALL (the paper's Table 1), EPE, 3-px error and occlusion IoU
+// of STTR-light or OpenCV's StereoSGBM on a dataset with ground truth (cli/evaluation.h; docs/evaluation.md).
+#include <fmt/core.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "cli/cmd_despecular.h"
+#include "cli/common.h"
+#include "cli/evaluation.h"
+#include "cli/sttr_cli.h"
+#include "data/datasets.h"
+#include "data/fs.h"
+#include "runtime/error.h"
+
+namespace endodepth::cli {
+namespace {
+
+struct EvalCliOptions {
+  std::string dataset, data, model = "sttr-light", weights, out, label;
+  float max_depth = -1.0f, max_disp = 0.0f, error_scale = 0.0f;
+  int save_frames = 3;
+  std::size_t stride = 1, max_frames = 0;
+  std::string all = "pixel", table = "text", sgbm_invalid = "fill";
+  double hamlyn_baseline_mm = data::kHamlynDefaultBaselineMm, hamlyn_depth_scale = 1.0, png_depth_scale = 1.0;
+  bool quiet = false;
+  SgbmParams sgbm;
+  DeviceFlags device;
+  DespecularFlags despecular;
+};
+
+const std::vector<std::string> kKinds = {"synthetic",  "scared", "hamlyn", "sceneflow",
+                                         "middlebury", "folder", "auto"};
+
+std::string joined(const std::vector<std::string>& v) {
+  std::string s;
+  for (const std::string& x : v) s += (s.empty() ? "" : ", ") + x;
+  return s;
+}
+
+void runEval(const EvalCliOptions& o) {
+  if (std::find(kKinds.begin(), kKinds.end(), o.dataset) == kKinds.end())
+    throw Error(fmt::format("--dataset {}: unknown dataset kind (one of {})", o.dataset, joined(kKinds)));
+  if (o.model != "sttr-light" && o.model != "sgbm")
+    throw Error(fmt::format("--model {}: unknown model (sttr-light, sgbm)", o.model));
+  if (o.model == "sttr-light" && o.weights.empty())
+    throw Error(
+        "--weights is required with --model sttr-light (a .safetensors file, e.g. from init-weights)");
+  if (!o.weights.empty()) data::requireFile(o.weights, "--weights");
+  std::error_code ec;
+  if (!data::fs::is_directory(o.data, ec)) throw Error(fmt::format("--data {}: not a directory", o.data));
+  if (o.all != "pixel" && o.all != "frame")
+    throw Error(fmt::format("--all {}: must be pixel or frame", o.all));
+  TableOptions table;
+  table.weighting = o.all == "pixel" ? AllWeighting::Pixel : AllWeighting::Frame;
+  if (o.table == "text") {
+    table.style = TableStyle::Text;
+  } else if (o.table == "markdown") {
+    table.style = TableStyle::Markdown;
+  } else if (o.table == "latex") {
+    table.style = TableStyle::Latex;
+  } else {
+    throw Error(fmt::format("--table {}: must be text, markdown or latex", o.table));
+  }
+  SgbmParams sgbm = o.sgbm;
+  sgbm.invalid = parseSgbmInvalid(o.sgbm_invalid);
+  sgbm.validate();
+
+  data::DatasetOptions dopt;
+  dopt.require_gt = true;  // a sample without GT is an error naming its file
+  dopt.hamlyn_baseline_mm = o.hamlyn_baseline_mm;
+  dopt.hamlyn_depth_scale = o.hamlyn_depth_scale;
+  dopt.png_depth_scale = o.png_depth_scale;
+  const std::string kind = o.dataset == "synthetic" ? "folder" : o.dataset;
+  std::unique_ptr<data::Dataset> ds;
+  try {
+    ds = data::openDataset(o.data, kind, dopt);
+  } catch (const Error& e) {
+    throw Error(fmt::format("--data {} (--dataset {}): {}", o.data, o.dataset, e.what()));
+  }
+  if (ds->size() == 0) throw Error(fmt::format("--data {}: the dataset holds no sample", o.data));
+
+  applyDeviceFlags(o.device);
+  const Despecularizer stage(o.despecular);
+  std::unique_ptr<Predictor> predictor;
+  if (o.model == "sgbm") {
+    predictor = std::make_unique<SgbmPredictor>(sgbm);
+  } else {
+    predictor = std::make_unique<SttrPredictor>(std::shared_ptr<nets::SttrLight>(loadSttrModel(o.weights)));
+  }
+
+  EvalOptions eo;
+  eo.max_depth = o.max_depth < 0 ? defaultMaxDepth(ds->kind()) : o.max_depth;
+  eo.max_disp = o.max_disp;
+  eo.kind_label = o.dataset == "synthetic" ? "synthetic" : ds->kind();
+  eo.whole_sequence = data::fs::path(o.data).lexically_normal().filename().string();
+  if (eo.whole_sequence.empty() || eo.whole_sequence == ".")
+    eo.whole_sequence = data::fs::absolute(o.data).lexically_normal().parent_path().filename().string();
+  if (eo.whole_sequence.empty()) eo.whole_sequence = eo.kind_label;
+  eo.dataset_root = o.data;
+  eo.despecular = &stage;
+  const std::string out = o.out.empty() ? "runs/eval-" + o.model : o.out;
+  eo.out = out;
+  eo.save_frames = o.save_frames;
+  eo.error_scale_mm = o.error_scale;
+  eo.stride = o.stride;
+  eo.max_frames = o.max_frames;
+  eo.progress = !o.quiet;
+
+  std::fprintf(stderr, "%s\n",
+               fmt::format("eval: {} on {} ({} frames, kind {}), max depth {}, despecular {}",
+                           predictor->name(), o.data, ds->size(), eo.kind_label,
+                           eo.max_depth > 0 ? fmt::format("{} mm", eo.max_depth) : std::string("none"),
+                           despecularMethodName(stage.method()))
+                   .c_str());
+  EvalResult r = evaluate(*ds, *predictor, eo);
+  writeEvalOutputs(out, r);
+  const std::string label = o.label.empty() ? r.model : o.label;
+  const std::string text = formatTable({TableRow{label, r}}, table);
+  data::writeFileAtomic(data::fs::path(out) / "table.txt", text);
+  fmt::print("{}", text);
+  if (r.all.no_prediction > 0) {
+    fmt::print("{} of the GT pixels ({:.2f} %) had no prediction of {}'s own ({})\n", r.all.no_prediction,
+               100.0 * r.all.noPredictionShare(), r.model,
+               o.model == "sgbm" ? fmt::format("--sgbm-invalid {}", sgbmInvalidName(sgbm.invalid))
+                                 : std::string("scored as depth 0"));
+  }
+  fmt::print(
+      "occlusion IoU {}; {} frames in {:.1f} s; wrote {}/metrics.json, metrics.csv, frames.csv, table.txt, "
+      "{} frame folder(s) under {}/frames\n",
+      r.all.disp.has_occlusion ? fmt::format("{:.4f}", r.all.disp.iou()) : std::string("n/a"),
+      r.frames.size(), r.seconds, out, r.saved.size(), out);
+  printProfileIfEnabled(o.device);
+}
+
+}  // namespace
+
+void registerEval(CLI::App& app) {
+  static EvalCliOptions o;
+  auto* cmd = app.add_subcommand(
+      "eval",
+      "Depth MAE/RMSE (mm) per sequence and ALL (the paper's Table 1), EPE, 3-px error, occlusion IoU of "
+      "STTR-light or StereoSGBM on a dataset with GT: metrics.json/.csv, frames.csv, error maps, PLYs");
+  cmd->add_option("--dataset", o.dataset,
+                  "Dataset kind: " + joined(kKinds) + " (synthetic = endodepth synth output)")
+      ->required();
+  cmd->add_option("--data", o.data, "Dataset folder (layouts in docs/data.md)")->required();
+  cmd->add_option("--model", o.model, "sttr-light or sgbm (OpenCV StereoSGBM, the classical baseline)")
+      ->capture_default_str();
+  cmd->add_option("--weights", o.weights, "STTR-light weights (.safetensors); required with sttr-light");
+  cmd->add_option(
+         "--max-depth", o.max_depth,
+         "Evaluate GT depth <= MM only (-1 = the dataset's default: 150 scared, 300 hamlyn, none else; "
+         "0 = no cap)")
+      ->capture_default_str();
+  cmd->add_option("--max-disp", o.max_disp, "Leave GT disparity >= PX out of EPE / 3-px (0 = no cap)")
+      ->capture_default_str();
+  cmd->add_option("--out", o.out, "Output folder (default runs/eval-<model>)");
+  cmd->add_option("--save-frames", o.save_frames,
+                  "Frames (evenly spread) with depth/error maps (PNG + EXR) and PLY point clouds")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--error-scale", o.error_scale,
+                  "Colour scale of the error PNGs in mm (0 = 98th percentile)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  cmd->add_option("--stride", o.stride, "Evaluate every N-th frame")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  cmd->add_option("--max-frames", o.max_frames, "Evaluate at most N frames (0 = all)")->capture_default_str();
+  cmd->add_option("--label", o.label, "Row label of the table (default: the model)");
+  cmd->add_option("--all", o.all,
+                  "Weighting of the table: pixel (sums over pixels) or frame (mean over frames)")
+      ->capture_default_str();
+  cmd->add_option("--table", o.table, "Table style: text, markdown, latex")->capture_default_str();
+  cmd->add_option("--hamlyn-baseline", o.hamlyn_baseline_mm, "Hamlyn stereo baseline in mm")
+      ->capture_default_str();
+  cmd->add_option("--hamlyn-depth-scale", o.hamlyn_depth_scale, "Hamlyn uint16 depth: value / scale = mm")
+      ->capture_default_str();
+  cmd->add_option("--png-depth-scale", o.png_depth_scale, "folder: 16-bit PNG depth/disparity value / scale")
+      ->capture_default_str();
+  cmd->add_flag("--quiet", o.quiet, "No progress lines");
+  cmd->add_option("--sgbm-num-disp", o.sgbm.num_disparities,
+                  "SGBM numDisparities, multiple of 16 (0 = per frame from 1.1 x the max GT disparity)")
+      ->capture_default_str();
+  cmd->add_option("--sgbm-block", o.sgbm.block_size,
+                  "SGBM blockSize, odd 1..11 (0 = odd(width/160) in 3..11)")
+      ->capture_default_str();
+  cmd->add_option("--sgbm-p1", o.sgbm.p1, "SGBM P1 (0 = 8*3*block^2)")->capture_default_str();
+  cmd->add_option("--sgbm-p2", o.sgbm.p2, "SGBM P2 (0 = 32*3*block^2)")->capture_default_str();
+  cmd->add_option("--sgbm-uniqueness", o.sgbm.uniqueness, "SGBM uniquenessRatio (%)")->capture_default_str();
+  cmd->add_option("--sgbm-speckle-window", o.sgbm.speckle_window, "SGBM speckleWindowSize (0 = off)")
+      ->capture_default_str();
+  cmd->add_option("--sgbm-speckle-range", o.sgbm.speckle_range, "SGBM speckleRange")->capture_default_str();
+  cmd->add_option("--sgbm-disp12-max-diff", o.sgbm.disp12_max_diff, "SGBM disp12MaxDiff (< 0 = no LR check)")
+      ->capture_default_str();
+  cmd->add_option("--sgbm-prefilter-cap", o.sgbm.pre_filter_cap, "SGBM preFilterCap")->capture_default_str();
+  cmd->add_option("--sgbm-mode", o.sgbm.mode, "SGBM mode: sgbm, hh, 3way, hh4")->capture_default_str();
+  cmd->add_option(
+         "--sgbm-invalid", o.sgbm_invalid,
+         "SGBM pixels without a disparity: fill (nearest valid to the left) or skip (left out, counted)")
+      ->capture_default_str();
+  addDespecularFlags(*cmd, o.despecular);
+  addDeviceFlags(*cmd, o.device);
+  cmd->callback([] { runEval(o); });
+}
+
+}  // namespace endodepth::cli

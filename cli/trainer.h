@@ -1,0 +1,160 @@
+// The STTR-light trainer behind `endodepth train` (and `ablation`, `demo`): a plain config in, a run folder and a
+// summary out. docs/training.md describes the recipe, the augmentations and the run folder.
+//
+//   cli::TrainConfig cfg;
+//   cfg.data = "synth"; cfg.out = "runs/a"; cfg.steps = 1000; cfg.crop_h = 256; cfg.crop_w = 512;
+//   cfg.loss.op_weight = 0.05f;
+//   const cli::TrainResult r = cli::runTraining(cfg);   // after applyDeviceFlags(...)
+//
+// The run folder holds ckpt_<step>.safetensors (the last `keep_last`; weights + AdamW state + step + RNG state,
+// written to a temporary file and renamed), best.safetensors (lowest validation MAE), final.safetensors (the
+// weights at the last step, official names, as saveSttrWeights writes them), log.csv and curves.png. Every
+// checkpoint is also a weight file for `infer` / `eval` (loadSttrWeights ignores the optimizer state).
+//
+// Reproducibility: one RNG (std::mt19937_64 seeded by `seed`) draws the sampling order, the crops and the
+// augmentations; its state, the epoch order and the position in it are stored in every checkpoint, so a run
+// stopped at step k and resumed gives the uninterrupted run's weights bit for bit (same device). `steps` counts
+// the run's total optimizer steps (a resumed run with the same value stops where the uninterrupted run would).
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <limits>
+#include <random>
+#include <string>
+#include <utility>
+
+#include "cli/cmd_despecular.h"
+#include "cli/sttr_step.h"
+#include "data/datasets.h"
+#include "runtime/error.h"
+
+namespace endodepth::cli {
+
+struct TrainConfig {
+  // --- data
+  std::string dataset = "folder";  // scared|hamlyn|sceneflow|middlebury|folder|auto; "synthetic" = folder
+  std::filesystem::path data;      // training dataset root
+  data::DatasetOptions dataset_options;
+  std::filesystem::path val_data;  // optional validation dataset (same kind)
+  double val_split = 0.0;          // fraction of `data` held out for validation (its last samples), [0, 0.9]
+  int val_every = 0;               // validate every N steps (0: only at the end); needs a validation set
+  int val_max_samples = 0;         // use at most N validation samples (0: all)
+  float max_depth = -1.0f;     // validation depth cap in mm (< 0: 150 for scared, 300 for hamlyn, else none)
+  int cache_samples = 64;      // keep up to N decoded (and despecularised) samples in memory
+  DespecularFlags despecular;  // applied to both views of every sample (train and validation)
+
+  // --- model and run folder
+  std::string model = "sttr-light";
+  std::filesystem::path out;     // run folder (may be empty with `resume`: the checkpoint's folder)
+  std::filesystem::path init;    // start from these weights (weight file or checkpoint); else initSttrWeights
+  std::filesystem::path resume;  // a run folder (its latest checkpoint) or a checkpoint file
+
+  // --- schedule: exactly one of steps / epochs (one epoch = ceil(train samples / batch) steps)
+  std::int64_t steps = 0;
+  int epochs = 0;
+  int batch = 1;
+
+  // --- augmentation (STTR's training transform; docs/training.md)
+  int crop_h = 256, crop_w = 512;  // random crop (clamped to the image; 0 = the whole image), >= 128
+  bool augment = true;  // right-only shift/rotation jitter, RGB shift, noise or brightness/contrast
+
+  // --- optimisation
+  float lr = 1e-5f;
+  float weight_decay = 1e-4f;
+  float clip = 0.1f;      // gradient-norm clipping
+  double lr_decay = 1.0;  // exponential decay per epoch: lr * lr_decay^epoch (1 = constant)
+  // STTR loss weights (all 1), OP weight / alphas / beta: the paper's fine-tuning, w = 0.05, 1, 1, 0.1
+  SttrLossConfig loss{.op_weight = 0.05f};
+  std::uint64_t seed = 1;
+
+  // --- logging and checkpoints
+  int log_every = 1;           // log.csv row every N steps (validation steps always get a row)
+  int checkpoint_every = 500;  // checkpoint every N steps (and at every validation and the last step)
+  int keep_last = 3;           // checkpoints kept besides best.safetensors
+  double progress_interval_s = 2.0;
+  bool quiet = false;  // no terminal output (the files are still written)
+
+  // Testing only: make the loss of this step NaN (0 = never); `endodepth train` reads ENDODEPTH_DEBUG_NAN_STEP.
+  std::int64_t debug_nan_step = 0;
+
+  // Called after every optimizer step (e.g. the demo's own display).
+  struct StepReport {
+    std::int64_t step = 0, total = 0;
+    double loss = 0, rr = 0, l1_raw = 0, l1 = 0, occ_be = 0, op = 0, p2p = 0, n2n = 0;
+    double grad_norm = 0, lr = 0, seconds = 0;
+  };
+  std::function<void(const StepReport&)> on_step;
+
+  // Throws endodepth::Error naming the flag and what is wrong.
+  void validate() const;
+};
+
+struct ValResult {
+  std::size_t frames = 0;  // validation samples with GT that were evaluated
+  double mae_mm = std::numeric_limits<double>::quiet_NaN();
+  double rmse_mm = std::numeric_limits<double>::quiet_NaN();
+  double epe_px = std::numeric_limits<double>::quiet_NaN();
+  double bad3 = std::numeric_limits<double>::quiet_NaN();  // share of pixels with a disparity error > 3 px
+  bool valid() const { return frames > 0; }
+};
+
+struct TrainResult {
+  std::int64_t start_step = 0;   // the step the run started from (0, or the resumed checkpoint's)
+  std::int64_t final_step = 0;   // optimizer steps done in total
+  std::int64_t total_steps = 0;  // the run's target
+  std::int64_t skipped = 0;      // samples skipped for lack of valid GT (whole run, across resumes)
+  double last_loss = std::numeric_limits<double>::quiet_NaN();  // total loss of the last step of this process
+  double seconds_per_step = std::numeric_limits<double>::quiet_NaN();  // mean over this process's steps
+  ValResult final_val;          // at the last step (when there is a validation set)
+  ValResult best_val;           // the best validation MAE seen so far (also across resumes)
+  std::int64_t best_step = -1;  // its step
+  std::filesystem::path run_dir, last_checkpoint, best_checkpoint, final_weights, log_csv, curves_png;
+};
+
+// A non-finite loss or gradient norm: training stopped before the optimizer step, the weights never saw it,
+// and the run folder's checkpoints are those of the last good steps.
+class NonFiniteError : public Error {
+ public:
+  NonFiniteError(const std::string& msg, std::int64_t step, std::string sample)
+      : Error(msg), step_(step), sample_(std::move(sample)) {}
+  std::int64_t step() const { return step_; }
+  const std::string& sample() const { return sample_; }
+
+ private:
+  std::int64_t step_;
+  std::string sample_;
+};
+
+// Trains (call applyDeviceFlags first). Throws endodepth::Error on bad input (naming the flag or file) and
+// NonFiniteError when a step's loss or gradient is not finite.
+TrainResult runTraining(const TrainConfig& config);
+
+// "HxW" -> (h, w); throws naming `flag`.
+std::pair<int, int> parseHxW(const std::string& text, const std::string& flag);
+
+// The trainer's random source: std::mt19937_64 with portable draws (no std:: distributions), serialisable.
+class TrainRng {
+ public:
+  explicit TrainRng(std::uint64_t seed);
+  std::uint64_t next();
+  double uniform();                                           // [0, 1)
+  double uniform(double lo, double hi);                       // [lo, hi)
+  std::int64_t uniformInt(std::int64_t lo, std::int64_t hi);  // [lo, hi], inclusive
+  std::string state() const;
+  void setState(const std::string& state);  // throws Error on a malformed state
+
+ private:
+  std::mt19937_64 gen_;
+};
+
+// The STTR training transform applied to one sample (exposed for tests): a random crop of at most
+// crop_h x crop_w (the intrinsics' principal point moves with it), then, when `augment`, the photometric and
+// right-only geometric jitter, then the official occlusion rule (disparity outside [0, width] dropped, left
+// pixels with x - d < 0 marked occluded, occluded pixels lose their GT disparity and depth). Returns false
+// (and leaves `out` unspecified) when the result has no valid GT pixel.
+bool augmentTrainSample(const data::Sample& in, int crop_h, int crop_w, bool augment, TrainRng& rng,
+                        data::Sample& out);
+
+}  // namespace endodepth::cli

@@ -1,0 +1,187 @@
+#include "data/visualize.h"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <fstream>
+#include <limits>
+#include <opencv2/imgproc.hpp>
+#include <vector>
+
+#include "runtime/error.h"
+
+namespace endodepth::data {
+namespace {
+
+bool validDepth(float z) {
+  return std::isfinite(z) && z > 0.0f;
+}
+
+void requireFloat(const cv::Mat& m, const char* what) {
+  if (m.type() != CV_32FC1)
+    throw Error(fmt::format("{}: expected a CV_32FC1 map, got type {}", what, m.type()));
+}
+
+// The value at `pct` percent of sorted values (index floor(n * pct / 100), clamped).
+float percentileOfSorted(const std::vector<float>& sorted, double pct) {
+  const auto idx = static_cast<std::size_t>(static_cast<double>(sorted.size()) * pct / 100.0);
+  return sorted[std::min(sorted.size() - 1, idx)];
+}
+
+// Turbo colours of a CV_8UC1 index image, as RGB.
+cv::Mat turboRgb(const cv::Mat& grey) {
+  cv::Mat bgr, rgb;
+  cv::applyColorMap(grey, bgr, cv::COLORMAP_TURBO);
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  return rgb;
+}
+
+}  // namespace
+
+ValueRange depthPercentileRange(const cv::Mat& depth, double lo_pct, double hi_pct) {
+  requireFloat(depth, "depthPercentileRange");
+  std::vector<float> valid;
+  valid.reserve(depth.total());
+  for (int y = 0; y < depth.rows; ++y) {
+    const float* p = depth.ptr<float>(y);
+    for (int x = 0; x < depth.cols; ++x)
+      if (validDepth(p[x])) valid.push_back(p[x]);
+  }
+  if (valid.empty()) return {};
+  std::sort(valid.begin(), valid.end());
+  return {percentileOfSorted(valid, lo_pct), percentileOfSorted(valid, hi_pct)};
+}
+
+cv::Mat colourDepth(const cv::Mat& depth) {
+  return colourDepth(depth, depthPercentileRange(depth));
+}
+
+cv::Mat colourDepth(const cv::Mat& depth, ValueRange range) {
+  requireFloat(depth, "colourDepth");
+  cv::Mat grey(depth.size(), CV_8UC1, cv::Scalar(0));
+  const float span = std::max(range.hi - range.lo, 1e-6f);
+  for (int y = 0; y < depth.rows; ++y) {
+    const float* z = depth.ptr<float>(y);
+    std::uint8_t* g = grey.ptr<std::uint8_t>(y);
+    for (int x = 0; x < depth.cols; ++x) {
+      const float t = validDepth(z[x]) ? std::clamp((z[x] - range.lo) / span, 0.0f, 1.0f) : 1.0f;
+      g[x] = static_cast<std::uint8_t>(std::lround(255.0f * (1.0f - t)));  // near = red
+    }
+  }
+  cv::Mat rgb = turboRgb(grey);
+  for (int y = 0; y < depth.rows; ++y) {
+    const float* z = depth.ptr<float>(y);
+    for (int x = 0; x < depth.cols; ++x)
+      if (!validDepth(z[x])) rgb.at<cv::Vec3b>(y, x) = cv::Vec3b(0, 0, 0);
+  }
+  return rgb;
+}
+
+cv::Mat depthErrorMap(const cv::Mat& pred, const cv::Mat& gt, float max_depth) {
+  requireFloat(pred, "depthErrorMap (prediction)");
+  requireFloat(gt, "depthErrorMap (ground truth)");
+  if (pred.size() != gt.size()) {
+    throw Error(fmt::format("depthErrorMap: prediction is {}x{} but ground truth is {}x{}", pred.cols,
+                            pred.rows, gt.cols, gt.rows));
+  }
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  cv::Mat err(gt.size(), CV_32FC1, cv::Scalar(nan));
+  for (int y = 0; y < gt.rows; ++y) {
+    const float* p = pred.ptr<float>(y);
+    const float* g = gt.ptr<float>(y);
+    float* e = err.ptr<float>(y);
+    for (int x = 0; x < gt.cols; ++x) {
+      const bool evaluated = validDepth(g[x]) && (max_depth <= 0.0f || g[x] <= max_depth);
+      if (evaluated && std::isfinite(p[x])) e[x] = p[x] - g[x];
+    }
+  }
+  return err;
+}
+
+cv::Mat colourError(const cv::Mat& error, float max_abs, float* used_scale) {
+  requireFloat(error, "colourError");
+  if (!(max_abs > 0.0f)) {
+    std::vector<float> a;
+    a.reserve(error.total());
+    for (int y = 0; y < error.rows; ++y) {
+      const float* e = error.ptr<float>(y);
+      for (int x = 0; x < error.cols; ++x)
+        if (std::isfinite(e[x])) a.push_back(std::fabs(e[x]));
+    }
+    max_abs = 0.0f;
+    if (!a.empty()) {
+      std::sort(a.begin(), a.end());
+      max_abs = percentileOfSorted(a, 98.0);
+    }
+    max_abs = std::max(max_abs, 1e-6f);
+  }
+  if (used_scale != nullptr) *used_scale = max_abs;
+  cv::Mat grey(error.size(), CV_8UC1, cv::Scalar(0));
+  for (int y = 0; y < error.rows; ++y) {
+    const float* e = error.ptr<float>(y);
+    std::uint8_t* g = grey.ptr<std::uint8_t>(y);
+    for (int x = 0; x < error.cols; ++x) {
+      const float t = std::isfinite(e[x]) ? std::clamp(std::fabs(e[x]) / max_abs, 0.0f, 1.0f) : 0.0f;
+      g[x] = static_cast<std::uint8_t>(std::lround(255.0f * t));
+    }
+  }
+  cv::Mat rgb = turboRgb(grey);
+  for (int y = 0; y < error.rows; ++y) {
+    const float* e = error.ptr<float>(y);
+    for (int x = 0; x < error.cols; ++x)
+      if (!std::isfinite(e[x])) rgb.at<cv::Vec3b>(y, x) = cv::Vec3b(0, 0, 0);
+  }
+  return rgb;
+}
+
+std::size_t writePly(const fs::path& path, const cv::Mat& depth, const cv::Mat& occlusion, const cv::Mat& rgb,
+                     const Camera& cam, std::string_view comment) {
+  requireFloat(depth, path.string().c_str());
+  if (rgb.type() != CV_8UC3 || rgb.size() != depth.size()) {
+    throw Error(fmt::format("{}: the colour image must be CV_8UC3 of the depth's size {}x{}", path.string(),
+                            depth.cols, depth.rows));
+  }
+  if (!occlusion.empty() && (occlusion.type() != CV_32FC1 || occlusion.size() != depth.size())) {
+    throw Error(fmt::format("{}: the occlusion map must be CV_32FC1 of the depth's size {}x{}", path.string(),
+                            depth.cols, depth.rows));
+  }
+  if (!(cam.fx > 0 && cam.fy > 0)) {
+    throw Error(
+        fmt::format("{}: the camera has no focal length (fx {}, fy {})", path.string(), cam.fx, cam.fy));
+  }
+  struct Point {
+    float x, y, z;
+    std::uint8_t r, g, b;
+  };
+  std::vector<Point> pts;
+  for (int y = 0; y < depth.rows; ++y) {
+    for (int x = 0; x < depth.cols; ++x) {
+      const float z = depth.at<float>(y, x);
+      if (!validDepth(z)) continue;
+      if (!occlusion.empty() && occlusion.at<float>(y, x) > 0.5f) continue;
+      const cv::Vec3b c = rgb.at<cv::Vec3b>(y, x);
+      pts.push_back({static_cast<float>((x - cam.cx) * z / cam.fx),
+                     static_cast<float>((y - cam.cy) * z / cam.fy), z, c[0], c[1], c[2]});
+    }
+  }
+  std::string comment_line(comment);
+  std::replace(comment_line.begin(), comment_line.end(), '\n', ' ');
+  writeAtomic(path, [&](const fs::path& tmp) {
+    std::ofstream f(tmp, std::ios::binary);
+    if (!f) throw Error(fmt::format("{}: cannot open for writing", tmp.string()));
+    f << "ply\nformat binary_little_endian 1.0\ncomment " << comment_line << "\nelement vertex " << pts.size()
+      << "\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\n"
+         "property uchar blue\nend_header\n";
+    for (const Point& p : pts) {
+      f.write(reinterpret_cast<const char*>(&p.x), 12);
+      f.write(reinterpret_cast<const char*>(&p.r), 3);
+    }
+    f.close();
+    if (!f) throw Error(fmt::format("{}: write failed", tmp.string()));
+  });
+  return pts.size();
+}
+
+}  // namespace endodepth::data
