@@ -20,7 +20,45 @@ const Entry kTable[] = {
     {"skylake-avx512", GemmConfig{"packed", 8, 32, 4, 16, 0}},
 };
 
+struct ConvEntry {
+  const char* name_contains;  // matched against the device name
+  ConvConfig config;
+};
+
+// Measured with endodepth_bench (BM_Conv2d) on each device; see docs/kernels.md (conv2d). First match wins.
+const ConvEntry kConvTable[] = {
+    {"skylake-avx512", ConvConfig{"direct", 8, 32, 8}},
+};
+
 }  // namespace
+
+std::string ConvConfig::buildOptions() const {
+  return fmt::format("-DCONV_CO={} -DCONV_PX={} -DCONV_DW_ROWS={}", co, px, dw_rows);
+}
+
+ConvConfig convConfigFor(const DeviceInfo& device) {
+  if (const char* env = std::getenv("ENDODEPTH_CONV"); env != nullptr && *env != '\0') {
+    const std::string text = env;
+    if (text == "gemm") return ConvConfig{"gemm", 8, 32, 8};
+    static const std::regex re(R"(direct(?::(\d+)x(\d+)x(\d+))?)");
+    std::smatch m;
+    if (std::regex_match(text, m, re)) {
+      ConvConfig c;
+      if (m[1].matched) c = ConvConfig{"direct", std::stoi(m[1]), std::stoi(m[2]), std::stoi(m[3])};
+      if (c.co >= 1 && c.co <= 16 && c.px >= 16 && c.px <= 64 && c.px % 16 == 0 && c.dw_rows >= 1 &&
+          c.dw_rows <= 64)
+        return c;
+    }
+    throw Error(
+        fmt::format("ENDODEPTH_CONV='{}' is not a conv configuration (expected 'gemm' or "
+                    "'direct[:COxPXxR]' with CO 1..16, PX 16/32/48/64, R 1..64)",
+                    text));
+  }
+  for (const auto& e : kConvTable) {
+    if (device.name.find(e.name_contains) != std::string::npos) return e.config;
+  }
+  return device.is_cpu ? ConvConfig{} : ConvConfig{"gemm", 8, 32, 8};
+}
 
 std::string GemmConfig::buildOptions() const {
   return fmt::format("-DGEMM_MR={} -DGEMM_NR={} -DGEMM_KU={} -DGEMM_KB={}", mr, nr, ku, kb);

@@ -33,4 +33,24 @@ GemmConfig gemmConfigFor(const DeviceInfo& device);
 // Parses "naive" / "local[:KB]" / "packed:MRxNRxKU[:dD]"; throws endodepth::Error naming the text when malformed.
 GemmConfig parseGemmConfig(const std::string& text);
 
+// Convolution kernels (runtime/ops_conv.cpp), chosen per device like the GEMM.
+struct ConvConfig {
+  // "direct": stride-1 convolutions with kernel width 3 (any kh, padding <= k - 1) run forward, input gradient
+  //           and weight gradient as register-tile kernels reading a zero-padded copy of the input in place
+  //           (kernels/conv_direct.cl, local size 1) - CPUs;
+  // "gemm":   im2col + gemm() for every shape (GPUs, whose GEMM is the local-memory "local" variant).
+  std::string variant = "direct";
+  int co = 8;       // output channels of the register tile (CONV_CO)
+  int px = 32;      // output pixels of the register tile along a row, a multiple of 16 (CONV_PX)
+  int dw_rows = 8;  // output rows per block of the weight gradient (CONV_DW_ROWS)
+
+  // The -D options of kernels/conv_direct.cl.
+  std::string buildOptions() const;
+};
+
+// ENDODEPTH_CONV if set ("gemm", or "direct[:COxPXxR]" e.g. "direct:8x32x8"), else the table entry for the
+// device, else "direct" for CPUs and "gemm" for other devices. Throws endodepth::Error on a malformed
+// ENDODEPTH_CONV. Read on every call (cheap), so a test can switch paths.
+ConvConfig convConfigFor(const DeviceInfo& device);
+
 }  // namespace endodepth

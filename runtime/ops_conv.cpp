@@ -9,6 +9,15 @@
 // layout, so its column matrix is written once and never packed. (The weight gradient's col^T as panels was
 // slower on PoCL than im2col + the transposed packing fast path: 160-210 vs 130-150 ms under load.)
 // Every gradient is written in one rounding (beta 0 overwrite / 1 accumulate), so accumulation is exact.
+//
+// Direct path (CPUs, runtime/gemm_tuning.h convConfigFor "direct"): stride-1 convolutions with kw == 3 and
+// padding <= k - 1 (STTR-light's and the 3x3 s1 p1) skip im2col altogether (kernels/conv_direct.cl):
+//   forward:  y = conv_direct_fwd(pad(x, p), pack(w))                         (bias fused into the store)
+//   dx:       dx = conv_direct_fwd(pad(G, k - 1 - p), pack(flip(w)^T))      (beta fused into the store)
+//   dW:       per block of output rows a partial dW from G and a padded channel-last copy of x (conv_pad_cl),
+//             then a fixed-order sum over the blocks.
+// The padded copies cost one pass over the input / output gradient each; nothing of size C kh kw Ho Wo is
+// written.
 #include "runtime/ops_conv.h"
 
 #include <algorithm>
@@ -16,6 +25,7 @@
 #include "runtime/autograd.h"
 #include "runtime/gemm.h"
 #include "runtime/gemm_packed.h"
+#include "runtime/gemm_tuning.h"
 #include "runtime/ops_cnn_common.h"
 
 namespace endodepth {
@@ -73,6 +83,130 @@ void channelSum(const Tensor& g, int N, int C, int HW, float beta, const Tensor&
               N * chunks, beta, db.buffer());
 }
 
+// --- direct path (kernels/conv_direct.cl) ---------------------------------------------------------------------
+constexpr const char* kDirectFile = "conv_direct.cl";
+
+ConvConfig convConfig() {
+  return convConfigFor(Context::global().device());
+}
+
+// The direct kernels handle stride 1, kernel width 3 and padding <= k - 1 (so the input gradient's padding
+// k - 1 - p is >= 0 too).
+bool useDirect(const ConvConfig& cc, const Geo& g) {
+  return cc.variant == "direct" && !g.identity() && g.kw == 3 && g.sh == 1 && g.sw == 1 && g.ph <= g.kh - 1 &&
+         g.pw <= g.kw - 1;
+}
+
+// A zero-padded copy of t [N, C, H, W]: [N, C, Hp, Wp] with t at row py, column px.
+struct Plane {
+  Tensor t;
+  int Hp = 0, Wp = 0;
+};
+
+// Row length of a padded plane read by conv_direct_fwd (output width Wo): whole CONV_PX tiles plus the kw - 1 = 2
+// extra taps plus one vector of slack, and at least the padded image.
+int paddedWidth(const ConvConfig& cc, int Wo, int W_padded) {
+  return std::max((Wo + cc.px - 1) / cc.px * cc.px + 2 + 16, W_padded);
+}
+
+Plane padPlane(const ConvConfig& cc, const Tensor& t, int N, int C, int H, int W, int py, int px, int Hp,
+               int Wp) {
+  Plane p{Tensor::empty({N, C, Hp, Wp}), Hp, Wp};
+  const std::int64_t items = std::int64_t{N} * C * Hp;
+  cnn::toInt(items * Wp, "conv2d (padded copy)");
+  auto& ctx = Context::global();
+  cl::Kernel k = ctx.kernel(kDirectFile, "conv_pad", cc.buildOptions());
+  ctx.launch("conv_pad", k, cl::NDRange(roundUp(cnn::sz(items), cnn::kLocal)), cl::NDRange(cnn::kLocal),
+             t.buffer(), H, W, py, px, Hp, Wp, p.t.buffer(), cnn::toInt(items, "conv2d"));
+  return p;
+}
+
+// The kernel packed per cc.co output channels (conv_pack_w): of w [Co, Ci, kh, kw], or (flip) of the forward
+// kernel w [Ci, Co, kh, kw] whose input gradient this convolution computes.
+Tensor packWeights(const ConvConfig& cc, const Tensor& w, int Co, int Ci, int kh, int kw, bool flip) {
+  const int Cot = (Co + cc.co - 1) / cc.co;
+  const int items = Cot * Ci * kh * kw * cc.co;
+  Tensor wp = Tensor::empty({items});
+  auto& ctx = Context::global();
+  cl::Kernel k = ctx.kernel(kDirectFile, "conv_pack_w", cc.buildOptions());
+  ctx.launch("conv_pack_w", k, cl::NDRange(roundUp(cnn::sz(items), cnn::kLocal)), cl::NDRange(cnn::kLocal),
+             w.buffer(), Co, Ci, kh, kw, flip ? 1 : 0, wp.buffer(), items);
+  return wp;
+}
+
+// out [N, Co, Ho, Wo] = beta out + conv(xp, wp) (+ bias), stride 1, kernel kh x 3 (conv_direct_fwd).
+void directForward(const ConvConfig& cc, const Plane& xp, int N, int C, const Tensor& wp, int Co, int kh,
+                   const cl::Buffer& out, int Ho, int Wo, float beta, const Tensor& bias) {
+  auto& ctx = Context::global();
+  cl::Kernel k = ctx.kernel(kDirectFile, "conv_direct_fwd", cc.buildOptions());
+  const bool has_bias = bias.defined();
+  ctx.launch("conv_direct_fwd", k, cl::NDRange(cnn::sz((Wo + cc.px - 1) / cc.px), cnn::sz(Ho), cnn::sz(N)),
+             cl::NDRange(1, 1, 1), xp.t.buffer(), C, xp.Hp, xp.Wp, wp.buffer(), Co, kh, out, Ho, Wo, beta,
+             has_bias ? bias.buffer() : wp.buffer(), has_bias ? 1 : 0);
+}
+
+// dw [Co, Ci, kh, 3] = beta dw + sum_n sum_p G(o, p) x(i, p + tap): the input padded channel-last
+// (conv_pad_cl), partials per block of cc.dw_rows output rows (conv_direct_dw), summed over the blocks in order
+// (conv_dw_reduce).
+void directWeightGrad(const ConvConfig& cc, const Tensor& x, const Tensor& G, const Geo& g, int Co,
+                      float beta, const Tensor& dw) {
+  auto& ctx = Context::global();
+  const std::string opts = cc.buildOptions();
+  const int Hp = g.H + 2 * g.ph, Wq = g.W + 2 * g.pw, Cp = (g.C + 15) / 16 * 16;
+  cnn::toInt(std::int64_t{g.N} * Hp * Wq * Cp, "conv2d (channel-last copy)");
+  const Tensor xt = Tensor::empty({g.N, Hp, Wq, Cp});
+  cl::Kernel t = ctx.kernel(kDirectFile, "conv_pad_cl", opts);
+  ctx.launch("conv_pad_cl", t, cl::NDRange(cnn::sz((Wq + 15) / 16), cnn::sz(Cp / 16), cnn::sz(g.N * Hp)),
+             cl::NDRange(1, 1, 1), x.buffer(), g.C, g.H, g.W, g.ph, g.pw, Hp, Wq, Cp, xt.buffer());
+  const int RB = (g.Ho + cc.dw_rows - 1) / cc.dw_rows;
+  const int Cot = (Co + cc.co - 1) / cc.co;
+  const int count = Co * g.C * g.kh * g.kw;
+  const Tensor part = Tensor::empty({g.N * RB, count});
+  cl::Kernel k = ctx.kernel(kDirectFile, "conv_direct_dw", opts);
+  ctx.launch("conv_direct_dw", k, cl::NDRange(cnn::sz(Cp / 16 * g.kh), cnn::sz(Cot), cnn::sz(g.N * RB)),
+             cl::NDRange(1, 1, 1), xt.buffer(), g.C, Cp, Hp, Wq, G.buffer(), Co, g.Ho, g.Wo, g.kh, RB,
+             part.buffer());
+  cl::Kernel r = ctx.kernel(kDirectFile, "conv_dw_reduce", opts);
+  ctx.launch("conv_dw_reduce", r, cl::NDRange(roundUp(cnn::sz(count), cnn::kLocal)), cl::NDRange(cnn::kLocal),
+             part.buffer(), g.N * RB, count, beta, dw.buffer());
+}
+
+// The direct path of conv2d: forward now, the backward recorded on the tape.
+Tensor conv2dDirect(const ConvConfig& cc, const Tensor& x, const Tensor& w, const Tensor& bias, const Geo& g,
+                    int Cout) {
+  Tensor y = Tensor::empty({g.N, Cout, g.Ho, g.Wo});
+  const int Hp = g.H + 2 * g.ph, Wp = paddedWidth(cc, g.Wo, g.W + 2 * g.pw);
+  {
+    const Plane xp = padPlane(cc, x, g.N, g.C, g.H, g.W, g.ph, g.pw, Hp, Wp);
+    directForward(cc, xp, g.N, g.C, packWeights(cc, w, Cout, g.C, g.kh, g.kw, false), Cout, g.kh, y.buffer(),
+                  g.Ho, g.Wo, 0.0f, bias);
+  }
+  std::vector<Tensor> inputs{x, w};
+  if (bias.defined()) inputs.push_back(bias);
+  if (!needsGrad(inputs)) return y;
+  record("conv2d", inputs, {y}, [cc, x, w, bias, g, Cout](const std::vector<Tensor>& grads) {
+    const Tensor& G = grads[0];
+    if (x.requiresGrad()) {
+      // The input gradient: the forward kernel on G padded by k - 1 - p, with the flipped, transposed kernel.
+      const int gy = g.kh - 1 - g.ph, gx = g.kw - 1 - g.pw;
+      const Plane gp =
+          padPlane(cc, G, g.N, Cout, g.Ho, g.Wo, gy, gx, g.Ho + 2 * gy, paddedWidth(cc, g.W, g.Wo + 2 * gx));
+      GradSlot s = gradSlot(x);
+      directForward(cc, gp, g.N, Cout, packWeights(cc, w, g.C, Cout, g.kh, g.kw, true), g.C, g.kh,
+                    s.grad.buffer(), g.H, g.W, s.beta, Tensor());
+    }
+    if (w.requiresGrad()) {
+      GradSlot s = gradSlot(w);
+      directWeightGrad(cc, x, G, g, Cout, s.beta, s.grad);
+    }
+    if (bias.defined() && bias.requiresGrad()) {
+      GradSlot s = gradSlot(bias);
+      channelSum(G, g.N, Cout, g.P(), s.beta, s.grad);
+    }
+  });
+  return y;
+}
+
 void checkBias(const char* op, const Tensor& bias, std::int64_t cout) {
   if (!bias.defined()) return;
   if (bias.ndim() != 1 || bias.size(0) != cout) {
@@ -118,6 +252,7 @@ Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2d
   g.Ho = eh / g.sh + 1;
   g.Wo = ew / g.sw + 1;
   const int Cout = cnn::toInt(w.size(0), op);
+  if (const ConvConfig cc = convConfig(); useDirect(cc, g)) return conv2dDirect(cc, x, w, bias, g, Cout);
   const int K = g.K(), P = g.P(), HW = g.H * g.W;
   cnn::toInt(static_cast<std::int64_t>(g.N) * K * P, op);
   Tensor y = Tensor::empty({g.N, Cout, g.Ho, g.Wo});

@@ -6,6 +6,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <string>
 
 #include "runtime/ops_conv.h"
@@ -123,6 +125,90 @@ INSTANTIATE_TEST_SUITE_P(Shapes, Conv2dGrad,
                                                     true},  // 1x1 (no im2col)
                                            ConvCase{1, 2, 6, 8, 3, 3, 2, 1, 2, 0, 1, true}),  // non-square
                          caseName);
+
+// The stride-1, kernel-width-3 convolutions under both conv paths (runtime/gemm_tuning.h, ENDODEPTH_CONV):
+// "direct" (kernels/conv_direct.cl: the CPU default) and "gemm" (im2col + GEMM: the GPU default), whatever the
+// device's default. Shapes at the edges of the direct kernels' tiles (8 output channels x 32 pixels, 4-row
+// weight-gradient blocks): channels not multiples of 8, widths 1 past a tile, odd heights, batch 1 and 3,
+// padding 0 / 1 / 2, kernel heights 1 and 5, non-square padding.
+class ScopedConvVariant {
+ public:
+  explicit ScopedConvVariant(const char* v) {
+    if (const char* old = std::getenv("ENDODEPTH_CONV")) old_ = old, had_ = true;
+    ::setenv("ENDODEPTH_CONV", v, 1);
+  }
+  ~ScopedConvVariant() {
+    if (had_)
+      ::setenv("ENDODEPTH_CONV", old_.c_str(), 1);
+    else
+      ::unsetenv("ENDODEPTH_CONV");
+  }
+  ScopedConvVariant(const ScopedConvVariant&) = delete;
+  ScopedConvVariant& operator=(const ScopedConvVariant&) = delete;
+
+ private:
+  std::string old_;
+  bool had_ = false;
+};
+
+class Conv2dPathGrad : public ::testing::TestWithParam<ConvCase> {};
+
+TEST_P(Conv2dPathGrad, ForwardAndGradients) {
+  const ConvCase c = GetParam();
+  const Conv2dGeometry geo{c.sh, c.sw, c.ph, c.pw};
+  for (const char* variant : {"direct", "gemm"}) {
+    SCOPED_TRACE(variant);
+    const ScopedConvVariant scoped(variant);
+    EXPECT_TRUE(testing::gradCheck(
+        std::string("conv2d ") + variant,
+        [&](const std::vector<Tensor>& t) { return conv2d(t[0], t[1], c.bias ? t[2] : Tensor(), geo); },
+        [&](const auto& in) { return refConv(c, in[0], in[1], c.bias ? &in[2] : nullptr); },
+        convInputs(c, false, 33), kConvOpts));
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(DirectShapes, Conv2dPathGrad,
+                         ::testing::Values(ConvCase{3, 9, 3, 37, 10, 3, 3, 1, 1, 1, 1, true},
+                                           ConvCase{1, 8, 5, 33, 9, 3, 3, 1, 1, 1, 1, false},
+                                           ConvCase{2, 3, 5, 19, 4, 3, 3, 1, 1, 2, 2, true},
+                                           ConvCase{3, 2, 9, 13, 3, 3, 3, 1, 1, 0, 0, true},
+                                           ConvCase{1, 3, 6, 11, 9, 5, 3, 1, 1, 2, 1, true},
+                                           ConvCase{2, 4, 3, 35, 5, 1, 3, 1, 1, 0, 1, false},
+                                           ConvCase{1, 1, 1, 1, 1, 3, 3, 1, 1, 1, 1, true},
+                                           ConvCase{2, 2, 3, 64, 8, 3, 3, 1, 1, 1, 0, true}),
+                         caseName);
+
+// The two paths agree on a larger shape (fp32 sums of up to 2 x 17 x 70 products in different orders): forward
+// and every gradient within 2e-6 of the largest magnitude (measured: forward and dx identical, dW 9.5e-7).
+TEST(Conv2d, DirectMatchesGemmPath) {
+  const ConvCase c{2, 20, 17, 70, 13, 3, 3, 1, 1, 1, 1, true};
+  const auto in = convInputs(c, false, 97);
+  std::vector<std::vector<float>> res[2];
+  for (int v = 0; v < 2; ++v) {
+    const ScopedConvVariant scoped(v == 0 ? "direct" : "gemm");
+    std::vector<Tensor> t;
+    for (const auto& i : in) t.push_back(Tensor::fromHost({i.values.begin(), i.values.end()}, i.shape, true));
+    const Tensor y = conv2d(t[0], t[1], t[2], 1, 1);
+    const auto gv = randomValues(static_cast<std::size_t>(y.numel()), -1, 1, 98);
+    y.backward(Tensor::fromHost({gv.begin(), gv.end()}, y.shape()));
+    res[v] = {y.toHost(), t[0].grad().toHost(), t[1].grad().toHost(), t[2].grad().toHost()};
+  }
+  bool any_diff = false;
+  for (std::size_t k = 0; k < res[0].size(); ++k) {
+    double mx = 0.0, err = 0.0;
+    for (std::size_t i = 0; i < res[0][k].size(); ++i) {
+      mx = std::max(mx, static_cast<double>(std::fabs(res[1][k][i])));
+      err = std::max(err, static_cast<double>(std::fabs(res[0][k][i] - res[1][k][i])));
+    }
+    std::printf("[paths] conv2d output/grad %zu: max |direct - gemm| / max |gemm| = %.2e\n", k, err / mx);
+    any_diff = any_diff || err > 0.0;
+    EXPECT_LE(err, 2e-6 * mx) << "output " << k << ": max |direct - gemm| " << err << ", max |gemm| " << mx;
+  }
+  // The forward and the input gradient sum the same products in the same (c, ky, kx) order on both paths (the
+  // same bits on PoCL); the weight gradient sums in another order, so identical results everywhere would mean
+  // the path did not switch.
+  EXPECT_TRUE(any_diff) << "the two paths gave the same bits everywhere: was ENDODEPTH_CONV read?";
+}
 
 class ConvTranspose2dGrad : public ::testing::TestWithParam<ConvCase> {};
 
@@ -294,6 +380,27 @@ TEST(ConvReference, Conv2dMatchesPyTorch) {
         p, names, [&](const auto& t) { return conv2d(t[0], t[1], bias ? t[2] : Tensor(), s, pad); },
         kTorchRtol, kTorchAtol);
     RecordProperty(p + "_max_rel_err", std::to_string(err));
+  }
+}
+
+// The stride-1 3x3 fixtures (gen_cnn.py, the direct kernels' tile edges) under both conv paths.
+TEST(ConvReference, Conv2dStride1BothPathsMatchPyTorch) {
+  for (const char* variant : {"direct", "gemm"}) {
+    const ScopedConvVariant scoped(variant);
+    for (const char* name : {"conv_k3s1p1", "conv_k3s1p0", "conv_direct_odd", "conv_direct_n1",
+                             "conv_direct_p2", "conv_direct_p0"}) {
+      SCOPED_TRACE(std::string(variant) + " " + name);
+      const std::string p = name;
+      const auto geom = testing::fixtureValues(testing::kCnnFixture, p + ".geom");
+      const int s = static_cast<int>(geom[0]), pad = static_cast<int>(geom[1]);
+      const bool bias = testing::cnnHas(p + ".b");
+      std::vector<std::string> names{"x", "w"};
+      if (bias) names.push_back("b");
+      const double err = testing::checkAgainstPyTorch(
+          p, names, [&](const auto& t) { return conv2d(t[0], t[1], bias ? t[2] : Tensor(), s, pad); },
+          kTorchRtol, kTorchAtol);
+      RecordProperty(std::string(variant) + "_" + p + "_max_rel_err", std::to_string(err));
+    }
   }
 }
 

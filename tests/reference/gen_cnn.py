@@ -171,6 +171,24 @@ run("block_unet", unet_block,
      "w2": f32(6, 4, 4, 4, scale=0.3), "b2": f32(4), "v": f32(5, 7, 3, 3), "gain": f32(5, 1, 1, 1).abs() + 0.5,
      "b3": f32(5)})
 
+# --- conv2d, direct stride-1 path (kernels/conv_direct.cl) ------------------------------------------------------------
+# Shapes at the edges of its register tiles (8 output channels x 32 pixels, 4-row weight-gradient blocks): channel
+# counts not multiples of 8, widths just past a tile, odd heights, batch 1 and 3, padding 0 / 2. Drawn from their
+# own seed, after everything above, so the earlier fixtures keep their values.
+torch.manual_seed(1)
+direct_cases = [  # name, N, Cin, H, W, Cout, k, stride, pad, bias
+    ("conv_direct_odd", 3, 9, 7, 37, 10, 3, 1, 1, True),
+    ("conv_direct_n1", 1, 8, 6, 33, 17, 3, 1, 1, False),
+    ("conv_direct_p2", 2, 3, 5, 19, 4, 3, 1, 2, True),
+    ("conv_direct_p0", 3, 5, 9, 70, 3, 3, 1, 0, True),
+]
+for name, N, Cin, H, W, Cout, k, s, p, bias in direct_cases:
+    inputs = {"x": f32(N, Cin, H, W), "w": f32(Cout, Cin, k, k, scale=0.3)}
+    if bias:
+        inputs["b"] = f32(Cout)
+    run(name, lambda x, w, b=None, s=s, p=p: F.conv2d(x, w, b, stride=s, padding=p), inputs)
+    out[f"{name}.geom"] = np.array([s, p], dtype=np.int64)
+
 dst = os.path.join(os.path.dirname(__file__), "data", "cnn.safetensors")
 os.makedirs(os.path.dirname(dst), exist_ok=True)
 st_io.save(dst, out, {"generator": "tests/reference/gen_cnn.py", "torch": torch.__version__})
