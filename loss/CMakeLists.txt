@@ -1,6 +1,6 @@
 # endodepth_loss: geometry of depth maps (back-projection, Sobel gradients, normals, disparity <-> depth), the
-# Oriented Point loss, STTR's losses and the evaluation metrics. Host wrappers over kernels/geometry.cl and
-# kernels/loss.cl.
+# Oriented Point loss, STTR's losses and the evaluation metrics. Host wrappers over kernels/geometry.cl,
+# kernels/oploss.cl (the fused OP loss) and kernels/loss.cl.
 add_library(endodepth_loss STATIC
   depth.cpp
   geometry.cpp

@@ -69,8 +69,8 @@ DepthDims depthDims(const Tensor& depth, const char* op) {
   }
   d.H = detail::toInt(s[s.size() - 2], op);
   d.W = detail::toInt(s[s.size() - 1], op);
-  detail::toInt(static_cast<std::int64_t>(d.B) * d.H * d.W * 14,
-                op);  // the OP loss's aux buffer must fit too
+  // Point images [B, 3, H, W] are indexed with int.
+  detail::toInt(static_cast<std::int64_t>(d.B) * d.H * d.W * 3, op);
   return d;
 }
 

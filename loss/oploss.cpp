@@ -1,5 +1,6 @@
-// Host wrapper of the OP loss kernels (kernels/geometry.cl): normals, per-pixel terms, deterministic row
-// sums, means; the backward gathers per-pixel contributions (normals, then depth) with no atomics.
+// Host wrapper of the OP loss kernels (kernels/oploss.cl): a GT-only count pass, then one fused pass over pred
+// and gt that computes the loss terms and, when a gradient is wanted, the gradient of op for an upstream 1; the
+// usual backward (only op differentiated) scales it by g_op. No atomics; every sum in a fixed order.
 #include "loss/oploss.h"
 
 #include <fmt/format.h>
@@ -14,23 +15,39 @@
 namespace endodepth {
 namespace {
 
-using loss_detail::launch1d;
 using loss_detail::launchSingle;
-constexpr const char* kFile = "geometry.cl";
-constexpr int kAuxPlanes = 14;  // OP_AUX_PLANES
-constexpr int kTermRows = 6;    // OP_TERM_ROWS
+constexpr const char* kFile = "oploss.cl";
+constexpr int kOut = 12;             // OP_OUT: output columns per work-item
+constexpr int kRows = 64;            // rows per work-item of op_counts / op_fused (any value >= 1)
+constexpr int kLanes = 16;           // OP_LANES: values per work-item of op_bwd_scale
+constexpr std::size_t kLocalX = 16;  // fixed work-group width of the strip kernels (1 was slower on PoCL)
 
-// A per-pixel kernel over (x, y, b) = (get_global_id(0), 1, 2), x padded to the work-group width: no index
-// division per pixel, and consecutive work-items read consecutive pixels (PoCL vectorises across them).
+// The strip tiling of op_counts / op_fused: (strips, chunks, B); one work-item per strip x chunk x image.
+struct Tiling {
+  int strips = 0, chunks = 0, nwi = 0;
+};
+Tiling tiling(const DepthDims& d) {
+  Tiling t;
+  t.strips = (d.W + kOut - 1) / kOut;
+  t.chunks = (d.H + kRows - 1) / kRows;
+  t.nwi = d.B * t.strips * t.chunks;
+  return t;
+}
+
 template <typename... Args>
-void launchPixels(const char* name, const DepthDims& d, const Args&... args) {
-  if (d.B == 0 || d.H == 0 || d.W == 0) return;
+void launchStrips(const char* name, const DepthDims& d, const Tiling& t, const Args&... args) {
   auto& ctx = Context::global();
   cl::Kernel k = ctx.kernel(kFile, name);
   ctx.launch(name, k,
-             cl::NDRange(roundUp(static_cast<std::size_t>(d.W), loss_detail::kLocal),
-                         static_cast<std::size_t>(d.H), static_cast<std::size_t>(d.B)),
-             cl::NDRange(loss_detail::kLocal, 1, 1), args...);
+             cl::NDRange(roundUp(static_cast<std::size_t>(t.strips), kLocalX),
+                         static_cast<std::size_t>(t.chunks), static_cast<std::size_t>(d.B)),
+             cl::NDRange(kLocalX, 1, 1), args...);
+}
+
+// A scalar tensor holding 1 (the upstream gradient of the gradient op_fused writes in the forward).
+const Tensor& oneScalar() {
+  static const Tensor one = Tensor::full({}, 1.0f);
+  return one;
 }
 
 }  // namespace
@@ -47,34 +64,58 @@ OPLoss opLoss(const Tensor& pred, const Tensor& gt, const Intrinsics& K, const O
   }
   const DepthDims d = depthDims(pred, op);
   const int N = d.B * d.H * d.W;
-  Tensor aux = Tensor::empty({kAuxPlanes, std::max(N, 1)});
-  // The terms are summed per image row by op_terms; the row sums of those partials are small.
-  const int nrows = std::max(d.B * d.H, 1);
-  Tensor partials = Tensor::empty({kTermRows, nrows});
-  launchPixels("op_normals", d, pred.buffer(), gt.buffer(), d.B, d.H, d.W, K.fx, K.fy, K.cx, K.cy,
-               aux.buffer());
-  launch1d(kFile, "op_terms", nrows, pred.buffer(), gt.buffer(), aux.buffer(), d.B, d.H, d.W, K.fx, K.fy,
-           K.cx, K.cy, partials.buffer());
-  Tensor sums = loss_detail::rowSums(partials, kTermRows, nrows);
+  const Tiling t = tiling(d);
+  const bool grad = needsGrad({pred});
+  // csum = [valid pixels, normal-valid pixels, pairs], lsum = [p2p, alignment, smoothness sums].
+  Tensor csum, lsum;
+  // With a gradient wanted, the fused pass also writes F, the gradient of op w.r.t. pred for an upstream 1:
+  // the backward of the usual case (only op differentiated) is then g_op F.
+  Tensor F = grad && N > 0 ? Tensor::empty({N}) : Tensor();
+  // op_fused over pred and gt; want_grad writes the gradient for the upstream scalars (g_op, g_p2p, g_n2n)
+  // into dst with acc_beta.
+  const auto fused = [d, t, K, o](const Tensor& p, const Tensor& g, const Tensor& counts,
+                                  const Tensor& partials, bool want_grad, const Tensor& g_op,
+                                  const Tensor& g_p2p, const Tensor& g_n2n, float acc_beta,
+                                  const Tensor& dst) {
+    launchStrips("op_fused", d, t, p.buffer(), g.buffer(), counts.buffer(), d.B, d.H, d.W, t.strips, t.chunks,
+                 kRows, K.fx, K.fy, K.cx, K.cy, o.alpha1, o.alpha2, o.beta, want_grad ? 1 : 0, g_op.buffer(),
+                 g_p2p.buffer(), g_n2n.buffer(), acc_beta, partials.buffer(), dst.buffer());
+  };
+  if (N == 0) {
+    csum = Tensor::zeros({3});
+    lsum = Tensor::zeros({3});
+  } else {
+    Tensor counts = Tensor::empty({3, t.nwi});
+    launchStrips("op_counts", d, t, gt.buffer(), d.B, d.H, d.W, t.strips, t.chunks, kRows, counts.buffer());
+    csum = loss_detail::rowSums(counts, 3, t.nwi);
+    Tensor partials = Tensor::empty({3, t.nwi});
+    const Tensor& zero = loss_detail::zeroScalar();
+    fused(pred, gt, csum, partials, grad, grad ? oneScalar() : zero, zero, zero, 0.0f, grad ? F : partials);
+    lsum = loss_detail::rowSums(partials, 3, t.nwi);
+  }
   OPLoss out{Tensor::empty({}), Tensor::empty({}), Tensor::empty({}), Tensor::empty({5})};
-  launchSingle(kFile, "op_finalize", sums.buffer(), o.alpha1, o.alpha2, o.beta, out.op.buffer(),
-               out.p2p.buffer(), out.n2n.buffer(), out.stats.buffer());
-  if (needsGrad({pred})) {
-    const Tensor stats = out.stats;
+  launchSingle(kFile, "op_finalize", csum.buffer(), lsum.buffer(), o.alpha1, o.alpha2, o.beta,
+               out.op.buffer(), out.p2p.buffer(), out.n2n.buffer(), out.stats.buffer());
+  if (grad) {
     record(op, {pred}, {out.op, out.p2p, out.n2n},
-           [pred, gt, aux, stats, d, N, K, o](const std::vector<Tensor>& g) {
-             const Tensor& zero = loss_detail::zeroScalar();
-             const Tensor& g_op = g[0].defined() ? g[0] : zero;
-             const Tensor& g_p2p = g[1].defined() ? g[1] : zero;
-             const Tensor& g_n2n = g[2].defined() ? g[2] : zero;
-             Tensor w = Tensor::empty({3});
-             launchSingle(kFile, "op_bwd_weights", g_op.buffer(), g_p2p.buffer(), g_n2n.buffer(),
-                          stats.buffer(), o.alpha1, o.alpha2, o.beta, w.buffer());
-             Tensor gG = Tensor::empty({6, std::max(N, 1)});
-             launchPixels("op_bwd_normals", d, aux.buffer(), w.buffer(), d.B, d.H, d.W, gG.buffer());
+           [pred, gt, F, csum, t, N, fused](const std::vector<Tensor>& g) {
              GradSlot s = gradSlot(pred);
-             launchPixels("op_bwd_depth", d, pred.buffer(), gt.buffer(), gG.buffer(), w.buffer(), d.B, d.H,
-                          d.W, K.fx, K.fy, K.cx, K.cy, s.beta, s.grad.buffer());
+             if (N == 0) return;
+             if (g[0].defined() && !g[1].defined() && !g[2].defined()) {
+               auto& ctx = Context::global();
+               cl::Kernel k = ctx.kernel(kFile, "op_bwd_scale");
+               const auto n16 = static_cast<std::size_t>((N + kLanes - 1) / kLanes);
+               ctx.launch("op_bwd_scale", k, cl::NDRange(roundUp(n16, loss_detail::kLocal)),
+                          cl::NDRange(loss_detail::kLocal), F.buffer(), g[0].buffer(), N, s.beta,
+                          s.grad.buffer());
+               return;
+             }
+             // p2p or n2n has its own upstream gradient: run the fused pass again with these weights,
+             // straight into the gradient (its partial sums go to a scratch buffer).
+             const Tensor& zero = loss_detail::zeroScalar();
+             Tensor scratch = Tensor::empty({3, t.nwi});
+             fused(pred, gt, csum, scratch, true, g[0].defined() ? g[0] : zero, g[1].defined() ? g[1] : zero,
+                   g[2].defined() ? g[2] : zero, s.beta, s.grad);
            });
   }
   return out;

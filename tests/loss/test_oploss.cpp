@@ -7,6 +7,7 @@
 
 #include <cmath>
 #include <limits>
+#include <utility>
 
 #include "loss/oploss.h"
 #include "runtime/autograd.h"
@@ -70,6 +71,25 @@ TEST(OPLoss, GradCheckEveryTerm) {
 TEST(OPLoss, GradCheckSmoothnessTermAloneAndBatched) {
   gradCheckTerm(2, {0.0f, 1.0f, 3.0f}, 1, 13, 17, 20);  // beta large: the smoothness gradient dominates
   gradCheckTerm(0, {0.6f, 1.7f, 0.3f}, 2, 11, 14, 30);  // batch of two, other weights
+}
+
+// The fused kernel tiles an image into work-items of 12 columns x 64 rows computed on 16-lane vectors: a batch of
+// two 70 x 41 images has partial strips and chunks, interior work-items (vector loads) and border ones. Term 0
+// takes the backward's fast path (only op differentiated: g_op times the gradient written in the forward), terms 1
+// and 2 the general one (the fused pass run again with the upstream weights). (Seed 60 puts a pixel 2e-5 from
+// the kink of |pred - gt|, closer than the finite-difference step.)
+TEST(OPLoss, GradCheckAcrossWorkItemBoundaries) {
+  gradCheckTerm(0, {}, 2, 70, 41, 63);
+  gradCheckTerm(1, {}, 1, 67, 26, 61);
+  gradCheckTerm(2, {0.5f, 1.2f, 2.0f}, 1, 66, 37, 62);
+}
+
+// Images too small for any normal (or with a single row or column): only the p2p term.
+TEST(OPLoss, GradCheckTinyImages) {
+  for (const auto& [H, W] :
+       {std::pair{1, 1}, std::pair{1, 7}, std::pair{6, 1}, std::pair{2, 2}, std::pair{3, 3}}) {
+    gradCheckTerm(0, {}, 1, H, W, 70 + H * 10 + W);
+  }
 }
 
 TEST(OPLoss, FrontoParallelPlaneAgainstItselfAndShifted) {
