@@ -7,6 +7,7 @@
 //   build/bin/endodepth_bench --profile ...                     # also a per-kernel device-time table
 //
 //   build/bin/endodepth_bench --benchmark_filter=Tune           # GEMM tile candidates (tools/tune_gemm.sh)
+//   build/bin/endodepth_bench --benchmark_filter=Sttr           # whole STTR-light steps (bench_sttr.cpp)
 //
 // Counters: `flops` (FLOP/s) for products, `bytes_per_second` for memory-bound kernels. With --profile, the
 // per-kernel device times of each benchmark's last run are printed after the results (one table per benchmark).
@@ -20,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "benchmarks/bench_common.h"
 #include "loss/oploss.h"
 #include "runtime/autograd.h"
 #include "runtime/context.h"
@@ -44,30 +46,7 @@ std::vector<float> randomVector(std::size_t n, unsigned seed) {
   return v;
 }
 
-// --profile: the per-kernel table of each benchmark's last run (Google Benchmark calls a benchmark function
-// several times while it settles the iteration count; the last call is the measured one).
-std::map<std::string, std::string>& profileReports() {
-  static std::map<std::string, std::string> reports;
-  return reports;
-}
-
-struct ProfileScope {
-  // name: the benchmark's name with its first `nargs` arguments (benchmark 1.7's State has no name()).
-  ProfileScope(const benchmark::State& state, const char* func, int nargs) : name(func) {
-    for (int i = 0; i < nargs; ++i) {
-      name.push_back('/');
-      name.append(std::to_string(state.range(i)));
-    }
-    auto& ctx = Context::global();
-    ctx.finish();
-    if (ctx.profiler().enabled()) ctx.profiler().reset();
-  }
-  ~ProfileScope() {
-    auto& ctx = Context::global();
-    if (ctx.profiler().enabled()) profileReports()[name] = ctx.profiler().report();
-  }
-  std::string name;
-};
+using bench::ProfileScope;
 
 void BM_Gemm(benchmark::State& state) {
   const auto n = state.range(0);
@@ -424,7 +403,7 @@ int main(int argc, char** argv) {
   benchmark::RunSpecifiedBenchmarks();
   benchmark::Shutdown();
   if (profile) {
-    for (const auto& [name, report] : endodepth::profileReports()) {
+    for (const auto& [name, report] : endodepth::bench::profileReports()) {
       std::printf("\n%s (last run)\n%s", name.c_str(), report.c_str());
     }
   }

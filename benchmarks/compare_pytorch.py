@@ -5,12 +5,14 @@
     /usr/bin/python3 benchmarks/compare_pytorch.py --bench build-perf/bin/endodepth_bench --threads 2
     /usr/bin/python3 benchmarks/compare_pytorch.py --ours-json ours.json  # a saved --benchmark_format=json run
     /usr/bin/python3 benchmarks/compare_pytorch.py --only conv,gemm --repeat 7
+    /usr/bin/python3 benchmarks/compare_pytorch.py --only sttr --endodepth build/bin/endodepth --sttr-repeat 3
 
 Each comparison is a `Case`: a PyTorch callable (one forward or forward + backward, run `warmup` times, then timed
 `repeat` times, median reported) and the name of the endodepth_bench benchmark timing the same computation. The
 ratio printed is PyTorch's median time / ours (> 1: ours is faster). Whole STTR-light training and inference steps
-are further cases: register them in `sttr_cases()` once a PyTorch reference model exists (tests/reference/gen_sttr.py
-or similar); nothing here depends on it yet.
+(`sttr_cases()`, group `sttr`) compare tests/reference/gen_sttr.py's PyTorch model, each case in its own subprocess
+(its ru_maxrss is the case's peak resident memory), with `endodepth bench --what train-step|infer --size HxW`
+(`--endodepth`; its JSON gives our median and peak device bytes), `--sttr-repeat` timed steps after one warm-up each.
 
 Needs torch (1.13 on the anchors' host: Debian's python3-torch) and numpy.
 """
@@ -166,14 +168,144 @@ def sinkhorn_case(h, w, backward):
                 make)
 
 
-def sttr_cases():
-    """Whole STTR-light steps (train: forward, losses, backward, AdamW; infer) at 128x256 and 256x512.
+# --- whole STTR-light steps ----------------------------------------------------------------------------------------
+# PyTorch: tests/reference/gen_sttr.py (our re-statement of the official sttr-light model, official W x W relative
+# attention) with its seeded official-style weights and its procedural pair at the requested size; ours: `endodepth
+# bench --what train-step|infer --size HxW` (cli/cmd_bench.cpp: random weights, a data/synth.h pair). A train step is
+# the same in both: zero_grad, training-mode forward with the GT occlusion, the four STTR losses + 0.05 x OP loss (on
+# depth fx B / max(disp, 0.01) against GT depth), backward, clip_grad_norm_(0.1), AdamW (lr 1e-5, wd 1e-4); an
+# inference step is an eval-mode forward under no_grad plus reading the disparity. Each PyTorch case runs in its own
+# subprocess (this script with --sttr-worker) so that its ru_maxrss is the peak of that case alone.
+STTR_OP_WEIGHT = 0.05
+STTR_SIZES = [(128, 256), (256, 512)]  # --sttr-sizes
 
-    To be filled in when a PyTorch reference model is in the repository: return Case("sttr", ...) entries whose
-    `make` builds the model with random weights and a synthetic pair and returns a step callable, and whose
-    `ours` names the matching endodepth_bench benchmark (e.g. BM_SttrTrainStep/256/512/real_time).
-    """
-    return []
+
+def op_loss_f32(pred, gt, K, alpha1=1.0, alpha2=1.0, beta=0.1):
+    """tests/reference/gen_oploss.py op_loss (DESIGN.md section 6) in the input dtype; pred, gt [B, H, W]."""
+    fx, fy, cx, cy = K
+    dt = pred.dtype
+
+    def backproject(d):
+        _, h, w = d.shape
+        x = torch.arange(w, dtype=dt).view(1, 1, w)
+        y = torch.arange(h, dtype=dt).view(1, h, 1)
+        return torch.stack([d * (x - cx) / fx, d * (y - cy) / fy, d], dim=1)
+
+    sx = torch.tensor([[-1.0, 0.0, 1.0], [-2.0, 0.0, 2.0], [-1.0, 0.0, 1.0]], dtype=dt) / 8.0
+    sy = sx.t().contiguous()
+
+    def normals(d):
+        p = backproject(d)
+        b, c, h, w = p.shape
+        x = p.reshape(b * c, 1, h, w)
+        gx = F.conv2d(x, sx.view(1, 1, 3, 3)).reshape(b, c, h - 2, w - 2)
+        gy = F.conv2d(x, sy.view(1, 1, 3, 3)).reshape(b, c, h - 2, w - 2)
+        n = torch.cross(gx, gy, dim=1)
+        return n / n.norm(dim=1, keepdim=True).clamp_min(1e-12)
+
+    valid = torch.isfinite(gt) & (gt > 0)
+    g = torch.where(valid, gt, torch.zeros_like(gt))
+    p2p = (backproject(pred) - backproject(g)).abs().sum(dim=1)[valid].mean()
+    nvalid = (F.conv2d(valid.to(dt).unsqueeze(1), torch.ones(1, 1, 3, 3, dtype=dt)) == 9).squeeze(1)
+    n_hat, n_gt = normals(pred), normals(g)
+    align = (1.0 - (n_hat * n_gt).sum(dim=1))[nvalid].mean()
+    ph = nvalid[:, :, :-1] & nvalid[:, :, 1:]
+    pv = nvalid[:, :-1, :] & nvalid[:, 1:, :]
+    sh = 1.0 - (n_hat[:, :, :, :-1] * n_hat[:, :, :, 1:]).sum(dim=1)
+    sv = 1.0 - (n_hat[:, :, :-1, :] * n_hat[:, :, 1:, :]).sum(dim=1)
+    smooth = (sh[ph].sum() + sv[pv].sum()) / (ph.sum() + pv.sum())
+    return alpha1 * p2p + alpha2 * (align + beta * smooth)
+
+
+def rss_bytes():
+    """Current resident set size of this process (Linux /proc)."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+    return -1
+
+
+def sttr_worker(what, h, w, repeat, warmup, threads):
+    """Runs in a subprocess: builds the PyTorch model and one pair, times `repeat` steps after `warmup`, prints JSON."""
+    import resource
+    import numpy as np
+    torch.set_num_threads(threads)
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "reference"))
+    import gen_sttr as R  # noqa: E402
+    train = what == "train-step"
+    P = {k: torch.tensor(v, dtype=torch.float32, requires_grad=train) for k, v in R.sttr_init(1).items()}
+    l8, r8, gt, occ, occ_r = R.procedural_pair(h, w, seed=3)
+    left, right = R.normalize(l8), R.normalize(r8)
+    fx = 1035.03 * w / 1280.0
+    baseline = 4.143459
+    K = (fx, fx, (w - 1) / 2.0, (h - 1) / 2.0)
+    gt_t = torch.from_numpy(gt)[None]
+    gt_depth = torch.where(gt_t > 0, fx * baseline / gt_t.clamp_min(1e-6), torch.zeros_like(gt_t))
+    occ_t, occ_r_t = torch.from_numpy(occ)[None], torch.from_numpy(occ_r)[None]
+    params = list(P.values())
+    if train:
+        opt = torch.optim.AdamW(params, lr=1e-5, weight_decay=1e-4)
+
+        def step():
+            opt.zero_grad(set_to_none=True)
+            out = R.sttr(P, left, right, occ_t)
+            total = R.losses(out, gt_t, occ_t, occ_r_t)["aggregated"]
+            depth = fx * baseline / out["disp"].clamp_min(1e-2)
+            total = total + STTR_OP_WEIGHT * op_loss_f32(depth, gt_depth, K)
+            total.backward()
+            torch.nn.utils.clip_grad_norm_(params, 0.1)
+            opt.step()
+            return float(total)
+    else:
+        def step():
+            with torch.no_grad():
+                out = R.sttr(P, left, right, None)
+            return float(np.asarray(out["disp"].numpy()).mean())
+    rss_setup = rss_bytes()
+    t0 = time.perf_counter()
+    for _ in range(warmup):
+        value = step()
+    warm_s = time.perf_counter() - t0
+    ts, cpu = [], []
+    for _ in range(repeat):
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+        value = step()
+        ts.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(json.dumps({"what": what, "size": f"{h}x{w}", "repeat": repeat, "threads": torch.get_num_threads(),
+                      "times_s": ts, "median_s": statistics.median(ts), "min_s": min(ts), "warmup_s": warm_s,
+                      "cpu_times_s": cpu, "median_cpu_s": statistics.median(cpu),
+                      "peak_rss_bytes": peak, "rss_after_setup_bytes": rss_setup, "value": value}))
+
+
+class SttrCase(Case):
+    """A whole step: PyTorch in a subprocess (sttr_worker), ours from `endodepth bench` (or BM_Sttr* in --ours-json)."""
+
+    def __init__(self, what, h, w):
+        bm = "BM_SttrTrainStep" if what == "train-step" else "BM_SttrInfer"
+        iters = 3 if h * w <= 128 * 256 else 1  # bench_sttr.cpp's fixed iteration counts
+        super().__init__("sttr", f"STTR-light {what} {h}x{w}", f"{bm}/H:{h}/W:{w}/iterations:{iters}/real_time", None)
+        self.what, self.h, self.w = what, h, w
+
+    def run_pytorch(self, args):
+        cmd = [sys.executable, os.path.abspath(__file__), "--sttr-worker", self.what, f"{self.h}x{self.w}",
+               "--repeat", str(args.sttr_repeat), "--warmup", str(args.warmup), "--threads", str(args.threads)]
+        print("running:", " ".join(cmd), file=sys.stderr)
+        return json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1])
+
+    def run_ours(self, args):
+        cmd = [args.endodepth, "bench", "--what", self.what, "--size", f"{self.h}x{self.w}", "--repeat",
+               str(args.sttr_repeat)]
+        print("running:", " ".join(cmd), file=sys.stderr)
+        return json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1])
+
+
+def sttr_cases():
+    """Whole STTR-light steps (train: forward, losses, backward, clip, AdamW; infer) at 128x256 and 256x512."""
+    return [SttrCase(what, h, w) for h, w in STTR_SIZES for what in ("train-step", "infer")]
 
 
 def all_cases():
@@ -215,36 +347,77 @@ def main():
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--only", default="", help="comma-separated groups: gemm,conv,attention,sinkhorn,sttr")
     ap.add_argument("--json-out", help="also write the table as JSON here")
+    ap.add_argument("--endodepth", default="build/bin/endodepth", help="endodepth binary (whole STTR-light steps)")
+    ap.add_argument("--sttr-repeat", type=int, default=3, help="timed whole STTR-light steps per case (medians)")
+    ap.add_argument("--sttr-worker", nargs=2, metavar=("WHAT", "HxW"), help=argparse.SUPPRESS)
+    ap.add_argument("--sttr-sizes", default="128x256,256x512", help="whole-step sizes HxW, comma-separated")
     args = ap.parse_args()
+    STTR_SIZES[:] = [tuple(int(v) for v in s.split("x")) for s in args.sttr_sizes.split(",") if s]
+    if args.sttr_worker:
+        what, size = args.sttr_worker
+        h, w = (int(v) for v in size.split("x"))
+        sttr_worker(what, h, w, args.repeat, args.warmup, args.threads)
+        return 0
     torch.set_num_threads(args.threads)
     cases = all_cases()
     if args.only:
         keep = set(args.only.split(","))
         cases = [c for c in cases if c.key in keep]
+    layer_cases = [c for c in cases if not isinstance(c, SttrCase)]
     if args.ours_json:
         with open(args.ours_json) as f:
             ours = ours_medians(json.load(f))
+    elif layer_cases:
+        ours = ours_medians(run_ours(args.bench, layer_cases, args.repeat))
     else:
-        ours = ours_medians(run_ours(args.bench, cases, args.repeat))
-    rows = []
+        ours = {}
+    rows, mem_rows = [], []
     for c in cases:
-        t_pt, t_pt_min = timeit(c.make(), args.warmup, args.repeat)
-        t_ours = ours.get(c.ours)
+        if isinstance(c, SttrCase):
+            # Ours first (the CLI, unless a saved endodepth_bench JSON has the BM_Sttr* entry), then PyTorch.
+            o = None if c.ours in ours else c.run_ours(args)
+            t_ours = ours[c.ours] if o is None else o["median_s"]
+            pt = c.run_pytorch(args)
+            t_pt, t_pt_min = pt["median_s"], pt["min_s"]
+            mem_rows.append({"case": c.title, "pytorch_peak_rss_bytes": pt["peak_rss_bytes"],
+                             "pytorch_rss_after_setup_bytes": pt["rss_after_setup_bytes"],
+                             "ours_peak_device_bytes": o["peak_device_bytes"] if o else None,
+                             "ours_device_bytes_persistent": o["device_bytes_persistent"] if o else None,
+                             "ours_host_peak_rss_bytes": o["host_peak_rss_bytes"] if o else None,
+                             "ours_times_s": o["times_s"] if o else None, "pytorch_times_s": pt["times_s"],
+                             "ours_median_cpu_s": o.get("median_cpu_s") if o else None,
+                             "pytorch_median_cpu_s": pt["median_cpu_s"]})
+        else:
+            t_pt, t_pt_min = timeit(c.make(), args.warmup, args.repeat)
+            t_ours = ours.get(c.ours)
         rows.append({"case": c.title, "pytorch_s": t_pt, "pytorch_min_s": t_pt_min, "ours_s": t_ours,
                      "ratio_pytorch_over_ours": (t_pt / t_ours) if t_ours else None,
                      "pytorch_gflops": (c.flops / t_pt / 1e9) if c.flops else None,
                      "ours_gflops": (c.flops / t_ours / 1e9) if (c.flops and t_ours) else None})
-    print(f"torch {torch.__version__}, {args.threads} threads; medians of {args.repeat}; ratio = PyTorch / ours "
-          "(> 1: ours faster)")
+    print(f"torch {torch.__version__}, {args.threads} threads; medians of {args.repeat} (whole STTR steps: "
+          f"{args.sttr_repeat}); ratio = PyTorch / ours (> 1: ours faster)")
     print(f"{'case':52s} {'PyTorch ms':>11s} {'ours ms':>9s} {'ratio':>6s} {'PT GF/s':>8s} {'our GF/s':>8s}")
     for r in rows:
         fmt = lambda v, s="{:.1f}": s.format(v) if v is not None else "-"  # noqa: E731
         print(f"{r['case']:52s} {fmt(r['pytorch_s'] and r['pytorch_s'] * 1e3):>11s} "
               f"{fmt(r['ours_s'] and r['ours_s'] * 1e3):>9s} {fmt(r['ratio_pytorch_over_ours'], '{:.2f}'):>6s} "
               f"{fmt(r['pytorch_gflops']):>8s} {fmt(r['ours_gflops']):>8s}")
+    if mem_rows:
+        mb = lambda v: f"{v / 1e6:.0f}" if v is not None else "-"  # noqa: E731
+        sec = lambda v: f"{v:.2f}" if v is not None else "-"  # noqa: E731
+        print(f"\nwhole steps (the rows above are medians of {args.sttr_repeat} after {args.warmup} warm-up): "
+              "process CPU seconds per step (all threads) and memory in MB (1e6 bytes)")
+        print(f"{'case':36s} {'PT cpu s':>8s} {'our cpu s':>9s} {'PT peak RSS':>11s} {'PT RSS setup':>12s} "
+              f"{'our peak dev':>12s} {'our persist':>11s} {'our peak RSS':>12s}")
+        for r in mem_rows:
+            print(f"{r['case']:36s} {sec(r['pytorch_median_cpu_s']):>8s} {sec(r['ours_median_cpu_s']):>9s} "
+                  f"{mb(r['pytorch_peak_rss_bytes']):>11s} {mb(r['pytorch_rss_after_setup_bytes']):>12s} "
+                  f"{mb(r['ours_peak_device_bytes']):>12s} {mb(r['ours_device_bytes_persistent']):>11s} "
+                  f"{mb(r['ours_host_peak_rss_bytes']):>12s}")
     if args.json_out:
         with open(args.json_out, "w") as f:
-            json.dump({"torch": torch.__version__, "threads": args.threads, "rows": rows}, f, indent=1)
+            json.dump({"torch": torch.__version__, "threads": args.threads, "rows": rows, "memory": mem_rows}, f,
+                      indent=1)
     return 0
 
 

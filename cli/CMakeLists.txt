@@ -17,6 +17,7 @@ add_executable(endodepth
   cmd_infer.cpp cmd_grad.cpp cmd_init_weights.cpp sttr_cli.cpp  # STTR-light (issue 9)
   cmd_train.cpp                                              # training (issue 8)
   cmd_eval.cpp                                               # evaluation, Table 1 (issue 8)
+  cmd_bench.cpp                                              # whole-step benchmarks (issue 7)
 )
 target_link_libraries(endodepth PRIVATE endodepth_cli_support endodepth_runtime endodepth_nets endodepth_loss
                       endodepth_data CLI11::CLI11 nlohmann_json::nlohmann_json endodepth_warnings)

@@ -35,5 +35,6 @@ void registerDespecular(CLI::App& app);       // cli/cmd_despecular.cpp (issue 6
 void registerDespecularTrain(CLI::App& app);  // cli/cmd_despecular_train.cpp (issue 6)
 void registerTrain(CLI::App& app);            // cli/cmd_train.cpp (issue 8)
 void registerEval(CLI::App& app);             // cli/cmd_eval.cpp (issue 8)
+void registerBench(CLI::App& app);            // cli/cmd_bench.cpp (issue 7)
 
 }  // namespace endodepth::cli

@@ -34,6 +34,7 @@ int main(int argc, char** argv) {
   endodepth::cli::registerDespecularTrain(app);
   endodepth::cli::registerTrain(app);
   endodepth::cli::registerEval(app);
+  endodepth::cli::registerBench(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

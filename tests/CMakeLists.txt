@@ -73,6 +73,10 @@ endodepth_add_test(test_sttr_step SOURCES cli/test_sttr_step.cpp LIBS endodepth_
 endodepth_add_test(test_demo SOURCES cli/test_demo.cpp LIBS nlohmann_json::nlohmann_json LABELS cli train)
 target_compile_definitions(test_demo PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_demo endodepth)
+# `endodepth bench` (issue 7): JSON fields of whole STTR-light steps at 128x128 and its argument errors (no speed).
+endodepth_add_test(test_bench SOURCES cli/test_bench.cpp LIBS nlohmann_json::nlohmann_json LABELS cli bench)
+target_compile_definitions(test_bench PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_bench endodepth)
 
 # `endodepth eval` and cli/evaluation.h (issue 8): oracle / offset metrics, pixel-weighted merging, SGBM and
 # STTR-light through the command, argument errors.

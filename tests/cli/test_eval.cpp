@@ -4,11 +4,9 @@
 // (files, and SGBM far better than a zero-disparity guess), and errors that name the flag or file.
 #include <fmt/format.h>
 #include <gtest/gtest.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
-#include <array>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -23,6 +21,7 @@
 #include "data/datasets.h"
 #include "data/io_depth.h"
 #include "runtime/error.h"
+#include "tests/support/cli_run.h"
 
 #ifndef ENDODEPTH_BINARY
 #define ENDODEPTH_BINARY "endodepth"
@@ -33,26 +32,16 @@ namespace fs = std::filesystem;
 namespace endodepth::cli {
 namespace {
 
-struct RunResult {
-  int status;
-  std::string out, err;
-};
+using RunResult = testing::CliResult;
 
 std::string slurp(const fs::path& p) {
   std::ifstream f(p, std::ios::binary);
   return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
 }
 
-RunResult runCli(const std::string& args, const fs::path& dir) {
-  const fs::path errf = dir / "stderr.txt";
-  const std::string cmd = std::string(ENDODEPTH_BINARY) + " " + args + " 2>" + errf.string();
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (p == nullptr) return {-1, "", "popen failed"};
-  std::string out;
-  std::array<char, 4096> buf{};
-  while (std::fgets(buf.data(), buf.size(), p) != nullptr) out += buf.data();
-  const int st = ::pclose(p);
-  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, out, slurp(errf)};
+// stdout and stderr apart.
+RunResult runCli(const std::string& args, const fs::path& /*dir*/) {
+  return testing::runCli(ENDODEPTH_BINARY, args, "", true);
 }
 
 std::size_t countLines(const std::string& s) {

@@ -8,7 +8,6 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -25,6 +24,7 @@
 #include "nets/checkpoint.h"
 #include "nets/sttr.h"
 #include "runtime/safetensors.h"
+#include "tests/support/cli_run.h"
 
 #ifndef ENDODEPTH_BINARY
 #define ENDODEPTH_BINARY "endodepth"
@@ -56,20 +56,10 @@ fs::path writeSynth(const fs::path& dir, std::size_t count, std::uint64_t seed =
   return dir;
 }
 
-struct Result {
-  int status;
-  std::string out;  // stdout and stderr together
-};
+using Result = testing::CliResult;
 
 Result run(const std::string& args, const std::string& env = "") {
-  const std::string cmd = env + " " + std::string(ENDODEPTH_BINARY) + " " + args + " 2>&1";
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (p == nullptr) return {-1, "popen failed"};
-  std::string out;
-  std::array<char, 4096> buf{};
-  while (std::fgets(buf.data(), buf.size(), p) != nullptr) out += buf.data();
-  const int st = ::pclose(p);
-  return {WIFEXITED(st) ? WEXITSTATUS(st) : -1, out};
+  return testing::runCli(ENDODEPTH_BINARY, args, env);
 }
 
 bool contains(const std::string& s, const std::string& what) {

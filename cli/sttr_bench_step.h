@@ -1,0 +1,178 @@
+// Whole STTR-light steps for benchmarking, shared by `endodepth bench` (cli/cmd_bench.cpp) and endodepth_bench
+// (benchmarks/bench_sttr.cpp), so that both time exactly the same thing:
+//
+//   SttrBenchStep s(SttrBenchStep::Kind::kTrain, 256, 512);  // random weights, one synthetic pair
+//   s.run();                                                  // one step; returns when the device is done
+//
+// A training step is what `endodepth train` does per batch (cli/sttr_step.h): zero the gradients, training-mode
+// forward with the GT occlusion mask, the four STTR losses (weights 1) + op_weight * L_OP (0.05), backward,
+// gradient-norm clipping at 0.1, an AdamW step (lr 1e-5, weight decay 1e-4), clearing the tape, and reading the
+// loss back (the one host synchronisation a training loop makes to log it). An inference step is predictSttr:
+// eval-mode forward without a tape and the read-back of the disparity and occlusion maps.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "cli/sttr_step.h"
+#include "data/synth.h"
+#include "nets/sttr.h"
+#include "runtime/autograd.h"
+#include "runtime/context.h"
+#include "runtime/ops.h"
+#include "runtime/ops_attention.h"
+#include "runtime/ops_layout.h"
+#include "runtime/ops_tensor.h"
+#include "runtime/optim.h"
+
+namespace endodepth::cli {
+
+// Synthetic pair `index` of seed `seed` at H x W (data/synth.h) as a training sample with GT.
+inline data::Sample synthBenchSample(int height, int width, std::uint64_t seed = 1, std::size_t index = 0) {
+  data::SynthParams p;
+  p.height = height;
+  p.width = width;
+  p.validate();
+  data::SynthPair s = data::renderSynthPair(p, seed, index);
+  data::Sample out;
+  out.name = "synth/" + data::synthStem(index);
+  out.left = std::move(s.left);
+  out.right = std::move(s.right);
+  out.depth_mm = std::move(s.depth_mm);
+  out.disparity_px = std::move(s.disparity_px);
+  out.valid = std::move(s.valid);
+  out.occlusion = std::move(s.occlusion);
+  out.camera = p.camera();
+  return out;
+}
+
+class SttrBenchStep {
+ public:
+  enum class Kind { kTrain, kInfer };
+
+  SttrBenchStep(Kind kind, int height, int width, float op_weight = 0.05f, std::uint64_t seed = 1)
+      : kind_(kind), sample_(synthBenchSample(height, width, seed)) {
+    nets::Initializer init(seed);
+    model_ = std::make_unique<nets::SttrLight>(init);
+    nets::initSttrWeights(*model_, seed);
+    cfg_.op_weight = op_weight;
+    if (kind_ == Kind::kTrain) {
+      model_->train();
+      batch_ = makeSttrBatch({sample_});
+      AdamWOptions o;
+      o.lr = 1e-5f;
+      o.weight_decay = 1e-4f;
+      opt_ = std::make_unique<AdamW>(model_->parameters(), o);
+    } else {
+      model_->eval();
+    }
+    Context::global().finish();
+  }
+
+  // One whole step; the device is idle when it returns. Returns the training loss (train) or the mean
+  // predicted disparity (infer), for sanity checks.
+  float run() {
+    if (kind_ == Kind::kTrain) {
+      opt_->zeroGrad();
+      float loss = 0.0f;
+      {
+        const SttrObjective obj = sttrObjective(*model_, batch_, cfg_);
+        obj.total.backward();
+        opt_->step(clipGradNorm(opt_->params(), 0.1f));
+        clearTape();
+        loss = obj.total.item();
+      }
+      Context::global().finish();
+      return loss;
+    }
+    const SttrPrediction p = predictSttr(*model_, sample_.left, sample_.right, sample_.camera);
+    Context::global().finish();
+    double sum = 0.0;
+    for (int y = 0; y < p.disparity.rows; ++y) {
+      const float* d = p.disparity.ptr<float>(y);
+      for (int x = 0; x < p.disparity.cols; ++x) sum += d[x];
+    }
+    return static_cast<float>(sum / static_cast<double>(p.disparity.total()));
+  }
+
+  // Diagnostic (train only; `endodepth bench --memory-stages`): one training step with the forward split into
+  // SttrLight::forward's stages (mirrored here: backbone, tokenizer, transformer, regression head), returning
+  // the buffer pool's bytes in use after each stage minus those before the step (what the tape and the live
+  // outputs keep), then the peak during the losses + backward, and what is in use after the optimizer step.
+  std::vector<std::pair<std::string, std::int64_t>> trainMemoryStages() {
+    std::vector<std::pair<std::string, std::int64_t>> out;
+    if (kind_ != Kind::kTrain) return out;
+    auto& ctx = Context::global();
+    auto& pool = *ctx.pool();
+    opt_->zeroGrad();
+    ctx.finish();
+    const auto base = static_cast<std::int64_t>(pool.stats().bytes_in_use);
+    const auto mark = [&](const char* name) {
+      out.emplace_back(name, static_cast<std::int64_t>(pool.stats().bytes_in_use) - base);
+    };
+    pool.resetPeak();
+    {
+      const nets::SttrLight& m = *model_;
+      const std::int64_t N = batch_.n, H = batch_.height, W = batch_.width, h = (H + 3) / 4, w = (W + 3) / 4;
+      const std::vector<float> full = batch_.occ_mask.toHost();
+      std::vector<float> low(static_cast<std::size_t>(N * h * w));
+      for (std::int64_t n = 0; n < N; ++n)
+        for (std::int64_t y = 0; y < h; ++y)
+          for (std::int64_t x = 0; x < w; ++x) low[(n * h + y) * w + x] = full[(n * H + 4 * y) * W + 4 * x];
+      const Tensor occ_low = Tensor::fromHost(low, {N, h, w});
+      std::vector<Tensor> feats = m.backbone->forward(concat({batch_.left, batch_.right}, 0));
+      mark("backbone");
+      Tensor tokens = m.tokenizer->forward(feats);
+      feats.clear();
+      mark("tokenizer");
+      const Tensor seq = reshape(permute(tokens, {0, 2, 3, 1}), {2 * N * h, w, 128});
+      tokens = Tensor();
+      const Tensor pos = relativePositionEncoding(static_cast<int>(w), 128, 10000.0f);
+      Tensor raw = m.transformer->forward(narrow(seq, 0, 0, N * h), narrow(seq, 0, N * h, N * h), pos);
+      mark("transformer");
+      nets::SttrOutput o = m.regression_head->forward(reshape(raw, {N, h, w, w}), occ_low, batch_.left);
+      raw = Tensor();
+      mark("regression_head");
+      SttrLossInputs in;
+      in.attn = o.attn_ot;
+      in.disp_low = o.disp_low;
+      in.disp = o.disp;
+      in.occ = o.occ;
+      in.gt_disp = batch_.gt_disp;
+      in.occ_mask = batch_.occ_mask;
+      Tensor total = sttrLosses(in, cfg_.sttr).total;
+      StereoRig rig = batch_.rigs[0];
+      rig.disp_min = cfg_.disp_min;
+      const OPLoss l = opLoss(dispToDepth(o.disp, rig), batch_.gt_depth, batch_.intrinsics[0], cfg_.op);
+      total = add(total, scale(l.op, cfg_.op_weight));
+      mark("losses");
+      o = nets::SttrOutput();
+      total.backward();
+      ctx.finish();
+      out.emplace_back("peak_forward_and_backward",
+                       static_cast<std::int64_t>(pool.stats().peak_bytes_in_use) - base);
+      mark("after_backward_grads");
+      opt_->step(clipGradNorm(opt_->params(), 0.1f));
+      clearTape();
+    }
+    ctx.finish();
+    mark("after_step");
+    return out;
+  }
+
+  Kind kind() const { return kind_; }
+  const nets::SttrLight& model() const { return *model_; }
+
+ private:
+  Kind kind_;
+  data::Sample sample_;
+  std::unique_ptr<nets::SttrLight> model_;
+  SttrBatch batch_;
+  SttrLossConfig cfg_;
+  std::unique_ptr<AdamW> opt_;
+};
+
+}  // namespace endodepth::cli
