@@ -7,11 +7,12 @@ __kernel void leaky_relu_fwd(__global const float* x, const float slope, __globa
   if (i < n) y[i] = x[i] > 0.0f ? x[i] : slope * x[i];
 }
 
-// PyTorch's convention: the gradient at exactly 0 is the negative slope.
-__kernel void leaky_relu_bwd(__global const float* g, __global const float* x, const float slope, const float beta,
+// PyTorch's convention: the gradient at exactly 0 is the negative slope. v is the input, or the output when
+// slope >= 0 (then y > 0 exactly where x > 0).
+__kernel void leaky_relu_bwd(__global const float* g, __global const float* v, const float slope, const float beta,
                              __global float* dx, const int n) {
   const int i = get_global_id(0);
-  if (i < n) ACCUMULATE(dx[i], beta, x[i] > 0.0f ? g[i] : slope * g[i]);
+  if (i < n) ACCUMULATE(dx[i], beta, v[i] > 0.0f ? g[i] : slope * g[i]);
 }
 
 __kernel void sigmoid_fwd(__global const float* x, __global float* y, const int n) {

@@ -40,9 +40,10 @@ __kernel void relu_fwd(__global const float* x, __global float* y, const int n) 
   if (i < n) y[i] = fmax(x[i], 0.0f);
 }
 
-// dx = beta * dx + g * (x > 0)   (PyTorch's convention: the gradient at exactly 0 is 0)
-__kernel void relu_bwd(__global const float* g, __global const float* x, const float beta, __global float* dx,
+// dx = beta * dx + g * (y > 0)   (PyTorch's convention: the gradient at exactly 0 is 0). y is relu's output
+// (the input gives the same mask: fmax(x, 0) > 0 exactly where x > 0).
+__kernel void relu_bwd(__global const float* g, __global const float* y, const float beta, __global float* dx,
                        const int n) {
   const int i = get_global_id(0);
-  if (i < n) ACCUMULATE(dx[i], beta, x[i] > 0.0f ? g[i] : 0.0f);
+  if (i < n) ACCUMULATE(dx[i], beta, y[i] > 0.0f ? g[i] : 0.0f);
 }

@@ -35,10 +35,15 @@ Tensor leakyRelu(const Tensor& x, float slope) {
   Tensor y = Tensor::empty(x.shape());
   cnn::launch(kFile, "leaky_relu_fwd", cl::NDRange(cnn::sz(n)), x.buffer(), slope, y.buffer(), n);
   if (needsGrad({x})) {
-    record("leakyRelu", {x}, {y}, [x, slope, n](const std::vector<Tensor>& g) {
+    // With slope >= 0 (and not NaN), y = x > 0 ? x : slope * x is > 0 exactly where x > 0, so the backward
+    // reads the output (same mask, same gradient bits) and not x's contents (see relu); a negative or NaN slope
+    // flips or poisons the sign, so the input is read then.
+    const bool from_output = slope >= 0.0f;
+    const Tensor saved = from_output ? y.detach() : x;
+    record("leakyRelu", {x}, {y}, [x, saved, slope, n](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(x);
-      cnn::launch(kFile, "leaky_relu_bwd", cl::NDRange(cnn::sz(n)), g[0].buffer(), x.buffer(), slope, s.beta,
-                  s.grad.buffer(), n);
+      cnn::launch(kFile, "leaky_relu_bwd", cl::NDRange(cnn::sz(n)), g[0].buffer(), saved.buffer(), slope,
+                  s.beta, s.grad.buffer(), n);
     });
   }
   return y;

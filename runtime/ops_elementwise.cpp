@@ -110,9 +110,17 @@ Tensor relu(const Tensor& x) {
   Tensor y = Tensor::empty(x.shape());
   launch1d("relu_fwd", n, x.buffer(), y.buffer(), n);
   if (needsGrad({x})) {
-    record("relu", {x}, {y}, [x, n](const std::vector<Tensor>& g) {
+    // The backward reads the output, not the input: y = fmax(x, 0) is > 0 exactly where x > 0 (NaN maps to 0,
+    // -0 to +-0), so the mask and hence the gradient are the same bits, and x's contents are not needed after
+    // the forward (the next op, typically a convolution, keeps y anyway). x itself is still referenced for its
+    // gradient slot: the tape (Node::inputs / outputs) owns every recorded tensor's storage until backward, so
+    // this frees memory only once the tape holds gradient identities without storage. y is held through a
+    // detached handle (same storage) so the node does not own its own output. No op writes into another op's
+    // output, so y still holds the forward values when the backward runs.
+    const Tensor y_saved = y.detach();
+    record("relu", {x}, {y}, [x, y_saved, n](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(x);
-      launch1d("relu_bwd", n, g[0].buffer(), x.buffer(), s.beta, s.grad.buffer(), n);
+      launch1d("relu_bwd", n, g[0].buffer(), y_saved.buffer(), s.beta, s.grad.buffer(), n);
     });
   }
   return y;
