@@ -79,6 +79,37 @@ __kernel void gemm_pack_a(const int M, const int K, const int Kp, __global const
     }
   }
 #endif
+  // Fast path for a transposed (column-major) A, A(m, k) = src[m + k * sak] (the attention's per-head products
+  // with transposed probabilities / logit gradients, the weight gradients' dY^T): a run of 16 m at one k is
+  // contiguous both in A and in the panels (GEMM_MR consecutive m per k), so it is one vector load and
+  // 16 / GEMM_MR vector stores, no transpose. Runs that reach past M (the tail and the padding rows) take the
+  // general loop below.
+  if (!along_k && sam == 1 && other < K && run * PACK_RUN + PACK_RUN <= M) {
+    const int m0 = run * PACK_RUN;
+    const float16 v = vload16(0, src + other * sak + m0);
+#if GEMM_MR == 16
+    vstore16(v, 0, dst + ((size_t)(m0 / 16) * Kp + other) * 16);
+#elif GEMM_MR == 8
+    __global float* d = dst + ((size_t)(m0 / 8) * Kp + other) * 8;
+    vstore8(v.lo, 0, d);
+    vstore8(v.hi, 0, d + (size_t)Kp * 8);
+#elif GEMM_MR == 4
+    __global float* d = dst + ((size_t)(m0 / 4) * Kp + other) * 4;
+    const size_t ps = (size_t)Kp * 4;  // distance between consecutive panels
+    vstore4(v.s0123, 0, d);
+    vstore4(v.s4567, 0, d + ps);
+    vstore4(v.s89ab, 0, d + 2 * ps);
+    vstore4(v.scdef, 0, d + 3 * ps);
+#else
+    float vals[PACK_RUN];
+    vstore16(v, 0, vals);
+    for (int j = 0; j < PACK_RUN; ++j) {
+      const int m = m0 + j;
+      dst[((size_t)(m / GEMM_MR) * Kp + other) * GEMM_MR + m % GEMM_MR] = vals[j];
+    }
+#endif
+    return;
+  }
   for (int j = 0; j < PACK_RUN; ++j) {
     const int m = along_k ? other : run * PACK_RUN + j;
     const int k = along_k ? run * PACK_RUN + j : other;

@@ -1,6 +1,7 @@
 // The packed GEMM's layout-specific paths (kernels/gemm_packed.cl) at sizes the small GemmGrad shapes do not reach:
 // a row-major B read in place (gemm_tile_direct_b: N a multiple of the tile width, thin M), the transposed-B
-// packing fast path (16 x 16 blocks, with tails in k and n), batched and shared operands, deep products (k-chunks). Forward against a double
+// packing fast path (16 x 16 blocks, with tails in k and n), the transposed-A packing fast path (runs of 16 m,
+// with tails in m and k), batched and shared operands, deep products (k-chunks). Forward against a double
 // host reference (1e-5 relative + 1e-5 absolute, scaled with K beyond 500); the backward products reuse the same paths through their views.
 #include <gtest/gtest.h>
 
@@ -50,6 +51,11 @@ INSTANTIATE_TEST_SUITE_P(
                       PathCase{{37, 20}, {37, 64}, true, false},        // transposed A, in-place B
                       PathCase{{20, 37}, {48, 37}, false, true},  // transposed B: 16 x 16 blocks + k tail
                       PathCase{{17, 33}, {40, 33}, false, true},  // transposed B: n tail
+                      // Transposed (column-major) A: runs of 16 m copied as vectors, with tails in m and k.
+                      PathCase{{45, 53}, {45, 40}, true, false},          // M = 53, K = 45
+                      PathCase{{3, 29, 35}, {3, 29, 48}, true, false},    // batched, M = 35, K = 29
+                      PathCase{{2, 33, 64}, {2, 48, 33}, true, true},     // batched, both transposed, M = 64
+                      PathCase{{31, 16}, {31, 64}, true, false},          // M = 16: one run, in-place B
                       PathCase{{2, 16, 300}, {2, 50, 300}, false, true},  // batched transposed B (conv dW)
                       PathCase{{64, 48}, {48, 32}, false, false},
                       PathCase{{8, 5000}, {5000, 40}, false, false},  // deep K: k-chunks
