@@ -14,7 +14,9 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <string>
 #include <tuple>
+#include <vector>
 
 #include "cli/common.h"
 #include "cli/evaluation.h"
@@ -116,6 +118,21 @@ void runAblation(AblationFlags& f) {
   const data::fs::path out(f.out);
   // Validate every configuration before the first step (a typo should not cost a run).
   baseConfig(f, out / "check").validate();
+  // Every run folder must be fresh (the trainer refuses to overwrite a run; say so before the first step).
+  std::vector<std::string> folders;
+  if (f.pretrain_steps > 0) folders.push_back("pretrain");
+  for (const Variant& v : vs) folders.push_back(v.key);
+  for (const std::string& name : folders) {
+    const data::fs::path dir = out / name;
+    if (!data::fs::is_directory(dir)) continue;
+    for (const auto& e : data::fs::directory_iterator(dir)) {
+      if (e.path().filename().string().rfind("ckpt_", 0) == 0) {
+        throw Error(
+            fmt::format("--out {}: {} already holds a training run ({}); choose another --out or delete it",
+                        f.out, dir.string(), e.path().filename().string()));
+      }
+    }
+  }
   data::fs::create_directories(out);
   applyDeviceFlags(f.dev);
   const auto t0 = std::chrono::steady_clock::now();
@@ -136,9 +153,9 @@ void runAblation(AblationFlags& f) {
   const std::string kind = f.dataset == "synthetic" ? "folder" : f.dataset;
   const std::unique_ptr<data::Dataset> test_set = data::openDataset(f.test.empty() ? f.data : f.test, kind);
   EvalOptions eo;
-  eo.kind_label = f.dataset;
+  eo.kind_label = f.dataset == "synthetic" ? std::string("synthetic") : test_set->kind();
   eo.dataset_root = f.test.empty() ? f.data : f.test;
-  eo.max_depth = f.max_depth >= 0.0f ? f.max_depth : defaultMaxDepth(kind);
+  eo.max_depth = f.max_depth >= 0.0f ? f.max_depth : defaultMaxDepth(test_set->kind());
   eo.progress = !f.quiet;
   eo.save_frames = 2;
   std::size_t first = 0;

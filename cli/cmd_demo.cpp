@@ -69,6 +69,13 @@ void runDemo(const DemoOptions& o) {
   fmt::print("endodepth demo on [{}] {} ({}, OpenCL C {})\n", ctx.device().id(), ctx.device().name,
              ctx.device().platform_name, ctx.device().opencl_c_version);
   const data::fs::path out(o.out), train_dir = out / "data" / "train", test_dir = out / "data" / "test";
+  // The demo owns its folder: a second run replaces the first one's data, run and evaluation.
+  for (const char* sub : {"data", "run", "eval"}) {
+    if (data::fs::exists(out / sub)) {
+      fmt::print("replacing the previous demo's {}\n", (out / sub).string());
+      data::fs::remove_all(out / sub);
+    }
+  }
 
   fmt::print("[1/3] synthetic endoscopic stereo data: {} training + {} test pairs at {}x{} -> {}\n",
              o.train_pairs, o.test_pairs, sp.width, sp.height, (out / "data").string());

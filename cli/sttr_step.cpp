@@ -213,18 +213,26 @@ FrameMetrics frameMetrics(const cv::Mat& disparity, const cv::Mat& depth, const 
   FrameMetrics f;
   f.depth = depthMetrics(tensorOf(depth), tensorOf(sample.depth_mm), max_depth);
   const Tensor gt_disp = tensorOf(sample.disparity_px);
-  if (sample.occlusion.empty()) {
-    f.disp = disparityMetrics(tensorOf(disparity), gt_disp, {}, {}, max_disp);
-  } else {
-    // Occluded GT pixels are left out of EPE / 3-px; without a predicted occlusion (e.g. SGBM) there is no IoU.
-    const bool has_pred = !occlusion.empty();
-    if (has_pred) check(occlusion, "occlusion");
-    const Tensor occ_pred = has_pred ? tensorOf(occlusion) : Tensor::zeros({H, W});
-    f.disp = disparityMetrics(tensorOf(disparity), gt_disp, occ_pred, tensorOf(sample.occlusion), max_disp);
-    if (!has_pred) {
-      f.disp.has_occlusion = false;
-      f.disp.inter_occ = f.disp.union_occ = f.disp.inter_noc = f.disp.union_noc = 0;
+  // Occluded GT pixels are left out of EPE / 3-px. Without the dataset's mask, the official rule marks the left
+  // pixels whose GT match x - d falls outside the right image; that partial mask gives no IoU.
+  const bool derived = sample.occlusion.empty();
+  cv::Mat occ_gt = sample.occlusion;
+  if (derived) {
+    occ_gt = cv::Mat(H, W, CV_8UC1, cv::Scalar(0));
+    for (int y = 0; y < H; ++y) {
+      const float* d = sample.disparity_px.ptr<float>(y);
+      for (int x = 0; x < W; ++x) {
+        if (d[x] > 0.0f && static_cast<float>(x) - d[x] < 0.0f) occ_gt.at<std::uint8_t>(y, x) = 255;
+      }
     }
+  }
+  const bool has_pred = !occlusion.empty() && !derived;
+  if (!occlusion.empty()) check(occlusion, "occlusion");
+  const Tensor occ_pred = has_pred ? tensorOf(occlusion) : Tensor::zeros({H, W});
+  f.disp = disparityMetrics(tensorOf(disparity), gt_disp, occ_pred, tensorOf(occ_gt), max_disp);
+  if (!has_pred) {
+    f.disp.has_occlusion = false;
+    f.disp.inter_occ = f.disp.union_occ = f.disp.inter_noc = f.disp.union_noc = 0;
   }
   return f;
 }

@@ -611,6 +611,8 @@ TrainResult runTraining(const TrainConfig& config) {
     v.frames = validateInto(model, train_src, val_split_idx, max_depth, dm, pm);
     if (val_ext) v.frames += validateInto(model, *val_ext, val_ext_idx, max_depth, dm, pm);
     model.train();
+    if (dm.count == 0)
+      v.frames = 0;  // nothing evaluated (e.g. every GT beyond max_depth): not a "best" of 0 mm
     if (v.frames > 0) {
       v.mae_mm = dm.mae();
       v.rmse_mm = dm.rmse();

@@ -166,6 +166,7 @@ fs::path CheckpointKeeper::save(const Module& model, const AdamW& optimizer, Tra
   saveCheckpoint(p, model, optimizer, state);
   auto all = list();
   for (std::size_t i = 0; i + static_cast<std::size_t>(keep_last_) < all.size(); ++i) {
+    if (all[i] == p) continue;  // resumed from an older step: never drop the checkpoint just written
     std::error_code ec;
     fs::remove(all[i], ec);
   }

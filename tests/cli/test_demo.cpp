@@ -112,6 +112,11 @@ TEST(Ablation, TrainsTheFourVariantsAndWritesTheTable) {
   EXPECT_EQ(digests.size(), 4u) << "each variant trained with its own loss";
   EXPECT_NE(slurp(dir / "out" / "ablation.csv").find("op,STTR+L_OP,"), std::string::npos);
 
+  const testing::CliResult again = run("ablation --data " + (dir / "data").string() + " --out " +
+                                       (dir / "out").string() + " --steps 2 --test-split 0.34 --quiet");
+  EXPECT_NE(again.status, 0) << "a finished ablation is not overwritten";
+  EXPECT_NE(again.out.find("already holds a training run"), std::string::npos) << again.out;
+
   const testing::CliResult bad = run("ablation --data " + (dir / "data").string() + " --only sttr,foo");
   EXPECT_NE(bad.status, 0);
   EXPECT_NE(bad.out.find("unknown variant 'foo'"), std::string::npos) << bad.out;

@@ -171,5 +171,31 @@ TEST(SttrStep, FrameMetricsOfTheGroundTruthAreZero) {
   EXPECT_GT(g.depth.mae(), 0.0);
 }
 
+// Without the dataset's occlusion mask, the official rule (x - d < 0: the match falls left of the right image)
+// still keeps those left-border pixels out of EPE / 3-px, and there is no IoU.
+TEST(SttrStep, FrameMetricsWithoutAMaskApplyTheOfficialOcclusionRule) {
+  data::Sample s = synthSample(160, 128, 6);
+  s.occlusion = cv::Mat();
+  cv::Mat pred = s.disparity_px.clone();
+  int border = 0, valid = 0;
+  for (int y = 0; y < pred.rows; ++y) {
+    for (int x = 0; x < pred.cols; ++x) {
+      const float d = s.disparity_px.at<float>(y, x);
+      if (!(d > 0)) continue;
+      ++valid;
+      if (static_cast<float>(x) - d < 0.0f) {
+        pred.at<float>(y, x) = d + 10.0f;  // wrong only where the rule says occluded
+        ++border;
+      }
+    }
+  }
+  ASSERT_GT(border, 0);
+  const FrameMetrics f = frameMetrics(pred, depthFromDisparity(pred, s.camera), cv::Mat(), s);
+  EXPECT_EQ(f.disp.count, valid - border);
+  EXPECT_EQ(f.disp.epe(), 0.0);
+  EXPECT_FALSE(f.disp.has_occlusion);
+  EXPECT_GT(f.depth.mae(), 0.0) << "depth metrics still cover every GT pixel";
+}
+
 }  // namespace
 }  // namespace endodepth::cli

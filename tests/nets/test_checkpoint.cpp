@@ -140,6 +140,15 @@ TEST(Checkpoint, KeeperPrunesAndTracksTheBest) {
   EXPECT_DOUBLE_EQ(st.best_metric, 0.5);
   const SafetensorsFile best = readSafetensors(dir / "best.safetensors");
   EXPECT_EQ(best.metadata.at("train.step"), "20");
+
+  // Resumed from an older step into the same folder: the checkpoint just written is never the one pruned.
+  st.step = 35;
+  const fs::path p35 = keeper.save(m, opt, st);
+  EXPECT_TRUE(fs::exists(p35)) << "pruning removed the checkpoint it had just written";
+  CheckpointKeeper one(dir, 1);
+  st.step = 36;
+  const fs::path p36 = one.save(m, opt, st);
+  EXPECT_TRUE(fs::exists(p36));
   fs::remove_all(dir);
 }
 
