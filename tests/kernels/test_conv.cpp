@@ -367,19 +367,22 @@ TEST(WeightNorm, FoldedIntoConvolution) {
 // ----------------------------------------------------------------------------------------------
 constexpr double kTorchRtol = 1e-4, kTorchAtol = 1e-5;
 
+// conv2d on fixture `p` (x, w, optional b, geometry [stride, pad]) against PyTorch; returns the worst relative error.
+double convAgainstPyTorch(const std::string& p) {
+  const auto geom = testing::fixtureValues(testing::kCnnFixture, p + ".geom");
+  const int s = static_cast<int>(geom[0]), pad = static_cast<int>(geom[1]);
+  const bool bias = testing::cnnHas(p + ".b");
+  std::vector<std::string> names{"x", "w"};
+  if (bias) names.push_back("b");
+  return testing::checkAgainstPyTorch(
+      p, names, [&](const auto& t) { return conv2d(t[0], t[1], bias ? t[2] : Tensor(), s, pad); }, kTorchRtol,
+      kTorchAtol);
+}
+
 TEST(ConvReference, Conv2dMatchesPyTorch) {
   for (const char* name :
        {"conv_k3s1p1", "conv_k3s2p1", "conv_k4s2p1", "conv_k1s2p0", "conv_k1s1p0", "conv_k3s1p0"}) {
-    const std::string p = name;
-    const auto geom = testing::fixtureValues(testing::kCnnFixture, p + ".geom");
-    const int s = static_cast<int>(geom[0]), pad = static_cast<int>(geom[1]);
-    const bool bias = testing::cnnHas(p + ".b");
-    std::vector<std::string> names{"x", "w"};
-    if (bias) names.push_back("b");
-    const double err = testing::checkAgainstPyTorch(
-        p, names, [&](const auto& t) { return conv2d(t[0], t[1], bias ? t[2] : Tensor(), s, pad); },
-        kTorchRtol, kTorchAtol);
-    RecordProperty(p + "_max_rel_err", std::to_string(err));
+    RecordProperty(std::string(name) + "_max_rel_err", std::to_string(convAgainstPyTorch(name)));
   }
 }
 
@@ -390,16 +393,8 @@ TEST(ConvReference, Conv2dStride1BothPathsMatchPyTorch) {
     for (const char* name : {"conv_k3s1p1", "conv_k3s1p0", "conv_direct_odd", "conv_direct_n1",
                              "conv_direct_p2", "conv_direct_p0"}) {
       SCOPED_TRACE(std::string(variant) + " " + name);
-      const std::string p = name;
-      const auto geom = testing::fixtureValues(testing::kCnnFixture, p + ".geom");
-      const int s = static_cast<int>(geom[0]), pad = static_cast<int>(geom[1]);
-      const bool bias = testing::cnnHas(p + ".b");
-      std::vector<std::string> names{"x", "w"};
-      if (bias) names.push_back("b");
-      const double err = testing::checkAgainstPyTorch(
-          p, names, [&](const auto& t) { return conv2d(t[0], t[1], bias ? t[2] : Tensor(), s, pad); },
-          kTorchRtol, kTorchAtol);
-      RecordProperty(std::string(variant) + "_" + p + "_max_rel_err", std::to_string(err));
+      RecordProperty(std::string(variant) + "_" + name + "_max_rel_err",
+                     std::to_string(convAgainstPyTorch(name)));
     }
   }
 }
