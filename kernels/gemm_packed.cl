@@ -15,6 +15,10 @@
 //   GEMM_NR  columns of the register tile, a multiple of 16 (default 32): MR * NR / 16 float16 accumulators
 //   GEMM_KU  unroll factor of the k loop (default 4)
 //
+// The tile kernels take an optional bias (has_bias, used with beta == 0): bias[n] is added to every row of the
+// product, C = alpha * A * B + bias (the same single rounding as filling C with the bias and accumulating with beta 1;
+// a linear layer's or the attention projections' bias without a separate fill pass).
+//
 // gemm_local (GPUs): 16 x 16 work-items compute a 64 x 64 tile of C (4 x 4 each, strided by 16 so that loads and
 // stores coalesce), staging GEMM_KB-deep slices of both panels in local memory. Built with GEMM_MR = GEMM_NR = 64.
 //   GEMM_KB  depth of the local-memory k-block (default 16); Kp is a multiple of it
@@ -176,12 +180,18 @@ __kernel void gemm_pack_b(const int N, const int K, const int Kp, __global const
   }
 }
 
-// The register tile of C at (mt, nt) of batch entry b: `a` is the A panel (k-major, GEMM_MR per k), `bp` the first
-// of the tile's GEMM_NR columns of B at k = 0, `bs` the distance between consecutive k of B (GEMM_NR in a packed
-// panel, the leading dimension when B is read in place).
+// The register tile of C at (mt, nt) of batch entry b: `a` is the tile's first row of A at k = 0, A(m0 + r, k) at
+// a[k * ak + r * am] (a packed panel: ak = GEMM_MR, am = 1; A in place: its strides, with clamp_rows for the rows
+// past M), `bp` the first of the tile's GEMM_NR columns of B at k = 0, `bs` the distance between consecutive k of B
+// (GEMM_NR in a packed panel, the leading dimension when B is read in place).
 inline void tile_compute(const int M, const int N, const int K, const float alpha, __global const float* a,
-                         __global const float* bp, const int bs, const float beta, __global float* C, const int oc,
-                         const int scb, const int ldc, const int mt, const int nt, const int b) {
+                         const int ak, const int am, const int clamp_rows, __global const float* bp, const int bs,
+                         const float beta, __global const float* bias, const int has_bias, __global float* C,
+                         const int oc, const int scb, const int ldc, const int mt, const int nt, const int b) {
+  // Offsets of the tile's rows of A; with clamp_rows, rows past M read row M - 1 (their results are not stored).
+  int ro[GEMM_MR];
+#pragma unroll
+  for (int r = 0; r < GEMM_MR; ++r) ro[r] = (clamp_rows ? min(r, M - 1 - mt * GEMM_MR) : r) * am;
   float16 acc[GEMM_MR][GEMM_NV];
 #pragma unroll
   for (int r = 0; r < GEMM_MR; ++r) {
@@ -197,7 +207,7 @@ inline void tile_compute(const int M, const int N, const int K, const float alph
       for (int v = 0; v < GEMM_NV; ++v) bv[v] = vload16(0, bp + (size_t)(k + u) * bs + 16 * v);
 #pragma unroll
       for (int r = 0; r < GEMM_MR; ++r) {
-        const float16 av = (float16)(a[(k + u) * GEMM_MR + r]);
+        const float16 av = (float16)(a[(k + u) * ak + ro[r]]);
 #pragma unroll
         for (int v = 0; v < GEMM_NV; ++v) acc[r][v] = fma(av, bv[v], acc[r][v]);
       }
@@ -209,7 +219,7 @@ inline void tile_compute(const int M, const int N, const int K, const float alph
     for (int v = 0; v < GEMM_NV; ++v) bv[v] = vload16(0, bp + (size_t)k * bs + 16 * v);
 #pragma unroll
     for (int r = 0; r < GEMM_MR; ++r) {
-      const float16 av = (float16)(a[k * GEMM_MR + r]);
+      const float16 av = (float16)(a[k * ak + ro[r]]);
 #pragma unroll
       for (int v = 0; v < GEMM_NV; ++v) acc[r][v] = fma(av, bv[v], acc[r][v]);
     }
@@ -229,6 +239,7 @@ inline void tile_compute(const int M, const int N, const int K, const float alph
       for (int v = 0; v < GEMM_NV; ++v) {
         float16 out = alpha * acc[r][v];
         if (beta != 0.0f) out = fma((float16)(beta), vload16(0, row + 16 * v), out);
+        if (has_bias) out += vload16(0, bias + n0 + 16 * v);
         vstore16(out, 0, row + 16 * v);
       }
     } else {
@@ -238,7 +249,13 @@ inline void tile_compute(const int M, const int N, const int K, const float alph
         vstore16(acc[r][v], 0, vals);
         for (int j = 0; j < 16; ++j) {
           const int n = n0 + 16 * v + j;
-          if (n < N) ACCUMULATE(row[16 * v + j], beta, alpha * vals[j]);
+          if (n >= N) continue;
+          const float p = alpha * vals[j];
+          if (has_bias) {
+            row[16 * v + j] = p + bias[n];
+          } else {
+            ACCUMULATE(row[16 * v + j], beta, p);
+          }
         }
       }
     }
@@ -252,14 +269,15 @@ inline void tile_compute(const int M, const int N, const int K, const float alph
 // k-chunks that stay in the cache, see runtime/ops_gemm.cpp).
 __kernel void gemm_tile(const int M, const int N, const int K, const int ks, const float alpha,
                         __global const float* Ap, const int oap, __global const float* Bp, const int obp,
-                        const float beta, __global float* C, const int oc, const int scb, const int ldc, const int Mt,
-                        const int Nt) {
+                        const float beta, __global const float* bias, const int has_bias, __global float* C,
+                        const int oc, const int scb, const int ldc, const int Mt, const int Nt) {
   const int mt = get_global_id(0);
   const int nt = get_global_id(1);
   const int b = get_global_id(2);
   if (mt >= Mt || nt >= Nt) return;
-  tile_compute(M, N, K, alpha, Ap + oap + (size_t)(b * Mt + mt) * ks * GEMM_MR,
-               Bp + obp + (size_t)(b * Nt + nt) * ks * GEMM_NR, GEMM_NR, beta, C, oc, scb, ldc, mt, nt, b);
+  tile_compute(M, N, K, alpha, Ap + oap + (size_t)(b * Mt + mt) * ks * GEMM_MR, GEMM_MR, 1, 0,
+               Bp + obp + (size_t)(b * Nt + nt) * ks * GEMM_NR, GEMM_NR, beta, bias, has_bias, C, oc, scb, ldc, mt,
+               nt, b);
 }
 
 // The same tile with a row-major B read in place (no packing): B(b, k, n) = B[ob + b * sbb + k * ldb + n], for
@@ -268,14 +286,35 @@ __kernel void gemm_tile(const int M, const int N, const int K, const int ks, con
 // read the same GEMM_NR-wide strip of B, which stays in the cache.
 __kernel void gemm_tile_direct_b(const int M, const int N, const int K, const float alpha, __global const float* Ap,
                                  __global const float* B, const int ob, const int sbb, const int ldb,
-                                 const float beta, __global float* C, const int oc, const int scb, const int ldc,
-                                 const int Mt, const int Nt) {
+                                 const float beta, __global const float* bias, const int has_bias, __global float* C,
+                                 const int oc, const int scb, const int ldc, const int Mt, const int Nt) {
   const int mt = get_global_id(0);
   const int nt = get_global_id(1);
   const int b = get_global_id(2);
   if (mt >= Mt || nt >= Nt) return;
-  tile_compute(M, N, K, alpha, Ap + (size_t)(b * Mt + mt) * K * GEMM_MR,
-               B + ob + (size_t)b * sbb + (size_t)nt * GEMM_NR, ldb, beta, C, oc, scb, ldc, mt, nt, b);
+  tile_compute(M, N, K, alpha, Ap + (size_t)(b * Mt + mt) * K * GEMM_MR, GEMM_MR, 1, 0,
+               B + ob + (size_t)b * sbb + (size_t)nt * GEMM_NR, ldb, beta, bias, has_bias, C, oc, scb, ldc, mt, nt,
+               b);
+}
+
+// The same tile with A read in place (no packing): A(b, m, k) = A[oa + b * sab + m * sam + k * sak] with
+// non-negative strides, and B either packed (sbb = Nt * Kp * GEMM_NR, snt = Kp * GEMM_NR, bs = GEMM_NR) or row-major
+// in place (snt = GEMM_NR, bs = its leading dimension; N a multiple of GEMM_NR). For products whose A panel would
+// be read by one or two column tiles only (N <= 2 GEMM_NR: the attention's per-head products with N = head_dim),
+// where packing A costs more than the tile reads it: the tile loads GEMM_MR broadcasts per k from GEMM_MR rows
+// (row-major A) or one cache line (column-major A), the same values in the same order as from a panel, so the
+// result is bit-identical to the packed path.
+__kernel void gemm_tile_direct_a(const int M, const int N, const int K, const float alpha, __global const float* A,
+                                 const int oa, const int sab, const int sam, const int sak, __global const float* B,
+                                 const int ob, const int sbb, const int snt, const int bs, const float beta,
+                                 __global const float* bias, const int has_bias, __global float* C, const int oc,
+                                 const int scb, const int ldc, const int Mt, const int Nt) {
+  const int mt = get_global_id(0);
+  const int nt = get_global_id(1);
+  const int b = get_global_id(2);
+  if (mt >= Mt || nt >= Nt) return;
+  tile_compute(M, N, K, alpha, A + oa + (size_t)b * sab + (size_t)mt * GEMM_MR * sam, sak, sam, 1,
+               B + ob + (size_t)b * sbb + (size_t)nt * snt, bs, beta, bias, has_bias, C, oc, scb, ldc, mt, nt, b);
 }
 
 // Global size (Nt * 16, Mt * 16, batch), local size (16, 16, 1); GEMM_MR = GEMM_NR = 64; Kp % GEMM_KB == 0.

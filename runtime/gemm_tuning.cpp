@@ -17,7 +17,7 @@ struct Entry {
 
 // Measured with endodepth_bench (BM_Gemm) on each device; see docs/performance.md. First match wins.
 const Entry kTable[] = {
-    {"skylake-avx512", GemmConfig{"packed", 8, 32, 4, 16, 0}},
+    {"skylake-avx512", GemmConfig{"packed", 8, 32, 4, 16, 0, 2}},
 };
 
 struct ConvEntry {
@@ -66,20 +66,22 @@ std::string GemmConfig::buildOptions() const {
 
 std::string GemmConfig::describe() const {
   if (variant == "packed") {
-    const std::string base = fmt::format("packed:{}x{}x{}", mr, nr, ku);
-    return direct_b_max_m == GemmConfig{}.direct_b_max_m ? base : fmt::format("{}:d{}", base, direct_b_max_m);
+    std::string text = fmt::format("packed:{}x{}x{}", mr, nr, ku);
+    if (direct_b_max_m != GemmConfig{}.direct_b_max_m) text += fmt::format(":d{}", direct_b_max_m);
+    if (direct_a_max_nt != GemmConfig{}.direct_a_max_nt) text += fmt::format(":a{}", direct_a_max_nt);
+    return text;
   }
   if (variant == "local") return fmt::format("local:{}", kb);
   return variant;
 }
 
 GemmConfig parseGemmConfig(const std::string& text) {
-  if (text == "naive") return GemmConfig{"naive", 0, 0, 0, 0, 0};
+  if (text == "naive") return GemmConfig{"naive", 0, 0, 0, 0, 0, 0};
   static const std::regex local(R"(local(?::(\d+))?)");
-  static const std::regex re(R"(packed:(\d+)x(\d+)x(\d+)(?::d(\d+))?)");
+  static const std::regex re(R"(packed:(\d+)x(\d+)x(\d+)(?::d(\d+))?(?::a(\d+))?)");
   std::smatch m;
   if (std::regex_match(text, m, local)) {
-    GemmConfig c{"local", 64, 64, 1, m[1].matched ? std::stoi(m[1]) : 16, 0};
+    GemmConfig c{"local", 64, 64, 1, m[1].matched ? std::stoi(m[1]) : 16, 0, 0};
     if (c.kb >= 1 && c.kb <= 64) return c;
   }
   if (std::regex_match(text, m, re)) {
@@ -88,14 +90,15 @@ GemmConfig parseGemmConfig(const std::string& text) {
                  std::stoi(m[2]),
                  std::stoi(m[3]),
                  16,
-                 m[4].matched ? std::stoi(m[4]) : GemmConfig{}.direct_b_max_m};
+                 m[4].matched ? std::stoi(m[4]) : GemmConfig{}.direct_b_max_m,
+                 m[5].matched ? std::stoi(m[5]) : GemmConfig{}.direct_a_max_nt};
     if (c.mr >= 1 && c.mr <= 16 && c.nr >= 16 && c.nr <= 64 && c.nr % 16 == 0 && c.ku >= 1 && c.ku <= 16)
       return c;
   }
-  throw Error(
-      fmt::format("ENDODEPTH_GEMM='{}' is not a GEMM configuration (expected 'naive' or "
-                  "'local[:KB]' or 'packed:MRxNRxKU[:dD]' with MR 1..16, NR 16/32/48/64, KU 1..16, KB 1..64)",
-                  text));
+  throw Error(fmt::format(
+      "ENDODEPTH_GEMM='{}' is not a GEMM configuration (expected 'naive' or "
+      "'local[:KB]' or 'packed:MRxNRxKU[:dD][:aA]' with MR 1..16, NR 16/32/48/64, KU 1..16, KB 1..64)",
+      text));
 }
 
 GemmConfig gemmConfigFor(const DeviceInfo& device) {
@@ -105,7 +108,7 @@ GemmConfig gemmConfigFor(const DeviceInfo& device) {
     if (device.name.find(e.name_contains) != std::string::npos) return e.config;
   }
   // Defaults by type: CPUs want register tiles, GPUs local-memory tiles.
-  return device.is_cpu ? GemmConfig{} : GemmConfig{"local", 64, 64, 1, 16, 0};
+  return device.is_cpu ? GemmConfig{} : GemmConfig{"local", 64, 64, 1, 16, 0, 0};
 }
 
 }  // namespace endodepth

@@ -19,6 +19,9 @@ struct GemmConfig {
   // "packed" only: a row-major B (unit column stride, N a multiple of nr) is read in place instead of packed
   // when M <= direct_b_max_m (thin products, where packing B costs as much as the product); 0 never.
   int direct_b_max_m = 0;
+  // "packed" only: A is read in place instead of packed when the product has at most direct_a_max_nt column tiles
+  // (ceil(N / nr)), i.e. when each A panel would be read only that often; 0 never.
+  int direct_a_max_nt = 2;
 
   // The -D options of kernels/gemm_packed.cl.
   std::string buildOptions() const;
@@ -26,11 +29,12 @@ struct GemmConfig {
 };
 
 // The configuration for a device: ENDODEPTH_GEMM if set ("naive", "local", "local:KB", or
-// "packed:MRxNRxKU[:dD]" e.g. "packed:8x32x4" or "packed:8x32x4:d0", D = direct_b_max_m), else the table entry for the device, else the default for its type. Throws
+// "packed:MRxNRxKU[:dD][:aA]" e.g. "packed:8x32x4" or "packed:8x32x4:d0:a0", D = direct_b_max_m,
+// A = direct_a_max_nt), else the table entry for the device, else the default for its type. Throws
 // endodepth::Error on a malformed ENDODEPTH_GEMM.
 GemmConfig gemmConfigFor(const DeviceInfo& device);
 
-// Parses "naive" / "local[:KB]" / "packed:MRxNRxKU[:dD]"; throws endodepth::Error naming the text when malformed.
+// Parses "naive" / "local[:KB]" / "packed:MRxNRxKU[:dD][:aA]"; throws endodepth::Error naming the text when malformed.
 GemmConfig parseGemmConfig(const std::string& text);
 
 // Convolution kernels (runtime/ops_conv.cpp), chosen per device like the GEMM.

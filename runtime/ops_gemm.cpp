@@ -15,6 +15,7 @@
 #include "runtime/gemm_packed.h"
 #include "runtime/gemm_tuning.h"
 #include "runtime/ops.h"
+#include "runtime/ops_linear.h"
 
 namespace endodepth {
 
@@ -76,16 +77,34 @@ Tensor packA(const GemmConfig& cfg, int batch, int M, int K, const GemmOperand& 
   return ap;
 }
 
+// B(k, n) -> its zero-padded panels bp ([batch, Nt * nr, Kp]).
+void packBInto(const GemmConfig& cfg, int batch, int N, int K, const GemmOperand& b, const Tensor& bp) {
+  auto& ctx = Context::global();
+  const int Nt = (N + cfg.nr - 1) / cfg.nr, Kp = paddedK(cfg, K);
+  const bool b_along_k = std::abs(b.row_stride) < std::abs(b.col_stride);
+  cl::Kernel pb = ctx.kernel(kPackedFile, "gemm_pack_b", cfg.buildOptions());
+  ctx.launch("gemm_pack_b", pb,
+             b_along_k ? cl::NDRange(runs(Kp), sz(Nt * cfg.nr), sz(batch))
+                       : cl::NDRange(runs(Nt * cfg.nr), sz(Kp), sz(batch)),
+             cl::NDRange(8, 8, 1), N, K, Kp, *b.buf, b.offset, b.batch_stride, b.row_stride, b.col_stride,
+             bp.buffer(), Nt, b_along_k ? 1 : 0);
+}
+
 // Depth of the k-chunks of a deep "packed" product: a chunk of a B panel (32 columns) is 128 KiB, so the tiles
 // that share it (mt fastest) find it in L2 instead of streaming the whole panel from memory once per tile row.
 constexpr int kChunkK = 1024;
+
+// The depth of one launch of a product: a deep "packed" product runs as k-chunks when split (see launchTiles).
+int chunkDepth(bool split, int K) {
+  return split && K > 2 * kChunkK ? kChunkK : K;
+}
 
 // The tiles of C from packed A (batch entries from a_entry on) and packed B (from b_entry on). split: C may
 // receive the product as several k-chunk sums (C is overwritten, beta 0, or an internal temporary), which the
 // "packed" variant does for K > 2 kChunkK; otherwise the product is added to C in one rounding.
 void launchTiles(const GemmConfig& cfg, int batch, int M, int N, int K, float alpha, const Tensor& ap,
                  int a_entry, const Tensor& bp, int b_entry, float beta, const cl::Buffer& c, int c_offset,
-                 int c_batch_stride, int ldc, bool split = false) {
+                 int c_batch_stride, int ldc, bool split = false, const cl::Buffer* bias = nullptr) {
   auto& ctx = Context::global();
   const int Mt = (M + cfg.mr - 1) / cfg.mr, Nt = (N + cfg.nr - 1) / cfg.nr, Kp = paddedK(cfg, K);
   const int oap = a_entry * Mt * cfg.mr * Kp, obp = b_entry * Nt * cfg.nr * Kp;
@@ -97,45 +116,69 @@ void launchTiles(const GemmConfig& cfg, int batch, int M, int N, int K, float al
                Nt);
   } else {
     cl::Kernel t = ctx.kernel(kPackedFile, "gemm_tile", opts);
-    const int chunk = split && K > 2 * kChunkK ? kChunkK : K;
+    const int chunk = chunkDepth(split, K);
     for (int k0 = 0; k0 < K; k0 += chunk) {
       ctx.launch("gemm_tile", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N,
                  std::min(chunk, K - k0), K, alpha, ap.buffer(), oap + k0 * cfg.mr, bp.buffer(),
-                 obp + k0 * cfg.nr, k0 == 0 ? beta : 1.0f, c, c_offset, c_batch_stride, ldc, Mt, Nt);
+                 obp + k0 * cfg.nr, k0 == 0 ? beta : 1.0f, bias != nullptr ? *bias : c,
+                 bias != nullptr && k0 == 0 ? 1 : 0, c, c_offset, c_batch_stride, ldc, Mt, Nt);
     }
   }
 }
 
+// bias (the "packed" variant only, beta 0): bias[n] added to every row of the product (see gemm_packed.cl).
 void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float alpha, const GemmOperand& a,
                   const GemmOperand& b, float beta, const cl::Buffer& c, int c_offset, int c_batch_stride,
-                  int ldc, bool split) {
+                  int ldc, bool split, const cl::Buffer* bias = nullptr) {
   auto& ctx = Context::global();
   const bool local = cfg.variant == "local";
   const std::string opts = cfg.buildOptions();
   const int Mt = (M + cfg.mr - 1) / cfg.mr;
   const int Nt = (N + cfg.nr - 1) / cfg.nr;
   const int Kp = paddedK(cfg, K);
-  const Tensor ap = packA(cfg, batch, M, K, a);
-  // A thin product with a row-major B may read B in place (gemm_tile_direct_b) when the tuning entry asks for it
-  // (direct_b_max_m): no packing pass, but strided rows of B (slower on PoCL, see docs/performance.md).
+  // A thin product with a row-major B may read B in place when the tuning entry asks for it (direct_b_max_m): no
+  // packing pass, but strided rows of B (slower on PoCL for the conv shape, see docs/performance.md).
   const bool direct_b = !local && M <= cfg.direct_b_max_m && b.col_stride == 1 && b.row_stride > 0 &&
                         b.batch_stride >= 0 && N % cfg.nr == 0;
+  // A product whose A panels would be read by at most direct_a_max_nt column tiles reads A in place
+  // (gemm_tile_direct_a): packing would copy A once for every one or two reads of it.
+  const bool direct_a =
+      !local && Nt <= cfg.direct_a_max_nt && a.row_stride >= 0 && a.col_stride >= 0 && a.batch_stride >= 0;
+  if (direct_a) {
+    Tensor bp;
+    int ob = b.offset, sbb = b.batch_stride, snt = cfg.nr, bs = b.row_stride;
+    if (!direct_b) {
+      bp = Tensor::empty({batch, Nt * cfg.nr, Kp});
+      packBInto(cfg, batch, N, K, b, bp);
+      ob = 0;
+      sbb = Nt * cfg.nr * Kp;
+      snt = cfg.nr * Kp;
+      bs = cfg.nr;
+    }
+    const cl::Buffer& bbuf = direct_b ? *b.buf : bp.buffer();
+    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_tile_direct_a", opts);
+    const int chunk = chunkDepth(split, K);
+    for (int k0 = 0; k0 < K; k0 += chunk) {
+      ctx.launch("gemm_tile_direct_a", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N,
+                 std::min(chunk, K - k0), alpha, *a.buf, a.offset + k0 * a.col_stride, a.batch_stride,
+                 a.row_stride, a.col_stride, bbuf, ob + k0 * bs, sbb, snt, bs, k0 == 0 ? beta : 1.0f,
+                 bias != nullptr ? *bias : c, bias != nullptr && k0 == 0 ? 1 : 0, c, c_offset, c_batch_stride,
+                 ldc, Mt, Nt);
+    }
+    return;
+  }
+  const Tensor ap = packA(cfg, batch, M, K, a);
   if (direct_b) {
     cl::Kernel t = ctx.kernel(kPackedFile, "gemm_tile_direct_b", opts);
     ctx.launch("gemm_tile_direct_b", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N, K,
-               alpha, ap.buffer(), *b.buf, b.offset, b.batch_stride, b.row_stride, beta, c, c_offset,
-               c_batch_stride, ldc, Mt, Nt);
+               alpha, ap.buffer(), *b.buf, b.offset, b.batch_stride, b.row_stride, beta,
+               bias != nullptr ? *bias : c, bias != nullptr ? 1 : 0, c, c_offset, c_batch_stride, ldc, Mt,
+               Nt);
     return;
   }
   const Tensor bp = Tensor::empty({batch, Nt * cfg.nr, Kp});
-  const bool b_along_k = std::abs(b.row_stride) < std::abs(b.col_stride);
-  cl::Kernel pb = ctx.kernel(kPackedFile, "gemm_pack_b", opts);
-  ctx.launch("gemm_pack_b", pb,
-             b_along_k ? cl::NDRange(runs(Kp), sz(Nt * cfg.nr), sz(batch))
-                       : cl::NDRange(runs(Nt * cfg.nr), sz(Kp), sz(batch)),
-             cl::NDRange(8, 8, 1), N, K, Kp, *b.buf, b.offset, b.batch_stride, b.row_stride, b.col_stride,
-             bp.buffer(), Nt, b_along_k ? 1 : 0);
-  launchTiles(cfg, batch, M, N, K, alpha, ap, 0, bp, 0, beta, c, c_offset, c_batch_stride, ldc, split);
+  packBInto(cfg, batch, N, K, b, bp);
+  launchTiles(cfg, batch, M, N, K, alpha, ap, 0, bp, 0, beta, c, c_offset, c_batch_stride, ldc, split, bias);
 }
 
 // split: C may receive the product in several roundings (see launchTiles).
@@ -179,6 +222,25 @@ void gemm(int batch, int M, int N, int K, float alpha, const GemmOperand& a, con
   cl::Kernel k = ctx.kernel(kFile, "add_matrix");
   ctx.launch("add_matrix", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
              cl::NDRange(kTile, kTile), M, N, sum.buffer(), beta, *c.buf, c.offset, c.ldc);
+}
+
+void gemmBias(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b,
+              const cl::Buffer& bias, const GemmOutput& c) {
+  if (M <= 0 || N <= 0 || batch <= 0) return;
+  if (batch > 1 && c.batch_stride == 0)
+    throw Error("gemmBias: the batch entries need their own outputs (c.batch_stride != 0)");
+  const GemmConfig& cfg = Context::global().gemmConfig();
+  if (cfg.variant == "packed" && K > 0) {
+    // Not split into k-chunks: one rounding of the whole sum onto the bias, as gemm() with beta 1.
+    launchPacked(cfg, batch, M, N, K, alpha, a, b, 0.0f, *c.buf, c.offset, c.batch_stride, c.ldc, false,
+                 &bias);
+    return;
+  }
+  // The other variants: C filled with the bias, then the product accumulated into it (the same values).
+  if (c.ldc != N) throw Error("gemmBias: this GEMM variant needs contiguous output rows (ldc == N)");
+  for (int i = 0; i < batch; ++i)
+    detail::biasFillRows(bias, 0, *c.buf, N, M * N, c.offset + i * c.batch_stride);
+  gemm(batch, M, N, K, alpha, a, b, 1.0f, c);
 }
 
 bool gemmUsesPackedB() {

@@ -39,12 +39,12 @@ void columnSumInto(const cl::Buffer& x, int xoff, int rows, int cols, int ldx, f
              cl::NDRange(kLocal), partials.buffer(), cols, parts, beta, out, ooff);
 }
 
-void biasFillRows(const cl::Buffer& b, int boff, const cl::Buffer& y, int cols, int n) {
+void biasFillRows(const cl::Buffer& b, int boff, const cl::Buffer& y, int cols, int n, int yoff) {
   if (n <= 0) return;
   auto& ctx = Context::global();
   cl::Kernel k = ctx.kernel(kFile, "bias_fill_rows");
   ctx.launch("bias_fill_rows", k, cl::NDRange(roundUp(static_cast<std::size_t>(n), kLocal)),
-             cl::NDRange(kLocal), b, boff, y, cols, n);
+             cl::NDRange(kLocal), b, boff, y, yoff, cols, n);
 }
 
 }  // namespace detail
@@ -72,8 +72,11 @@ Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias) {
   const GemmOperand vx = GemmOperand::rowMajor(x.buffer(), rows, in);
   const GemmOperand vwt = GemmOperand::rowMajor(weight.buffer(), outf, in, /*transposed=*/true);
   const GemmOutput vy{&y.buffer(), 0, 0, outf};
-  if (has_bias) detail::biasFillRows(bias.buffer(), 0, y.buffer(), outf, rows * outf);
-  gemm(1, rows, outf, in, 1.0f, vx, vwt, has_bias ? 1.0f : 0.0f, vy);
+  if (has_bias) {
+    gemmBias(1, rows, outf, in, 1.0f, vx, vwt, bias.buffer(), vy);
+  } else {
+    gemm(1, rows, outf, in, 1.0f, vx, vwt, 0.0f, vy);
+  }
   if (needsGrad({x, weight, bias})) {
     record("linear", {x, weight, bias}, {y}, [x, weight, bias, rows, in, outf](const std::vector<Tensor>& g) {
       const Tensor& gy = g[0];

@@ -16,8 +16,8 @@ namespace detail {
 // beta = 0 overwrites).
 void columnSumInto(const cl::Buffer& x, int xoff, int rows, int cols, int ldx, float beta,
                    const cl::Buffer& out, int ooff);
-// y[i] = b[boff + i % cols] for i < n (a contiguous [n / cols, cols] matrix gets the bias in every row).
-void biasFillRows(const cl::Buffer& b, int boff, const cl::Buffer& y, int cols, int n);
+// y[yoff + i] = b[boff + i % cols] for i < n (a contiguous [n / cols, cols] matrix gets the bias in every row).
+void biasFillRows(const cl::Buffer& b, int boff, const cl::Buffer& y, int cols, int n, int yoff = 0);
 // Number of first-pass partials the column sums use for `rows` rows.
 int columnSumParts(int rows);
 }  // namespace detail

@@ -39,7 +39,9 @@ endodepth_add_test(test_kernels_basic SOURCES kernels/test_elementwise.cpp kerne
                    LABELS kernels)
 # Every GEMM variant on this device, not only the one its tuning entry picks (the GPU's local-memory kernel runs on
 # PoCL too): the GEMM tests again under ENDODEPTH_GEMM.
-foreach(variant naive local local:8 packed:8x32x4 packed:5x16x3 packed:8x32x4:d256 packed:5x16x3:d100000)
+# packed:...:a0 never reads A in place, :a100000 always does (gemm_tile_direct_a), with packed or in-place B.
+foreach(variant naive local local:8 packed:8x32x4 packed:8x32x4:a0 packed:5x16x3 packed:8x32x4:d256
+                packed:5x16x3:d100000 packed:8x32x4:a100000 packed:5x16x3:d100000:a100000)
   string(REPLACE ":" "_" vname "${variant}")
   add_test(NAME GemmVariant.${vname} COMMAND test_kernels_basic --gtest_filter=Gemm*:Shapes/Gemm*)
   set_tests_properties(GemmVariant.${vname} PROPERTIES ENVIRONMENT "ENDODEPTH_GEMM=${variant}" LABELS kernels)

@@ -3,12 +3,17 @@
 // packing fast path (16 x 16 blocks, with tails in k and n), the transposed-A packing fast path (runs of 16 m,
 // with tails in m and k), batched and shared operands, deep products (k-chunks). Forward against a double
 // host reference (1e-5 relative + 1e-5 absolute, scaled with K beyond 500); the backward products reuse the same paths through their views.
+// A read in place (gemm_tile_direct_a: N <= 2 tile widths by default) is reached by the thin-N cases. The bias
+// epilogue (gemmBias) against the double reference and bit for bit against filling C and accumulating.
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdint>
 #include <vector>
 
+#include "runtime/gemm.h"
 #include "runtime/ops.h"
+#include "runtime/ops_linear.h"
 #include "tests/kernels/gemm_reference.h"
 #include "tests/support/compare.h"
 #include "tests/support/gradcheck.h"
@@ -63,6 +68,57 @@ INSTANTIATE_TEST_SUITE_P(
                                {2, 48, 4500},
                                false,
                                true}));  // deep K, transposed B       // M = 64, one tile column
+
+std::vector<float> randomValuesF(std::int64_t n, std::uint32_t seed) {
+  const std::vector<double> v = randomValues(static_cast<std::size_t>(n), -1, 1, seed);
+  return {v.begin(), v.end()};
+}
+
+struct BiasCase {
+  int batch, M, N, K;
+  bool ta;
+};
+
+class GemmBiasPaths : public ::testing::TestWithParam<BiasCase> {};
+
+TEST_P(GemmBiasPaths, EqualsFillThenAccumulate) {
+  const BiasCase c = GetParam();
+  const Shape sa = c.ta ? Shape{c.batch, c.K, c.M} : Shape{c.batch, c.M, c.K};
+  const Shape sb{c.batch, c.K, c.N};
+  const Tensor a = Tensor::fromHost(randomValuesF(shapeNumel(sa), 61), sa);
+  const Tensor b = Tensor::fromHost(randomValuesF(shapeNumel(sb), 62), sb);
+  const Tensor bias = Tensor::fromHost(randomValuesF(c.N, 63), {c.N});
+  const GemmOperand va = GemmOperand::rowMajor(a.buffer(), sa[1], sa[2], c.ta, true);
+  const GemmOperand vb = GemmOperand::rowMajor(b.buffer(), c.K, c.N, false, true);
+  const Tensor fused = Tensor::empty({c.batch, c.M, c.N});
+  gemmBias(c.batch, c.M, c.N, c.K, 1.0f, va, vb, bias.buffer(),
+           GemmOutput{&fused.buffer(), 0, c.M * c.N, c.N});
+  // The unfused path: every batch entry filled with the bias, then the product accumulated with beta 1.
+  const Tensor filled = Tensor::empty({c.batch, c.M, c.N});
+  detail::biasFillRows(bias.buffer(), 0, filled.buffer(), c.N, c.batch * c.M * c.N);
+  gemm(c.batch, c.M, c.N, c.K, 1.0f, va, vb, 1.0f, GemmOutput{&filled.buffer(), 0, c.M * c.N, c.N});
+  const std::vector<float> f = fused.toHost(), u = filled.toHost();
+  ASSERT_EQ(f.size(), u.size());
+  std::size_t differ = 0;
+  for (std::size_t i = 0; i < f.size(); ++i) differ += f[i] != u[i] ? 1 : 0;
+  EXPECT_EQ(differ, 0U) << "gemmBias differs from fill + accumulate in " << differ << " of " << f.size();
+  const std::vector<float> ha = a.toHost(), hb = b.toHost(), hbias = bias.toHost();
+  std::vector<double> ref = testing::refMatmul(std::vector<double>(ha.begin(), ha.end()), sa,
+                                               std::vector<double>(hb.begin(), hb.end()), sb, c.ta, false);
+  for (std::size_t i = 0; i < ref.size(); ++i) ref[i] += hbias[i % static_cast<std::size_t>(c.N)];
+  // Deep products are one K-term sum here (no k-chunks, as gemm() with beta 1): 3e-5 absolute per 500 terms.
+  const double atol = 3e-5 * std::max(1.0, c.K / 500.0);
+  EXPECT_TRUE(allClose(f, ref, 1e-5, atol, "gemmBias"));
+}
+
+INSTANTIATE_TEST_SUITE_P(Shapes, GemmBiasPaths,
+                         ::testing::Values(BiasCase{1, 37, 96, 20, false},   // packed A, full tiles in n
+                                           BiasCase{1, 29, 70, 33, false},   // n tail
+                                           BiasCase{3, 21, 32, 45, false},   // batched, A in place
+                                           BiasCase{2, 19, 50, 17, true},    // transposed A in place, n tail
+                                           BiasCase{1, 9, 40, 5000, false},  // deep K: k-chunks, A in place
+                                           BiasCase{1, 12, 130, 4400, true}  // deep K, packed
+                                           ));
 
 }  // namespace
 }  // namespace endodepth

@@ -106,9 +106,16 @@ TEST(GemmTuning, ParsesVariantsAndRejectsGarbage) {
   EXPECT_EQ(p.ku, 2);
   EXPECT_EQ(p.describe(), "packed:6x48x2");
   EXPECT_NE(p.buildOptions().find("-DGEMM_NR=48"), std::string::npos);
+  const GemmConfig d = parseGemmConfig("packed:8x32x4:d256:a0");
+  EXPECT_EQ(d.direct_b_max_m, 256);
+  EXPECT_EQ(d.direct_a_max_nt, 0);
+  EXPECT_EQ(d.describe(), "packed:8x32x4:d256:a0");
+  EXPECT_EQ(parseGemmConfig("packed:8x32x4:a7").direct_a_max_nt, 7);
+  EXPECT_EQ(parseGemmConfig("packed:8x32x4:a7").direct_b_max_m, 0);
   EXPECT_EQ(parseGemmConfig("local").kb, 16);
   EXPECT_EQ(parseGemmConfig("local:8").describe(), "local:8");
-  for (const char* bad : {"packed:8x20x4", "packed:0x32x4", "fast", "local:0", "packed:8x32"}) {
+  for (const char* bad : {"packed:8x20x4", "packed:0x32x4", "fast", "local:0", "packed:8x32",
+                          "packed:8x32x4:a", "packed:8x32x4:a1:d2"}) {
     EXPECT_THROW(parseGemmConfig(bad), Error) << bad;
   }
 }
