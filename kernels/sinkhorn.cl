@@ -170,3 +170,213 @@ __kernel void sinkhorn_phi_final(__global const float* phi_part, const int S, co
   for (int s = 0; s < S; ++s) acc += phi_part[s];
   ACCUMULATE(dphi[0], beta, acc);
 }
+
+// ---------------------------------------------------------------------------------------------------------------
+// CPU variant (runtime/ops_sinkhorn.cpp picks it for CPU devices; ENDODEPTH_SINKHORN=rows|group overrides): one
+// work-item per sequence (local size 1: no barriers, nothing shared), float16 vectors along the contiguous index j
+// of S. Column passes (LSE over i) take 16 columns at a time and walk down the rows (one cache line per row; the
+// sequence's S stays in L2), row passes reduce a row's vectors and finish with one horizontal reduction. No
+// transposed copy is needed, so ST (forward) and DR (backward) are not used; the backward accumulates both passes'
+// terms in DC. Columns past the last whole 16 and the dustbin run as scalar loops. Same iterates, same formulas as
+// sinkhorn_fwd / sinkhorn_bwd; only the order of the row sums differs (vector partial sums).
+
+inline float sk_hmax16(const float16 v) {
+  const float8 a = fmax(v.lo, v.hi);
+  const float4 b = fmax(a.lo, a.hi);
+  const float2 c = fmax(b.lo, b.hi);
+  return fmax(c.lo, c.hi);
+}
+
+inline float sk_hsum16(const float16 v) {
+  const float8 a = v.lo + v.hi;
+  const float4 b = a.lo + a.hi;
+  const float2 c = b.lo + b.hi;
+  return c.lo + c.hi;
+}
+
+// Row i of the (W+1) x (W+1) similarity: S[i][j] for j < W from attn (phi on the dustbin row).
+inline float16 sk_row16(__global const float* a, const int W, const int i, const int j0, const float phi) {
+  return i < W ? vload16(0, a + (size_t)i * W + j0) : (float16)(phi);
+}
+
+// v_t[j] = log_nu_j - LSE_i(S[i][j] + up[i]) for every column j (up = u_{t-1}).
+inline void sk_cols_lse(__global const float* a, const int W, const float phi, __global const float* up,
+                        __global float* vt, const float lpix, const float lbin) {
+  const int n = W + 1;
+  const int W16 = W / 16 * 16;
+  for (int j0 = 0; j0 < W16; j0 += 16) {
+    float16 m = (float16)(-INFINITY);
+    for (int i = 0; i < n; ++i) m = fmax(m, sk_row16(a, W, i, j0, phi) + up[i]);
+    const float16 sh = select(m, (float16)(0.0f), isinf(m));
+    float16 acc = (float16)(0.0f);
+    for (int i = 0; i < n; ++i) acc += exp(sk_row16(a, W, i, j0, phi) + up[i] - sh);
+    vstore16((float16)(lpix) - (log(acc) + sh), 0, vt + j0);
+  }
+  for (int j = W16; j < n; ++j) {
+    float m = -INFINITY;
+    for (int i = 0; i < n; ++i) m = fmax(m, sk_sim(a, W, i, j, phi) + up[i]);
+    const float sh = isinf(m) ? 0.0f : m;
+    float acc = 0.0f;
+    for (int i = 0; i < n; ++i) acc += exp(sk_sim(a, W, i, j, phi) + up[i] - sh);
+    vt[j] = sk_logmarg(j, W, lpix, lbin) - (log(acc) + sh);
+  }
+}
+
+// u_t[i] = log_mu_i - LSE_j(S[i][j] + vt[j]) for every row i.
+inline void sk_rows_lse(__global const float* a, const int W, const float phi, __global const float* vt,
+                        __global float* ut, const float lpix, const float lbin) {
+  const int n = W + 1;
+  const int W16 = W / 16 * 16;
+  for (int i = 0; i < n; ++i) {
+    float16 mv = (float16)(-INFINITY);
+    for (int j0 = 0; j0 < W16; j0 += 16) mv = fmax(mv, sk_row16(a, W, i, j0, phi) + vload16(0, vt + j0));
+    float m = W16 > 0 ? sk_hmax16(mv) : -INFINITY;
+    for (int j = W16; j < n; ++j) m = fmax(m, sk_sim(a, W, i, j, phi) + vt[j]);
+    const float sh = isinf(m) ? 0.0f : m;
+    float16 av = (float16)(0.0f);
+    for (int j0 = 0; j0 < W16; j0 += 16) av += exp(sk_row16(a, W, i, j0, phi) + vload16(0, vt + j0) - sh);
+    float acc = W16 > 0 ? sk_hsum16(av) : 0.0f;
+    for (int j = W16; j < n; ++j) acc += exp(sk_sim(a, W, i, j, phi) + vt[j] - sh);
+    ut[i] = sk_logmarg(i, W, lpix, lbin) - (log(acc) + sh);
+  }
+}
+
+// attn [S, W, W]; out [S, W+1, W+1]; U, V [S, iters + 1, W + 1] as sinkhorn_fwd. Global size S, local size 1.
+__kernel void sinkhorn_fwd_rows(__global const float* attn, __global const float* phi_p, __global float* out,
+                                __global float* U, __global float* V, const int W, const int iters, const int S) {
+  const int s = get_global_id(0);
+  if (s >= S) return;
+  const int n = W + 1;
+  const int W16 = W / 16 * 16;
+  __global const float* a = attn + (size_t)s * W * W;
+  __global float* o = out + (size_t)s * n * n;
+  __global float* u = U + (size_t)s * (iters + 1) * n;
+  __global float* v = V + (size_t)s * (iters + 1) * n;
+  const float phi = phi_p[0];
+  const float lpix = log(1.0f / (float)(2 * W));
+  const float lbin = log((float)W / (float)(2 * W));
+  for (int i = 0; i < n; ++i) {
+    u[i] = 0.0f;
+    v[i] = 0.0f;
+  }
+  for (int t = 1; t <= iters; ++t) {
+    sk_cols_lse(a, W, phi, u + (t - 1) * n, v + t * n, lpix, lbin);
+    sk_rows_lse(a, W, phi, v + t * n, u + t * n, lpix, lbin);
+  }
+  __global const float* uT = u + iters * n;
+  __global const float* vT = v + iters * n;
+  const float l2w = log((float)(2 * W));
+  for (int i = 0; i < n; ++i) {
+    const float ui = uT[i] + l2w;
+    for (int j0 = 0; j0 < W16; j0 += 16)
+      vstore16(exp(sk_row16(a, W, i, j0, phi) + ui + vload16(0, vT + j0)), 0, o + (size_t)i * n + j0);
+    for (int j = W16; j < n; ++j) o[(size_t)i * n + j] = exp(sk_sim(a, W, i, j, phi) + ui + vT[j]);
+  }
+}
+
+// Backward of sinkhorn_fwd_rows, the recursion of sinkhorn_bwd with both passes' terms in DC [S, W+1, W+1]
+// (dS = DC); DU, DV [S, W+1] scratch; dattn and phi_part as sinkhorn_bwd. Global size S, local size 1.
+__kernel void sinkhorn_bwd_rows(__global const float* attn, __global const float* phi_p, __global const float* out,
+                                __global const float* gout, __global const float* U, __global const float* V,
+                                __global float* DC, __global float* DU, __global float* DV, const int W,
+                                const int iters, const int S, const int write_dattn, const float beta,
+                                __global float* dattn, __global float* phi_part) {
+  const int s = get_global_id(0);
+  if (s >= S) return;
+  const int n = W + 1;
+  const int W16 = W / 16 * 16;
+  __global const float* a = attn + (size_t)s * W * W;
+  __global const float* o = out + (size_t)s * n * n;
+  __global const float* go = gout + (size_t)s * n * n;
+  __global const float* u = U + (size_t)s * (iters + 1) * n;
+  __global const float* v = V + (size_t)s * (iters + 1) * n;
+  __global float* dc = DC + (size_t)s * n * n;
+  __global float* du = DU + (size_t)s * n;
+  __global float* dv = DV + (size_t)s * n;
+  const float phi = phi_p[0];
+  const float lpix = log(1.0f / (float)(2 * W));
+  const float lbin = log((float)W / (float)(2 * W));
+  const int nn = n * n;
+  int idx = 0;
+  for (; idx + 16 <= nn; idx += 16) vstore16(vload16(0, go + idx) * vload16(0, o + idx), 0, dc + idx);
+  for (; idx < nn; ++idx) dc[idx] = go[idx] * o[idx];
+  for (int i = 0; i < n; ++i) {  // du = row sums, dv = column sums of P
+    __global const float* r = dc + (size_t)i * n;
+    float16 av = (float16)(0.0f);
+    for (int j0 = 0; j0 < W16; j0 += 16) av += vload16(0, r + j0);
+    float acc = W16 > 0 ? sk_hsum16(av) : 0.0f;
+    for (int j = W16; j < n; ++j) acc += r[j];
+    du[i] = acc;
+  }
+  for (int j0 = 0; j0 < W16; j0 += 16) {
+    float16 acc = (float16)(0.0f);
+    for (int i = 0; i < n; ++i) acc += vload16(0, dc + (size_t)i * n + j0);
+    vstore16(acc, 0, dv + j0);
+  }
+  for (int j = W16; j < n; ++j) {
+    float acc = 0.0f;
+    for (int i = 0; i < n; ++i) acc += dc[(size_t)i * n + j];
+    dv[j] = acc;
+  }
+  for (int t = iters; t >= 1; --t) {
+    __global const float* ut = u + t * n;
+    __global const float* up = u + (t - 1) * n;
+    __global const float* vt = v + t * n;
+    const int last = t == iters;
+    // through u_t: x = du_i exp(S + v_t[j] + u_t[i] - log_mu_i), column sums into dv
+    for (int j0 = 0; j0 < W16; j0 += 16) {
+      const float16 vj = vload16(0, vt + j0);
+      float16 acc = (float16)(0.0f);
+      for (int i = 0; i < n; ++i) {
+        const float ci = ut[i] - sk_logmarg(i, W, lpix, lbin);
+        const float16 x = du[i] * exp(sk_row16(a, W, i, j0, phi) + vj + ci);
+        __global float* d = dc + (size_t)i * n + j0;
+        vstore16(vload16(0, d) - x, 0, d);
+        acc += x;
+      }
+      vstore16((last ? vload16(0, dv + j0) : (float16)(0.0f)) - acc, 0, dv + j0);
+    }
+    for (int j = W16; j < n; ++j) {
+      float acc = 0.0f;
+      for (int i = 0; i < n; ++i) {
+        const float x = du[i] * exp(sk_sim(a, W, i, j, phi) + vt[j] + ut[i] - sk_logmarg(i, W, lpix, lbin));
+        dc[(size_t)i * n + j] -= x;
+        acc += x;
+      }
+      dv[j] = (last ? dv[j] : 0.0f) - acc;
+    }
+    // through v_t: x = dv_j exp(S + u_{t-1}[i] + v_t[j] - log_nu_j), row sums into du
+    for (int i = 0; i < n; ++i) {
+      __global float* d = dc + (size_t)i * n;
+      const float ui = up[i];
+      float16 av = (float16)(0.0f);
+      for (int j0 = 0; j0 < W16; j0 += 16) {
+        const float16 x = vload16(0, dv + j0) * exp(sk_row16(a, W, i, j0, phi) + ui + vload16(0, vt + j0) - lpix);
+        vstore16(vload16(0, d + j0) - x, 0, d + j0);
+        av += x;
+      }
+      float acc = W16 > 0 ? sk_hsum16(av) : 0.0f;
+      for (int j = W16; j < n; ++j) {
+        const float x = dv[j] * exp(sk_sim(a, W, i, j, phi) + ui + vt[j] - sk_logmarg(j, W, lpix, lbin));
+        d[j] -= x;
+        acc += x;
+      }
+      du[i] = -acc;
+    }
+  }
+  if (write_dattn) {
+    __global float* da = dattn + (size_t)s * W * W;
+    for (int i = 0; i < W; ++i) {
+      for (int j0 = 0; j0 < W16; j0 += 16) {
+        const float16 g = vload16(0, dc + (size_t)i * n + j0);
+        __global float* dst = da + (size_t)i * W + j0;
+        vstore16(beta == 0.0f ? g : fma((float16)(beta), vload16(0, dst), g), 0, dst);
+      }
+      for (int j = W16; j < W; ++j) ACCUMULATE(da[(size_t)i * W + j], beta, dc[(size_t)i * n + j]);
+    }
+  }
+  float acc = 0.0f;
+  for (int j = 0; j < n; ++j) acc += dc[(size_t)W * n + j];
+  for (int i = 0; i < W; ++i) acc += dc[(size_t)i * n + W];
+  phi_part[s] = acc;
+}

@@ -1,7 +1,13 @@
-// Optimal transport: kernels/sinkhorn.cl (one work-group per sequence; iterates kept for the backward).
+// Optimal transport: kernels/sinkhorn.cl (iterates kept for the backward). Two variants of the same recursion:
+// "group" (one work-group of 64 work-items per sequence, barriers between the passes; GPUs) and "rows" (one
+// work-item per sequence vectorised along the rows, no barriers, no transposed copies; CPUs, where PoCL serialises a
+// work-group's items and the barrier loops ran scalar). ENDODEPTH_SINKHORN=group|rows overrides the choice.
 #include "runtime/ops_sinkhorn.h"
 
 #include <fmt/format.h>
+
+#include <cstdlib>
+#include <string>
 
 #include "runtime/autograd.h"
 #include "runtime/context.h"
@@ -13,6 +19,18 @@ namespace {
 
 constexpr const char* kFile = "sinkhorn.cl";
 constexpr std::size_t kGroup = 64;  // SK_LOCAL in sinkhorn.cl
+
+// true: the "rows" variant. Read on every call (cheap), so a test can switch variants.
+bool useRows() {
+  if (const char* env = std::getenv("ENDODEPTH_SINKHORN"); env != nullptr && *env != '\0') {
+    const std::string v = env;
+    if (v == "rows") return true;
+    if (v == "group") return false;
+    throw Error(
+        fmt::format("ENDODEPTH_SINKHORN='{}' is not a Sinkhorn variant (expected 'rows' or 'group')", v));
+  }
+  return Context::global().device().is_cpu;
+}
 
 }  // namespace
 
@@ -36,26 +54,42 @@ Tensor optimalTransport(const Tensor& attn, const Tensor& phi, int iters) {
   Tensor out = Tensor::empty(out_shape);
   Tensor U = Tensor::empty({S, iters + 1, n});
   Tensor V = Tensor::empty({S, iters + 1, n});
-  Tensor ST = Tensor::empty({S, n, n});
-  cl::Kernel k = ctx.kernel(kFile, "sinkhorn_fwd");
-  ctx.launch("sinkhorn_fwd", k, cl::NDRange(kGroup * static_cast<std::size_t>(S)), cl::NDRange(kGroup),
-             attn.buffer(), phi.buffer(), out.buffer(), U.buffer(), V.buffer(), ST.buffer(), W, iters);
+  const bool rows = useRows();
+  const std::size_t nS = static_cast<std::size_t>(S);
+  Tensor ST;
+  if (rows) {
+    cl::Kernel k = ctx.kernel(kFile, "sinkhorn_fwd_rows");
+    ctx.launch("sinkhorn_fwd_rows", k, cl::NDRange(nS), cl::NDRange(1), attn.buffer(), phi.buffer(),
+               out.buffer(), U.buffer(), V.buffer(), W, iters, S);
+  } else {
+    ST = Tensor::empty({S, n, n});
+    cl::Kernel k = ctx.kernel(kFile, "sinkhorn_fwd");
+    ctx.launch("sinkhorn_fwd", k, cl::NDRange(kGroup * nS), cl::NDRange(kGroup), attn.buffer(), phi.buffer(),
+               out.buffer(), U.buffer(), V.buffer(), ST.buffer(), W, iters);
+  }
   if (needsGrad({attn, phi})) {
     record("optimalTransport", {attn, phi}, {out},
-           [attn, phi, out, U, V, ST, S, W, n, iters](const std::vector<Tensor>& g) {
+           [attn, phi, out, U, V, ST, S, W, n, iters, rows, nS](const std::vector<Tensor>& g) {
              auto& c = Context::global();
              const Tensor DC = Tensor::empty({S, n, n});
-             const Tensor DR = Tensor::empty({S, n, n});
              const Tensor DU = Tensor::empty({S, n});
              const Tensor DV = Tensor::empty({S, n});
              const Tensor part = Tensor::empty({S});
              const bool da = attn.requiresGrad();
              GradSlot sa = da ? gradSlot(attn) : GradSlot{DC, 0.0f};
-             cl::Kernel kb = c.kernel(kFile, "sinkhorn_bwd");
-             c.launch("sinkhorn_bwd", kb, cl::NDRange(kGroup * static_cast<std::size_t>(S)),
-                      cl::NDRange(kGroup), attn.buffer(), phi.buffer(), out.buffer(), g[0].buffer(),
-                      U.buffer(), V.buffer(), ST.buffer(), DC.buffer(), DR.buffer(), DU.buffer(), DV.buffer(),
-                      W, iters, da ? 1 : 0, sa.beta, sa.grad.buffer(), part.buffer());
+             if (rows) {
+               cl::Kernel kb = c.kernel(kFile, "sinkhorn_bwd_rows");
+               c.launch("sinkhorn_bwd_rows", kb, cl::NDRange(nS), cl::NDRange(1), attn.buffer(), phi.buffer(),
+                        out.buffer(), g[0].buffer(), U.buffer(), V.buffer(), DC.buffer(), DU.buffer(),
+                        DV.buffer(), W, iters, S, da ? 1 : 0, sa.beta, sa.grad.buffer(), part.buffer());
+             } else {
+               const Tensor DR = Tensor::empty({S, n, n});
+               cl::Kernel kb = c.kernel(kFile, "sinkhorn_bwd");
+               c.launch("sinkhorn_bwd", kb, cl::NDRange(kGroup * nS), cl::NDRange(kGroup), attn.buffer(),
+                        phi.buffer(), out.buffer(), g[0].buffer(), U.buffer(), V.buffer(), ST.buffer(),
+                        DC.buffer(), DR.buffer(), DU.buffer(), DV.buffer(), W, iters, da ? 1 : 0, sa.beta,
+                        sa.grad.buffer(), part.buffer());
+             }
              if (phi.requiresGrad()) {
                GradSlot sp = gradSlot(phi);
                cl::Kernel kf = c.kernel(kFile, "sinkhorn_phi_final");

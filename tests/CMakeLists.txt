@@ -56,6 +56,9 @@ endodepth_add_test(test_kernels_cnn SOURCES kernels/test_conv.cpp kernels/test_n
 # encoding, optimal transport, disparity regression, std / masked mean); fixtures from reference/gen_attention.py.
 endodepth_add_test(test_kernels_attention SOURCES kernels/test_linear.cpp kernels/test_softmax.cpp
                    kernels/test_attention.cpp kernels/test_sinkhorn.cpp LABELS kernels)
+# The optimal transport's GPU variant ("group", one work-group per sequence) on PoCL too, whose default is "rows".
+add_test(NAME SinkhornVariant.group COMMAND test_kernels_attention --gtest_filter=OptimalTransport*)
+set_tests_properties(SinkhornVariant.group PROPERTIES ENVIRONMENT "ENDODEPTH_SINKHORN=group" LABELS kernels)
 
 # --- nets ------------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_nets SOURCES nets/test_module.cpp nets/test_checkpoint.cpp LIBS endodepth_nets LABELS nets)

@@ -9,6 +9,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <limits>
 
 #include "runtime/autograd.h"
@@ -60,7 +61,8 @@ Vec refOT(const Vec& a, double phi, int S, int W, int iters) {
 }
 
 TEST(OptimalTransport, GradCheck) {
-  for (int W : {4, 9}) {
+  // W = 20: one whole 16-column vector block of the "rows" variant plus a scalar tail.
+  for (int W : {4, 9, 20}) {
     const int S = 2;
     EXPECT_TRUE(testing::gradCheck(
         "optimalTransport", [](const std::vector<Tensor>& t) { return optimalTransport(t[0], t[1], 10); },
@@ -107,6 +109,38 @@ TEST(OptimalTransport, MarginalsAndMaskedEntries) {
   for (float g : A.grad().toHost()) EXPECT_TRUE(std::isfinite(g));
   EXPECT_THROW(optimalTransport(Tensor::zeros({3, 4}), phi), Error);
   EXPECT_THROW(optimalTransport(A, Tensor::zeros({2})), Error);
+}
+
+// The two variants (runtime/ops_sinkhorn.cpp) at STTR-light's width with masked entries, forward and backward:
+// the same recursion, only the order of the row sums differs. 1e-5 relative + 1e-7 absolute on the plan (entries
+// up to ~1), 1e-4 relative + 1e-6 absolute on the gradients.
+TEST(OptimalTransport, RowsAndGroupVariantsAgree) {
+  const int S = 3, W = 128, n = W + 1;
+  std::vector<float> a(static_cast<std::size_t>(S) * W * W);
+  const auto r = randomValues(a.size(), -6, 6, 45);
+  for (std::size_t k = 0; k < a.size(); ++k) {
+    const int i = static_cast<int>(k / W % W), j = static_cast<int>(k % W);
+    a[k] = j > i + 40 ? -std::numeric_limits<float>::infinity() : static_cast<float>(r[k]);
+  }
+  const auto g = randomValues(static_cast<std::size_t>(S) * n * n, -1, 1, 46);
+  const Tensor G = Tensor::fromHost(std::vector<float>(g.begin(), g.end()), {S, n, n});
+  std::vector<float> plan[2], grad[2], dphi[2];
+  for (int v = 0; v < 2; ++v) {
+    ::setenv("ENDODEPTH_SINKHORN", v == 0 ? "rows" : "group", 1);
+    const Tensor A = Tensor::fromHost(a, {S, W, W}, true), phi = Tensor::fromHost({0.4f}, {1}, true);
+    const Tensor P = optimalTransport(A, phi);
+    P.backward(G);
+    plan[v] = P.toHost();
+    grad[v] = A.grad().toHost();
+    dphi[v] = phi.grad().toHost();
+  }
+  ::unsetenv("ENDODEPTH_SINKHORN");
+  EXPECT_TRUE(testing::allClose(plan[0], std::vector<double>(plan[1].begin(), plan[1].end()), 1e-5, 1e-7,
+                                "plan rows vs group"));
+  EXPECT_TRUE(testing::allClose(grad[0], std::vector<double>(grad[1].begin(), grad[1].end()), 1e-4, 1e-6,
+                                "grad attn rows vs group"));
+  EXPECT_TRUE(testing::allClose(dphi[0], std::vector<double>(dphi[1].begin(), dphi[1].end()), 1e-4, 1e-6,
+                                "grad phi rows vs group"));
 }
 
 TEST(OptimalTransportReference, MatchesPyTorch) {
