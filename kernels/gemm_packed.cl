@@ -297,8 +297,8 @@ __kernel void gemm_tile_direct_b(const int M, const int N, const int K, const fl
                b);
 }
 
-// The same tile with A read in place (no packing): A(b, m, k) = A[oa + b * sab + m * sam + k * sak] with
-// non-negative strides, and B either packed (sbb = Nt * Kp * GEMM_NR, snt = Kp * GEMM_NR, bs = GEMM_NR) or row-major
+// The same tile with A read in place (no packing): A(b, m, k) = A[oa + b * sab + m * sam + k * sak] (strides of
+// any sign: a reversed view reads backwards), and B either packed (sbb = Nt * Kp * GEMM_NR, snt = Kp * GEMM_NR, bs = GEMM_NR) or row-major
 // in place (snt = GEMM_NR, bs = its leading dimension; N a multiple of GEMM_NR). For products whose A panel would
 // be read by one or two column tiles only (N <= 2 GEMM_NR: the attention's per-head products with N = head_dim),
 // where packing A costs more than the tile reads it: the tile loads GEMM_MR broadcasts per k from GEMM_MR rows
@@ -313,7 +313,7 @@ __kernel void gemm_tile_direct_a(const int M, const int N, const int K, const fl
   const int nt = get_global_id(1);
   const int b = get_global_id(2);
   if (mt >= Mt || nt >= Nt) return;
-  tile_compute(M, N, K, alpha, A + oa + (size_t)b * sab + (size_t)mt * GEMM_MR * sam, sak, sam, 1,
+  tile_compute(M, N, K, alpha, A + oa + (long)b * sab + (long)mt * GEMM_MR * sam, sak, sam, 1,
                B + ob + (size_t)b * sbb + (size_t)nt * snt, bs, beta, bias, has_bias, C, oc, scb, ldc, mt, nt, b);
 }
 

@@ -142,8 +142,7 @@ void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float a
                         b.batch_stride >= 0 && N % cfg.nr == 0;
   // A product whose A panels would be read by at most direct_a_max_nt column tiles reads A in place
   // (gemm_tile_direct_a): packing would copy A once for every one or two reads of it.
-  const bool direct_a =
-      !local && Nt <= cfg.direct_a_max_nt && a.row_stride >= 0 && a.col_stride >= 0 && a.batch_stride >= 0;
+  const bool direct_a = !local && Nt <= cfg.direct_a_max_nt;
   if (direct_a) {
     Tensor bp;
     int ob = b.offset, sbb = b.batch_stride, snt = cfg.nr, bs = b.row_stride;

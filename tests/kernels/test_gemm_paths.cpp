@@ -74,6 +74,39 @@ std::vector<float> randomValuesF(std::int64_t n, std::uint32_t seed) {
   return {v.begin(), v.end()};
 }
 
+// Views with negative strides (a reversed operand, as the attention's backward reads its logit gradient), for A
+// (read in place when N is thin, packed otherwise) and B, batched; against the double reference at 1e-5.
+TEST(GemmReversedViews, MatchReference) {
+  const int batch = 3, M = 21, K = 19;
+  for (const int N : {40, 100}) {  // A read in place (two column tiles) / packed
+    const Tensor a = Tensor::fromHost(randomValuesF(batch * M * K, 71), {batch, M, K});
+    const Tensor b = Tensor::fromHost(randomValuesF(batch * K * N, 72), {batch, K, N});
+    const std::vector<float> ha = a.toHost(), hb = b.toHost();
+    for (int mode = 0; mode < 3; ++mode) {
+      // mode 0: A's columns reversed, 1: A's rows reversed, 2: B's rows (k) reversed and A's columns
+      GemmOperand va{&a.buffer(), 0, M * K, K, 1}, vb{&b.buffer(), 0, K * N, N, 1};
+      if (mode != 1) va = GemmOperand{&a.buffer(), K - 1, M * K, K, -1};
+      if (mode == 1) va = GemmOperand{&a.buffer(), (M - 1) * K, M * K, -K, 1};
+      if (mode == 2) vb = GemmOperand{&b.buffer(), (K - 1) * N, K * N, -N, 1};
+      const Tensor c = Tensor::empty({batch, M, N});
+      gemm(batch, M, N, K, 1.0f, va, vb, 0.0f, GemmOutput{&c.buffer(), 0, M * N, N});
+      std::vector<double> ref(static_cast<std::size_t>(batch) * M * N, 0.0);
+      for (int z = 0; z < batch; ++z)
+        for (int m = 0; m < M; ++m)
+          for (int n = 0; n < N; ++n) {
+            double acc = 0.0;
+            for (int k = 0; k < K; ++k) {
+              const int am = mode == 1 ? M - 1 - m : m, ak = mode == 1 ? k : K - 1 - k;
+              const int bk = mode == 2 ? K - 1 - k : k;
+              acc += static_cast<double>(ha[(z * M + am) * K + ak]) * hb[(z * K + bk) * N + n];
+            }
+            ref[(static_cast<std::size_t>(z) * M + m) * N + n] = acc;
+          }
+      EXPECT_TRUE(allClose(c.toHost(), ref, 1e-5, 1e-5, "reversed views")) << "N " << N << " mode " << mode;
+    }
+  }
+}
+
 struct BiasCase {
   int batch, M, N, K;
   bool ta;
