@@ -136,10 +136,15 @@ void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float a
   const int Mt = (M + cfg.mr - 1) / cfg.mr;
   const int Nt = (N + cfg.nr - 1) / cfg.nr;
   const int Kp = paddedK(cfg, K);
-  // A thin product with a row-major B may read B in place when the tuning entry asks for it (direct_b_max_m): no
-  // packing pass, but strided rows of B (slower on PoCL for the conv shape, see docs/performance.md).
-  const bool direct_b = !local && M <= cfg.direct_b_max_m && b.col_stride == 1 && b.row_stride > 0 &&
-                        b.batch_stride >= 0 && N % cfg.nr == 0;
+  // A row-major B (unit column stride, N a multiple of nr) is read in place instead of packed (a) for thin products
+  // when the tuning entry asks for it (M <= direct_b_max_m: no packing pass, but strided rows of B, slower on PoCL
+  // for the conv shape, see docs/performance.md), and (b) when consecutive batch entries overlap (a banded operand,
+  // entry t starting inside entry t - 1: the attention's relative-position tables), where
+  // packing would copy the shared rows once per entry.
+  const bool b_in_place_ok =
+      !local && b.col_stride == 1 && b.row_stride > 0 && b.batch_stride >= 0 && N % cfg.nr == 0;
+  const bool b_overlaps = batch > 1 && b.batch_stride > 0 && b.batch_stride < K * b.row_stride;
+  const bool direct_b = b_in_place_ok && (M <= cfg.direct_b_max_m || b_overlaps);
   // A product whose A panels would be read by at most direct_a_max_nt column tiles reads A in place
   // (gemm_tile_direct_a): packing would copy A once for every one or two reads of it.
   const bool direct_a = !local && Nt <= cfg.direct_a_max_nt;

@@ -107,6 +107,36 @@ TEST(GemmReversedViews, MatchReference) {
   }
 }
 
+// A banded B: batch entry t is rows t .. t + K - 1 of one table (the attention's relative-position products), so
+// consecutive entries overlap and B is read in place instead of packed once per entry; N a multiple of the tile
+// width (in place) and not (packed), A thin (read in place) and wide (packed). Double reference at 1e-5.
+TEST(GemmBandedB, MatchesReference) {
+  const int batch = 9, K = 23, ld = 70;
+  const int rows = batch + K - 1;
+  const Tensor table = Tensor::fromHost(randomValuesF(rows * ld, 81), {rows, ld});
+  const std::vector<float> ht = table.toHost();
+  for (const int N : {32, 64, 50}) {
+    for (const int M : {13, 40}) {
+      const Tensor a = Tensor::fromHost(randomValuesF(batch * M * K, 82), {batch, M, K});
+      const std::vector<float> ha = a.toHost();
+      const Tensor c = Tensor::empty({batch, M, N});
+      gemm(batch, M, N, K, 1.0f, GemmOperand{&a.buffer(), 0, M * K, K, 1},
+           GemmOperand{&table.buffer(), 3, ld, ld, 1}, 0.0f, GemmOutput{&c.buffer(), 0, M * N, N});
+      std::vector<double> ref(static_cast<std::size_t>(batch) * M * N, 0.0);
+      for (int t = 0; t < batch; ++t)
+        for (int m = 0; m < M; ++m)
+          for (int n = 0; n < N; ++n) {
+            double acc = 0.0;
+            for (int k = 0; k < K; ++k)
+              acc += static_cast<double>(ha[(t * M + m) * K + k]) *
+                     ht[static_cast<std::size_t>(t + k) * ld + 3 + n];
+            ref[(static_cast<std::size_t>(t) * M + m) * N + n] = acc;
+          }
+      EXPECT_TRUE(allClose(c.toHost(), ref, 1e-5, 1e-5, "banded B")) << "M " << M << " N " << N;
+    }
+  }
+}
+
 struct BiasCase {
   int batch, M, N, K;
   bool ta;
