@@ -33,8 +33,8 @@ __kernel void bn_stats(__global const float* x, const int N, const int C, const 
 
 // Row segments over the N * C rows of HW values.
 __kernel void bn_fwd(__global const float* x, __global const float* mean, __global const float* invstd,
-                     __global const float* weight, __global const float* bias, const int affine, const int C,
-                     const int HW, __global float* y, const int rows) {
+                     __global const float* weight, __global const float* bias, const int affine, const int relu,
+                     const int C, const int HW, __global float* y, const int rows) {
   int b, e;
   const int nc = seg_row((int)get_global_id(0), rows, HW, &b, &e);
   if (nc < 0) return;
@@ -47,27 +47,41 @@ __kernel void bn_fwd(__global const float* x, __global const float* mean, __glob
   __global float* yp = y + (long)nc * HW;
   for (int i = b; i < e; ++i) {
     const float xh = (xp[i] - mu) * is;
-    yp[i] = affine ? fma(w, xh, bb) : xh;
+    const float v = affine ? fma(w, xh, bb) : xh;
+    yp[i] = relu ? fmax(v, 0.0f) : v;
   }
 }
 
-// sums[c] = sum dy, sums[C + c] = sum dy * xhat; with want_w / want_b also dweight / dbias (beta each).
+// The gradient reaching the normalised value: dy, or with the fused ReLU dy where the forward's output was
+// positive (the pre-activation recomputed exactly as bn_fwd computes it), else 0, as relu_bwd.
+inline float bn_relu_grad(const float dy, const float xh, const float w, const float bb, const int affine,
+                          const int relu) {
+  if (!relu) return dy;
+  const float v = affine ? fma(w, xh, bb) : xh;
+  return v > 0.0f ? dy : 0.0f;
+}
+
+// sums[c] = sum dy, sums[C + c] = sum dy * xhat (dy after the fused ReLU's mask); with want_w / want_b also dweight / dbias (beta each).
 __kernel void bn_bwd_reduce(__global const float* dy, __global const float* x, __global const float* mean,
-                            __global const float* invstd, const int N, const int C, const int HW,
-                            __global float* sums, const int want_w, const float beta_w, __global float* dweight,
-                            const int want_b, const float beta_b, __global float* dbias) {
+                            __global const float* invstd, __global const float* weight,
+                            __global const float* bias, const int affine, const int relu, const int N,
+                            const int C, const int HW, __global float* sums, const int want_w, const float beta_w,
+                            __global float* dweight, const int want_b, const float beta_b, __global float* dbias) {
   __local float s[CNN_GROUP];
   const int c = get_group_id(0);
   const int l = get_local_id(0);
   const float mu = mean[c];
   const float is = invstd[c];
+  const float w = affine ? weight[c] : 1.0f;
+  const float bb = affine ? bias[c] : 0.0f;
   float a = 0.0f, b = 0.0f;
   for (int n = 0; n < N; ++n) {
     const long base = ((long)n * C + c) * HW;
     for (int i = l; i < HW; i += CNN_GROUP) {
-      const float g = dy[base + i];
+      const float xh = (x[base + i] - mu) * is;
+      const float g = bn_relu_grad(dy[base + i], xh, w, bb, affine, relu);
       a += g;
-      b = fma(g, (x[base + i] - mu) * is, b);
+      b = fma(g, xh, b);
     }
   }
   const float sa = group_sum(s, a);
@@ -82,9 +96,9 @@ __kernel void bn_bwd_reduce(__global const float* dy, __global const float* x, _
 
 // Row segments over the N * C rows of HW values.
 __kernel void bn_bwd_input(__global const float* dy, __global const float* x, __global const float* mean,
-                           __global const float* invstd, __global const float* weight, const int affine,
-                           __global const float* sums, const int N, const int C, const int HW, const float beta,
-                           __global float* dx, const int rows) {
+                           __global const float* invstd, __global const float* weight, __global const float* bias,
+                           const int affine, const int relu, __global const float* sums, const int N, const int C,
+                           const int HW, const float beta, __global float* dx, const int rows) {
   int b, e;
   const int nc = seg_row((int)get_global_id(0), rows, HW, &b, &e);
   if (nc < 0) return;
@@ -92,12 +106,15 @@ __kernel void bn_bwd_input(__global const float* dy, __global const float* x, __
   const float inv_m = 1.0f / ((float)N * (float)HW);
   const float mu = mean[c];
   const float is = invstd[c];
-  const float f = affine ? weight[c] * is : is;
+  const float w = affine ? weight[c] : 1.0f;
+  const float bb = affine ? bias[c] : 0.0f;
+  const float f = affine ? w * is : is;
   const float mean_dy = sums[c] * inv_m;
   const float mean_dyxh = sums[C + c] * inv_m;
   const long base = (long)nc * HW;
   for (int i = b; i < e; ++i) {
     const float xh = (x[base + i] - mu) * is;
-    ACCUMULATE(dx[base + i], beta, f * (dy[base + i] - mean_dy - xh * mean_dyxh));
+    const float g = bn_relu_grad(dy[base + i], xh, w, bb, affine, relu);
+    ACCUMULATE(dx[base + i], beta, f * (g - mean_dy - xh * mean_dyxh));
   }
 }

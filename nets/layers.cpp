@@ -41,6 +41,10 @@ Tensor BatchNorm2d::forward(const Tensor& x) const {
   return batchNorm2d(x, weight, bias, eps);
 }
 
+Tensor BatchNorm2d::forwardRelu(const Tensor& x) const {
+  return batchNorm2dRelu(x, weight, bias, eps);
+}
+
 Linear::Linear(Initializer& init, int in, int out, bool has_bias) {
   weight = registerParameter("weight", {out, in},
                              init.kaimingUniformDefault(static_cast<std::int64_t>(out) * in, in));

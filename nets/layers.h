@@ -33,6 +33,8 @@ class BatchNorm2d : public Module {
  public:
   explicit BatchNorm2d(Initializer& init, int channels, float eps = 1e-5f);
   Tensor forward(const Tensor& x) const;
+  // relu(forward(x)) as one fused op (batchNorm2dRelu: same bits, one tensor and two passes fewer).
+  Tensor forwardRelu(const Tensor& x) const;
   Tensor weight, bias;
   float eps;
 };

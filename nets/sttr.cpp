@@ -27,7 +27,7 @@ constexpr int kAttnLayers = 6;
 constexpr float kScale = 4.0f;  // low-res to full-res disparity scale (fixed in STTR-light)
 
 Tensor convBnRelu(const Conv2d& c, const BatchNorm2d& b, const Tensor& x) {
-  return relu(b.forward(c.forward(x)));
+  return b.forwardRelu(c.forward(x));
 }
 
 }  // namespace
@@ -136,8 +136,8 @@ Tensor DenseBlock::forward(const Tensor& x) const {
   std::vector<Tensor> feats{x};
   for (std::size_t l = 0; l < norm1_.size(); ++l) {
     const Tensor in = feats.size() == 1 ? x : concat(feats, 1);
-    const Tensor b = conv1_[l]->forward(relu(norm1_[l]->forward(in)));
-    feats.push_back(conv2_[l]->forward(relu(norm2_[l]->forward(b))));
+    const Tensor b = conv1_[l]->forward(norm1_[l]->forwardRelu(in));
+    feats.push_back(conv2_[l]->forward(norm2_[l]->forwardRelu(b)));
   }
   return concat(feats, 1);
 }

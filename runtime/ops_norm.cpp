@@ -7,10 +7,9 @@
 namespace endodepth {
 namespace {
 constexpr const char* kFile = "norm.cl";
-}  // namespace
 
-Tensor batchNorm2d(const Tensor& x, const Tensor& weight, const Tensor& bias, float eps) {
-  constexpr const char* op = "batchNorm2d";
+Tensor batchNormImpl(const Tensor& x, const Tensor& weight, const Tensor& bias, float eps, bool relu) {
+  const char* op = relu ? "batchNorm2dRelu" : "batchNorm2d";
   cnn::requireDefined(op, x, "input");
   if (x.ndim() < 2) throw Error(fmt::format("batchNorm2d: input must be [N, C, ...], got {}", x.shapeStr()));
   if (weight.defined() != bias.defined()) {
@@ -37,7 +36,7 @@ Tensor batchNorm2d(const Tensor& x, const Tensor& weight, const Tensor& bias, fl
   const cl::Buffer& bb = affine ? bias.buffer() : mean.buffer();
   const std::int64_t rows = std::int64_t{N} * C;
   cnn::launchRows(kFile, "bn_fwd", rows, HW, x.buffer(), mean.buffer(), invstd.buffer(), wb, bb,
-                  affine ? 1 : 0, C, HW, y.buffer());
+                  affine ? 1 : 0, relu ? 1 : 0, C, HW, y.buffer());
   std::vector<Tensor> inputs{x};
   if (affine) {
     inputs.push_back(weight);
@@ -45,26 +44,39 @@ Tensor batchNorm2d(const Tensor& x, const Tensor& weight, const Tensor& bias, fl
   }
   if (needsGrad(inputs)) {
     record(op, inputs, {y},
-           [x, weight, bias, mean, invstd, affine, N, C, HW, rows](const std::vector<Tensor>& g) {
+           [x, weight, bias, mean, invstd, affine, relu, N, C, HW, rows](const std::vector<Tensor>& g) {
              const Tensor& dy = g[0];
              const bool want_w = affine && weight.requiresGrad(), want_b = affine && bias.requiresGrad();
              GradSlot sw, sb;
              if (want_w) sw = gradSlot(weight);
              if (want_b) sb = gradSlot(bias);
              Tensor sums = Tensor::empty({2, C});
+             const cl::Buffer& w = affine ? weight.buffer() : mean.buffer();
+             const cl::Buffer& b = affine ? bias.buffer() : mean.buffer();
              cnn::launchPerChannel(kFile, "bn_bwd_reduce", C, dy.buffer(), x.buffer(), mean.buffer(),
-                                   invstd.buffer(), N, C, HW, sums.buffer(), want_w ? 1 : 0, sw.beta,
+                                   invstd.buffer(), w, b, affine ? 1 : 0, relu ? 1 : 0, N, C, HW,
+                                   sums.buffer(), want_w ? 1 : 0, sw.beta,
                                    want_w ? sw.grad.buffer() : sums.buffer(), want_b ? 1 : 0, sb.beta,
                                    want_b ? sb.grad.buffer() : sums.buffer());
              if (x.requiresGrad()) {
                GradSlot sx = gradSlot(x);
                cnn::launchRows(kFile, "bn_bwd_input", rows, HW, dy.buffer(), x.buffer(), mean.buffer(),
-                               invstd.buffer(), affine ? weight.buffer() : mean.buffer(), affine ? 1 : 0,
-                               sums.buffer(), N, C, HW, sx.beta, sx.grad.buffer());
+                               invstd.buffer(), w, b, affine ? 1 : 0, relu ? 1 : 0, sums.buffer(), N, C, HW,
+                               sx.beta, sx.grad.buffer());
              }
            });
   }
   return y;
+}
+
+}  // namespace
+
+Tensor batchNorm2d(const Tensor& x, const Tensor& weight, const Tensor& bias, float eps) {
+  return batchNormImpl(x, weight, bias, eps, false);
+}
+
+Tensor batchNorm2dRelu(const Tensor& x, const Tensor& weight, const Tensor& bias, float eps) {
+  return batchNormImpl(x, weight, bias, eps, true);
 }
 
 }  // namespace endodepth

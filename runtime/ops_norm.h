@@ -12,4 +12,9 @@ namespace endodepth {
 // backward is exact (through the statistics).
 Tensor batchNorm2d(const Tensor& x, const Tensor& weight, const Tensor& bias, float eps = 1e-5f);
 
+// relu(batchNorm2d(x, weight, bias, eps)) as one op: the same values and gradients bit for bit, without the
+// normalised tensor before the ReLU (one pass less each way, and nothing but the output kept for the backward,
+// which recomputes the ReLU's mask from x and the statistics).
+Tensor batchNorm2dRelu(const Tensor& x, const Tensor& weight, const Tensor& bias, float eps = 1e-5f);
+
 }  // namespace endodepth

@@ -5,8 +5,10 @@
 // magnitude.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 
+#include "runtime/ops.h"
 #include "runtime/ops_norm.h"
 #include "tests/kernels/cnn_fixture.h"
 #include "tests/support/gradcheck.h"
@@ -93,6 +95,51 @@ TEST(BatchNorm2d, ShapeErrorsNameTheOp) {
   }
   EXPECT_THROW(batchNorm2d(Tensor::zeros({2, 3, 4, 4}), Tensor::zeros({3}), {}), std::exception);
   EXPECT_THROW(batchNorm2d(Tensor::zeros({1, 3, 1, 1}), {}, {}), std::exception);  // one value per channel
+}
+
+// The fused BatchNorm + ReLU is relu(batchNorm2d) bit for bit, forward and all three gradients (the backward
+// recomputes the ReLU's mask), with and without affine parameters and accumulating into existing gradients; and
+// by finite differences against the double reference with a ReLU.
+TEST(BatchNorm2dRelu, EqualsBatchNormThenReluBitForBit) {
+  const Shape s{2, 3, 9, 11};
+  const auto n = static_cast<std::size_t>(shapeNumel(s));
+  const auto xv = randomValues(n, -2, 3, 101), wv = randomValues(3, -1.5, 1.5, 102),
+             bv = randomValues(3, -1, 1, 103);
+  const auto gv = randomValues(n, -1, 1, 104);
+  const Tensor G = Tensor::fromHost({gv.begin(), gv.end()}, s);
+  for (const bool affine : {true, false}) {
+    std::vector<float> out[2], gx[2], gw[2], gb[2];
+    for (int fused = 0; fused < 2; ++fused) {
+      const Tensor x = Tensor::fromHost({xv.begin(), xv.end()}, s, true);
+      const Tensor w = affine ? Tensor::fromHost({wv.begin(), wv.end()}, {3}, true) : Tensor();
+      const Tensor b = affine ? Tensor::fromHost({bv.begin(), bv.end()}, {3}, true) : Tensor();
+      const Tensor y = fused ? batchNorm2dRelu(x, w, b) : relu(batchNorm2d(x, w, b));
+      y.backward(G);
+      y.backward(G);  // accumulate: twice the gradient
+      out[fused] = y.toHost();
+      gx[fused] = x.grad().toHost();
+      if (affine) {
+        gw[fused] = w.grad().toHost();
+        gb[fused] = b.grad().toHost();
+      }
+    }
+    EXPECT_EQ(out[0], out[1]) << "forward, affine " << affine;
+    EXPECT_EQ(gx[0], gx[1]) << "grad x, affine " << affine;
+    EXPECT_EQ(gw[0], gw[1]) << "grad weight";
+    EXPECT_EQ(gb[0], gb[1]) << "grad bias";
+  }
+  const Shape s2{2, 2, 5, 7};
+  const auto n2 = static_cast<std::size_t>(shapeNumel(s2));
+  EXPECT_TRUE(testing::gradCheck(
+      "batchNorm2dRelu", [](const std::vector<Tensor>& t) { return batchNorm2dRelu(t[0], t[1], t[2]); },
+      [&](const auto& in) {
+        std::vector<double> y = refBatchNorm(s2, in[0], &in[1], &in[2]);
+        for (double& v : y) v = std::max(v, 0.0);
+        return y;
+      },
+      {GradInput{s2, randomValues(n2, -2, 3, 105)}, GradInput{{2}, randomValues(2, 0.5, 1.5, 106)},
+       GradInput{{2}, randomValues(2, -0.3, 0.3, 107)}},
+      kBnOpts));
 }
 
 TEST(BatchNormReference, MatchesPyTorch) {
