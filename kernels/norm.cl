@@ -45,10 +45,11 @@ __kernel void bn_fwd(__global const float* x, __global const float* mean, __glob
   const float bb = affine ? bias[c] : 0.0f;
   __global const float* xp = x + (long)nc * HW;
   __global float* yp = y + (long)nc * HW;
-  for (int i = b; i < e; ++i) {
-    const float xh = (xp[i] - mu) * is;
-    const float v = affine ? fma(w, xh, bb) : xh;
-    yp[i] = relu ? fmax(v, 0.0f) : v;
+  // Uniform branches outside the loops, so that PoCL vectorises each loop.
+  if (relu) {
+    for (int i = b; i < e; ++i) yp[i] = fmax(fma(w, (xp[i] - mu) * is, bb), 0.0f);
+  } else {
+    for (int i = b; i < e; ++i) yp[i] = fma(w, (xp[i] - mu) * is, bb);
   }
 }
 
