@@ -18,6 +18,12 @@ __kernel void add_fwd(__global const float* a, __global const float* b, __global
   if (i < n) y[i] = a[i] + b[i];
 }
 
+// y = relu(a + b) (a residual block's end); the backward is relu_bwd into both inputs.
+__kernel void add_relu_fwd(__global const float* a, __global const float* b, __global float* y, const int n) {
+  const int i = get_global_id(0);
+  if (i < n) y[i] = fmax(a[i] + b[i], 0.0f);
+}
+
 __kernel void mul_fwd(__global const float* a, __global const float* b, __global float* y, const int n) {
   const int i = get_global_id(0);
   if (i < n) y[i] = a[i] * b[i];

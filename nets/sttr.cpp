@@ -71,7 +71,7 @@ Tensor BasicBlock::forward(const Tensor& x) const {
   Tensor out = convBnRelu(*conv1_, *bn1_, x);
   out = bn2_->forward(conv2_->forward(out));
   const Tensor identity = ds_conv_ ? ds_bn_->forward(ds_conv_->forward(x)) : x;
-  return relu(add(out, identity));
+  return addRelu(out, identity);
 }
 
 SppBackbone::SppBackbone(Initializer& init) {

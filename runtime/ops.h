@@ -21,6 +21,8 @@ Tensor add(const Tensor& a, const Tensor& b);
 Tensor mul(const Tensor& a, const Tensor& b);
 Tensor scale(const Tensor& x, float s);
 Tensor relu(const Tensor& x);
+// relu(add(a, b)) as one op (same values and gradients bit for bit, one tensor and one pass fewer).
+Tensor addRelu(const Tensor& a, const Tensor& b);
 
 // --- Reductions to a scalar (shape [])
 // -----------------------------------------------------------------------------

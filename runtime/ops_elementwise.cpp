@@ -70,6 +70,26 @@ Tensor add(const Tensor& a, const Tensor& b) {
   return y;
 }
 
+Tensor addRelu(const Tensor& a, const Tensor& b) {
+  requireSameShape("addRelu", a, b);
+  const int n = detail::toInt(a.numel(), "addRelu");
+  Tensor y = Tensor::empty(a.shape());
+  launch1d("add_relu_fwd", n, a.buffer(), b.buffer(), y.buffer(), n);
+  if (needsGrad({a, b})) {
+    // As relu(add(a, b)): relu's mask from the output (see relu), accumulated straight into each input's gradient
+    // (what add's backward would add, in the same single rounding).
+    const Tensor y_saved = y.detach();
+    record("addRelu", {a, b}, {y}, [a, b, y_saved, n](const std::vector<Tensor>& g) {
+      for (const Tensor& in : {a, b}) {
+        if (!in.requiresGrad()) continue;
+        GradSlot s = gradSlot(in);
+        launch1d("relu_bwd", n, g[0].buffer(), y_saved.buffer(), s.beta, s.grad.buffer(), n);
+      }
+    });
+  }
+  return y;
+}
+
 Tensor mul(const Tensor& a, const Tensor& b) {
   requireSameShape("mul", a, b);
   const int n = detail::toInt(a.numel(), "mul");

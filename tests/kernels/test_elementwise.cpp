@@ -3,6 +3,10 @@
 // relative per element (see gradcheck.h); PyTorch references: exact up to 1 ulp (rtol 1e-6).
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
 #include "runtime/ops.h"
 #include "tests/support/compare.h"
 #include "tests/support/fixtures.h"
@@ -89,6 +93,48 @@ TEST(Relu, GradCheck) {
         return o;
       },
       {GradInput{kShape, randomValues(static_cast<std::size_t>(shapeNumel(kShape)), -1, 1, 10, 0.01)}}));
+}
+
+// The fused residual end relu(a + b): bit for bit relu(add(a, b)), forward and both gradients (accumulated twice,
+// and with the same tensor as both operands), zeros and NaN included; and by finite differences.
+TEST(AddRelu, EqualsAddThenReluBitForBit) {
+  const auto av = randomValues(static_cast<std::size_t>(shapeNumel(kShape)), -1, 1, 11);
+  const auto bv = randomValues(av.size(), -1, 1, 12), gv = randomValues(av.size(), -1, 1, 13);
+  std::vector<float> a(av.begin(), av.end()), b(bv.begin(), bv.end());
+  a[0] = 0.0f;
+  b[0] = -0.0f;
+  a[1] = std::nanf("");
+  a[2] = 0.25f;
+  b[2] = -0.25f;
+  const Tensor G = Tensor::fromHost({gv.begin(), gv.end()}, kShape);
+  for (const bool same : {false, true}) {
+    std::vector<float> out[2], ga[2], gb[2];
+    for (int fused = 0; fused < 2; ++fused) {
+      const Tensor A = Tensor::fromHost(a, kShape, true), B = Tensor::fromHost(b, kShape, true);
+      const Tensor& rhs = same ? A : B;
+      const Tensor Y = fused ? addRelu(A, rhs) : relu(add(A, rhs));
+      Y.backward(G);
+      Y.backward(G);
+      out[fused] = Y.toHost();
+      ga[fused] = A.grad().toHost();
+      if (!same) gb[fused] = B.grad().toHost();
+    }
+    ASSERT_EQ(out[0].size(), out[1].size());
+    for (std::size_t i = 0; i < out[0].size(); ++i) {
+      EXPECT_EQ(std::memcmp(&out[0][i], &out[1][i], sizeof(float)), 0) << "forward " << i;
+      EXPECT_EQ(std::memcmp(&ga[0][i], &ga[1][i], sizeof(float)), 0) << "grad a " << i;
+    }
+    EXPECT_EQ(gb[0], gb[1]);
+  }
+  EXPECT_TRUE(testing::gradCheck(
+      "addRelu", [](const std::vector<Tensor>& t) { return addRelu(t[0], t[1]); },
+      [](const auto& in) {
+        std::vector<double> o(in[0]);
+        for (std::size_t i = 0; i < o.size(); ++i) o[i] = std::max(in[0][i] + in[1][i], 0.0);
+        return o;
+      },
+      {GradInput{kShape, randomValues(static_cast<std::size_t>(shapeNumel(kShape)), -1, 1, 14, 0.01)},
+       GradInput{kShape, std::vector<double>(static_cast<std::size_t>(shapeNumel(kShape)), 0.0)}}));
 }
 
 // --- PyTorch references
