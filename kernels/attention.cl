@@ -7,10 +7,11 @@
 // for a fixed i (or j) the rows it needs are consecutive: the banded products run as gemms batched over i (or j)
 // whose output is reversed along the other index, see runtime/ops_attention.cpp. The kernels here combine those
 // products, apply the mask and the softmax, and form the gradients of the banded products.
-// 1-D launches, local size 64.
+// 1-D launches, local size 64, except the 16-wide block kernels (local size 8, see ops_attention.cpp) and the tile
+// transpose (16 x 16). The logits / softmax and softmax-backward kernels have a 16-wide path for W % 16 == 0
+// (attn_combine_softmax, attn_softmax_bwd_block: 16 x 16 blocks in registers) and a general one for any W.
 #include "colsum.h"
 #include "common.h"
-#include "softmax_rows.h"
 
 // out[p, k] for p < 2W - 1, k < F: feature k of offset W - 1 - p (PositionEncodingSine1DRelative, no
 // normalisation): x / temperature^(2 floor(k/2) / F), sine for even k, cosine for odd k.
@@ -42,8 +43,8 @@ __kernel void fill_block(__global float* y, const int rows, const int cols, cons
 }
 
 // Per (b, e, i, j) (one work-item per logit, so that consecutive work-items read consecutive memory):
-//   L[b,e,i,j] = scale * (QK[b,e,i,j] + QKR[b,e,i,W-1-j] + KQR[b,e,j,W-1-i])  (-inf where causal && j > i)
-// in place in L (which holds QK).
+//   L[b,e,i,j] = scale * (QK[b,e,i,j] + (QKR[b,e,i,W-1-j] + KQR[b,e,j,W-1-i]))  (-inf where causal && j > i)
+// in place in L (which holds QK). The general path (any W); attn_combine_softmax below is the W % 16 == 0 one.
 __kernel void attn_logits_combine(__global float* L, __global const float* QKR, __global const float* KQR,
                                   const int has_rel, const int BE, const int W, const float scale, const int causal) {
   const int id = get_global_id(0);
@@ -54,6 +55,122 @@ __kernel void attn_logits_combine(__global float* L, __global const float* QKR, 
   float t = L[id];
   if (has_rel) t += QKR[base + i * W + (W - 1 - j)] + KQR[base + j * W + (W - 1 - i)];
   L[id] = (causal && j > i) ? -INFINITY : scale * t;
+}
+
+// --- 16-wide helpers (float16 along the contiguous index; sums and maxima in a fixed order) ----------------------
+
+// (a.s0, b.s0, a.s1, b.s1, ..., a.s7, b.s7) and the same of lanes 8..15: one two-source shuffle each.
+#define ZIP_LO(a, b) \
+  (float16)(a.s0, b.s0, a.s1, b.s1, a.s2, b.s2, a.s3, b.s3, a.s4, b.s4, a.s5, b.s5, a.s6, b.s6, a.s7, b.s7)
+#define ZIP_HI(a, b) \
+  (float16)(a.s8, b.s8, a.s9, b.s9, a.sa, b.sa, a.sb, b.sb, a.sc, b.sc, a.sd, b.sd, a.se, b.se, a.sf, b.sf)
+#define REVERSE16(v) ((v).sfedcba9876543210)
+
+// Transposes the 16 x 16 block r[row].s(lane) in registers: afterwards r[l].s(m) is the former r[m].s(l). Each
+// stage interleaves rows k and k + 8 into rows 2k, 2k + 1, which rotates the 8-bit (row, lane) address left by
+// one bit; four stages swap the row and lane bits: 64 two-source shuffles, where gathering each column lane by
+// lane takes 16 x 15 single-lane inserts.
+inline void transpose16(float16* r) {
+#pragma unroll
+  for (int stage = 0; stage < 4; ++stage) {
+    float16 t[16];
+#pragma unroll
+    for (int k = 0; k < 8; ++k) {
+      t[2 * k] = ZIP_LO(r[k], r[k + 8]);
+      t[2 * k + 1] = ZIP_HI(r[k], r[k + 8]);
+    }
+#pragma unroll
+    for (int k = 0; k < 16; ++k) r[k] = t[k];
+  }
+}
+
+// Horizontal maximum / sum of the 16 lanes, halving (a fixed order).
+inline float hmax16(const float16 v) {
+  const float8 a = fmax(v.lo, v.hi);
+  const float4 b = fmax(a.lo, a.hi);
+  const float2 c = fmax(b.lo, b.hi);
+  return fmax(c.x, c.y);
+}
+inline float hsum16(const float16 v) {
+  const float8 a = v.lo + v.hi;
+  const float4 b = a.lo + a.hi;
+  const float2 c = b.lo + b.hi;
+  return c.x + c.y;
+}
+
+// Softmax of one row x[0..n) in place, any n: 16-wide for the first 16 floor(n / 16) entries, scalar for the
+// tail. Three passes (max; exp once, stored, and the sum: 16 lane partial sums over the vectors, then the tail,
+// then the lanes halving; normalise by division). A row that is entirely -inf gives zeros.
+inline void softmax_row_v16(__global float* x, const int n) {
+  const int nv = n & ~15;
+  float16 mv = (float16)(-INFINITY);
+  for (int j = 0; j < nv; j += 16) mv = fmax(mv, vload16(0, x + j));
+  float m = hmax16(mv);
+  for (int j = nv; j < n; ++j) m = fmax(m, x[j]);
+  if (m == -INFINITY) {
+    for (int j = 0; j < nv; j += 16) vstore16((float16)(0.0f), 0, x + j);
+    for (int j = nv; j < n; ++j) x[j] = 0.0f;
+    return;
+  }
+  float16 sv = (float16)(0.0f);
+  for (int j = 0; j < nv; j += 16) {
+    const float16 e = exp(vload16(0, x + j) - m);
+    vstore16(e, 0, x + j);
+    sv += e;
+  }
+  float st = 0.0f;
+  for (int j = nv; j < n; ++j) {
+    const float e = exp(x[j] - m);
+    x[j] = e;
+    st += e;
+  }
+  const float s = hsum16(sv) + st;
+  for (int j = 0; j < nv; j += 16) vstore16(vload16(0, x + j) / s, 0, x + j);
+  for (int j = nv; j < n; ++j) x[j] = x[j] / s;
+}
+
+// The W % 16 == 0 path of attn_logits_combine + attn_softmax, fused: one work-item per (b, e, block of 16 rows
+// i0 .. i0 + 15) (global size BE * W / 16, the fixed local size kFusedLocal of ops_attention.cpp), per block of
+// 16 keys j0 .. j0 + 15:
+//   - QK: 16 row vectors L[i, j0 .. j0 + 15];
+//   - QKR[i, W-1-j]: one vload16 at n = W-16-j0 per row, reversed;
+//   - KQR[j, W-1-i]: the 16 x 16 block of rows j0 .. j0 + 15, columns n = W-16-i0 .. W-1-i0 (16 vload16, each a
+//     full 64-byte line), transposed in registers: column lane l of it is n = W-16-i0+l, i.e. row i = i0+15-l;
+// the same sum as attn_logits_combine (bit-identical logits), the causal mask as a select. The block's 16 rows
+// (16 W floats, 8 KB at W = 128, in L1) are then softmaxed in place when `softmax` (else left as logits, for
+// attn_raw_sum + attn_softmax).
+__kernel void attn_combine_softmax(__global float* L, __global const float* QKR, __global const float* KQR,
+                                   const int has_rel, const int BE, const int W, const float scale, const int causal,
+                                   const int softmax) {
+  const int nb = W / 16;
+  const int id = get_global_id(0);
+  if (id >= BE * nb) return;
+  const size_t base = (size_t)(id / nb) * W * W;
+  const int i0 = (id % nb) * 16;
+  __global float* Lb = L + base;
+  __global const float* Qb = QKR + base;
+  __global const float* Kb = KQR + base;
+  const int16 lane = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+  for (int j0 = 0; j0 < W; j0 += 16) {
+    float16 k[16];
+    if (has_rel) {
+#pragma unroll
+      for (int jj = 0; jj < 16; ++jj) k[jj] = vload16(0, Kb + (size_t)(j0 + jj) * W + (W - 16 - i0));
+      transpose16(k);  // k[l].s(jj) = KQR[j0 + jj, W-16-i0+l]: row i = i0 + 15 - l
+    }
+#pragma unroll
+    for (int r = 0; r < 16; ++r) {
+      const int i = i0 + r;
+      __global float* p = Lb + (size_t)i * W + j0;
+      float16 t = vload16(0, p);
+      if (has_rel) t += REVERSE16(vload16(0, Qb + (size_t)i * W + (W - 16 - j0))) + k[15 - r];
+      t *= scale;
+      if (causal) t = select(t, (float16)(-INFINITY), lane + j0 > i);
+      vstore16(t, 0, p);
+    }
+  }
+  if (!softmax) return;
+  for (int r = 0; r < 16; ++r) softmax_row_v16(Lb + (size_t)(i0 + r) * W, W);
 }
 
 // raw[b,i,j] = sum_e L[b,e,i,j] (the raw logits summed over heads, -inf where masked).
@@ -68,27 +185,29 @@ __kernel void attn_raw_sum(__global const float* L, __global float* raw, const i
   raw[id] = s;
 }
 
-// Softmax of each row of W in place, one work-item per row (measured faster on PoCL than a work-group per row
-// with barrier reductions). Three passes (max, sum, normalise) so nothing but the result is written; a row that is
-// entirely -inf gives zeros.
+// Softmax of each row of W in place (any W), one work-item per row: softmax_row_v16 (16-wide, scalar tail). A row
+// that is entirely -inf gives zeros.
 __kernel void attn_softmax(__global float* L, const int rows, const int W) {
   const int r = get_global_id(0);
   if (r >= rows) return;
-  __global float* x = L + (size_t)r * W;
-  float m = -INFINITY;
-  for (int j = 0; j < W; ++j) m = fmax(m, x[j]);
-  if (m == -INFINITY) {
-    for (int j = 0; j < W; ++j) x[j] = 0.0f;
-    return;
-  }
-  float s = 0.0f;
-  for (int j = 0; j < W; ++j) s += exp(x[j] - m);
-  for (int j = 0; j < W; ++j) x[j] = exp(x[j] - m) / s;
+  softmax_row_v16(L + (size_t)r * W, W);
 }
 
-// Gradient of the unscaled logit sum S (L = scale * S + mask), one work-item per row (b, e, i):
+// sum_j y[j] * g[j] over a row of n, any n: 16 lane partial sums (fma) over the vectors, the lanes halving, then
+// the scalar tail (a fixed order).
+inline float row_dot_v16(__global const float* y, __global const float* g, const int n) {
+  const int nv = n & ~15;
+  float16 dv = (float16)(0.0f);
+  for (int j = 0; j < nv; j += 16) dv = fma(vload16(0, y + j), vload16(0, g + j), dv);
+  float d = hsum16(dv);
+  for (int j = nv; j < n; ++j) d = fma(y[j], g[j], d);
+  return d;
+}
+
+// Gradient of the unscaled logit sum S (L = scale * S + mask), one work-item per row (b, e, i), any W (16-wide,
+// scalar tail):
 //   G[b,e,i,j] = scale * (A * (dA - sum_j A dA) + graw[b,i,j])
-// with either part absent (has_dA / has_graw).
+// with either part absent (has_dA / has_graw). The general path; attn_softmax_bwd_block is the W % 16 == 0 one.
 __kernel void attn_softmax_bwd(__global const float* A, __global const float* dA, const int has_dA,
                                __global const float* graw, const int has_graw, __global float* G, const int rows,
                                const int E, const int W, const float scale) {
@@ -100,14 +219,67 @@ __kernel void attn_softmax_bwd(__global const float* A, __global const float* dA
   __global const float* dr = dA + (size_t)r * W;
   __global const float* rr = graw + ((size_t)b * W + i) * W;
   __global float* gr = G + (size_t)r * W;
-  const float d = has_dA ? row_dot(ar, dr, W) : 0.0f;
-  for (int j = 0; j < W; ++j) {
+  const float d = has_dA ? row_dot_v16(ar, dr, W) : 0.0f;
+  const int nv = W & ~15;
+  for (int j = 0; j < nv; j += 16) {
+    const float16 sm = has_dA ? vload16(0, ar + j) * (vload16(0, dr + j) - d) : (float16)(0.0f);
+    vstore16(scale * (sm + (has_graw ? vload16(0, rr + j) : (float16)(0.0f))), 0, gr + j);
+  }
+  for (int j = nv; j < W; ++j) {
     const float sm = has_dA ? ar[j] * (dr[j] - d) : 0.0f;
     gr[j] = scale * (sm + (has_graw ? rr[j] : 0.0f));
   }
 }
 
-// RG[b,e,i,n] = G[b,e,i,W-1-n]: the gradient of the banded product QKR.
+// The W % 16 == 0 path of attn_softmax_bwd + attn_reverse_last + attn_transpose_reverse, fused: one work-item per
+// (b, e, block of 16 rows i0 .. i0 + 15) (global size BE * W / 16, the fixed local size of attn_combine_softmax):
+//   1. the 16 row dots (row_dot_v16, as the general path);
+//   2. the 16 rows of G, 16-wide (the general path's expression);
+//   3. when has_rel, from the block just written (16 W floats, 8 KB at W = 128, in L1), per block of 16 columns
+//      j0: RG[i, W-16-j0 ..] = the row vector reversed, and the 16 x 16 block transposed in registers to
+//      GT[j0 + l, W-16-i0 ..] (GT[j, n] = G[W-1-n, j]: lane m of that vector is row i = i0+15-m, so the
+//      transposed column is stored reversed).
+// RG may be dA's buffer (the host reuses it): the rows a work-item overwrites are its own and are read only in
+// steps 1 and 2. Bit-identical to the general path.
+__kernel void attn_softmax_bwd_block(__global const float* A, __global const float* dA, const int has_dA,
+                                     __global const float* graw, const int has_graw, __global float* G,
+                                     __global float* RG, __global float* GT, const int has_rel, const int BE,
+                                     const int E, const int W, const float scale) {
+  const int nb = W / 16;
+  const int id = get_global_id(0);
+  if (id >= BE * nb) return;
+  const int be = id / nb;
+  const int i0 = (id % nb) * 16;
+  const size_t base = (size_t)be * W * W + (size_t)i0 * W;  // row i0 of the block
+  __global const float* ab = A + base;
+  __global const float* db = dA + base;
+  __global const float* rb = graw + (size_t)(be / E) * W * W + (size_t)i0 * W;
+  __global float* gb = G + base;
+  for (int r = 0; r < 16; ++r) {
+    const int o = r * W;
+    const float d = has_dA ? row_dot_v16(ab + o, db + o, W) : 0.0f;
+    for (int j = 0; j < W; j += 16) {
+      const float16 sm = has_dA ? vload16(0, ab + o + j) * (vload16(0, db + o + j) - d) : (float16)(0.0f);
+      vstore16(scale * (sm + (has_graw ? vload16(0, rb + o + j) : (float16)(0.0f))), 0, gb + o + j);
+    }
+  }
+  if (!has_rel) return;
+  __global float* rg = RG + base;
+  __global float* gt = GT + (size_t)be * W * W + (W - 16 - i0);
+  for (int j0 = 0; j0 < W; j0 += 16) {
+    float16 g[16];
+#pragma unroll
+    for (int r = 0; r < 16; ++r) {
+      g[r] = vload16(0, gb + r * W + j0);
+      vstore16(REVERSE16(g[r]), 0, rg + r * W + (W - 16 - j0));
+    }
+    transpose16(g);  // g[l].s(r) = G[i0 + r, j0 + l]
+#pragma unroll
+    for (int l = 0; l < 16; ++l) vstore16(REVERSE16(g[l]), 0, gt + (size_t)(j0 + l) * W);
+  }
+}
+
+// RG[b,e,i,n] = G[b,e,i,W-1-n]: the gradient of the banded product QKR (general path).
 __kernel void attn_reverse_last(__global const float* G, __global float* RG, const int BE, const int W) {
   const int id = get_global_id(0);
   if (id >= BE * W * W) return;
@@ -118,7 +290,7 @@ __kernel void attn_reverse_last(__global const float* G, __global float* RG, con
 #define TR_TILE 16  // attn_transpose_reverse runs TR_TILE x TR_TILE work-groups
 
 // GT[be,j,n] = G[be,W-1-n,j]: the gradient of the banded product KQR (a transpose through a local tile, so that
-// reads and writes are both contiguous). Global size (W, W, BE) rounded up to the tile.
+// reads and writes are both contiguous). Global size (W, W, BE) rounded up to the tile (general path).
 __kernel void attn_transpose_reverse(__global const float* G, __global float* GT, const int W) {
   __local float tile[TR_TILE][TR_TILE + 1];
   const int lx = get_local_id(0), ly = get_local_id(1);

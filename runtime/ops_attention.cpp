@@ -7,10 +7,11 @@
 //   q.k_r: for a fixed i, rows i + n with n = W - 1 - j:  QKR[b,e,i,n] = q[b,i] . Xq_kr[i + n]
 //   k.q_r: for a fixed j, rows j + n with n = W - 1 - i:  KQR[b,e,j,n] = k[b,j] . Xk_qr[j + n]
 // Each is one gemm per head batched over i (or j), M = B sequences, N = W, K = D, with every operand a
-// strided view (no copies), costing exactly the q.k product; attn_logits_combine reads them reversed. The
-// backward of the banded products runs the same gemms on reversed / transposed copies of the logit gradient,
-// and the table gradient is formed per i as a gemm over the sequences followed by a band reduction
-// (attn_band_reduce), all without atomics.
+// strided view (no copies), costing exactly the q.k product; the combine reads them reversed (for W % 16 == 0
+// fused with the softmax, attn_combine_softmax). The backward of the banded products runs the same gemms on
+// reversed / transposed copies of the logit gradient (for W % 16 == 0 written by the softmax backward itself,
+// attn_softmax_bwd_block), and the table gradient is formed per i as a gemm over the sequences followed by a band
+// reduction (attn_band_reduce), all without atomics.
 #include "runtime/ops_attention.h"
 
 #include <fmt/format.h>
@@ -37,6 +38,19 @@ void launch1d(const char* name, std::int64_t n, const Args&... args) {
   cl::Kernel k = ctx.kernel(kFile, name);
   ctx.launch(name, k, cl::NDRange(roundUp(static_cast<std::size_t>(n), kLocal)), cl::NDRange(kLocal),
              args...);
+}
+
+// The W % 16 == 0 kernels (attn_combine_softmax, attn_softmax_bwd_block): a work-item does 16 whole rows, so the
+// groups are small; one fixed size, so that PoCL compiles each kernel once (1 to 64 measured within noise of
+// each other on PoCL's CPU device at B E = 512, W = 128, i.e. 4096 work-items).
+constexpr std::size_t kFusedLocal = 8;
+
+template <typename... Args>
+void launchFused(const char* name, std::int64_t n, const Args&... args) {
+  auto& ctx = Context::global();
+  cl::Kernel k = ctx.kernel(kFile, name);
+  ctx.launch(name, k, cl::NDRange(roundUp(static_cast<std::size_t>(n), kFusedLocal)),
+             cl::NDRange(kFusedLocal), args...);
 }
 
 GemmOperand view(const Tensor& t, int offset, int batch_stride, int row_stride, int col_stride) {
@@ -145,14 +159,24 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
     }
   }
   Tensor raw = o.want_raw ? Tensor::empty({B, W, W}) : Tensor();
-  launch1d("attn_logits_combine", static_cast<std::int64_t>(B) * E * WW, A.buffer(),
-           has_pos ? QKR.buffer() : A.buffer(), has_pos ? KQR.buffer() : A.buffer(), has_pos ? 1 : 0, B * E,
-           W, scale, o.causal ? 1 : 0);
+  {
+    const cl::Buffer& qkr = has_pos ? QKR.buffer() : A.buffer();
+    const cl::Buffer& kqr = has_pos ? KQR.buffer() : A.buffer();
+    const bool fused = W % 16 == 0;  // attn_combine_softmax: 16 x 16 blocks
+    if (fused) {
+      launchFused("attn_combine_softmax", static_cast<std::int64_t>(B) * E * (W / 16), A.buffer(), qkr, kqr,
+                  has_pos ? 1 : 0, B * E, W, scale, o.causal ? 1 : 0, o.want_raw ? 0 : 1);
+    } else {
+      launch1d("attn_logits_combine", static_cast<std::int64_t>(B) * E * WW, A.buffer(), qkr, kqr,
+               has_pos ? 1 : 0, B * E, W, scale, o.causal ? 1 : 0);
+    }
+    if (o.want_raw)
+      launch1d("attn_raw_sum", static_cast<std::int64_t>(B) * WW, A.buffer(), raw.buffer(), B, E, W);
+    if (!fused || o.want_raw)  // in place
+      launch1d("attn_softmax", static_cast<std::int64_t>(B) * E * W, A.buffer(), B * E * W, W);
+  }
   QKR = Tensor();
   KQR = Tensor();
-  if (o.want_raw)
-    launch1d("attn_raw_sum", static_cast<std::int64_t>(B) * WW, A.buffer(), raw.buffer(), B, E, W);
-  launch1d("attn_softmax", static_cast<std::int64_t>(B) * E * W, A.buffer(), B * E * W, W);  // in place
 
   // attention-weighted values and the output projection
   Tensor O = Tensor::empty({R, C});
@@ -195,6 +219,11 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
 
       Tensor dQKV = Tensor::empty({R, C3});
       Tensor G = Tensor::empty({B, E, W, W});
+      // The banded products' gradients: RG = G reversed along j, GT[j, n] = G[W-1-n, j]. With W % 16 == 0 they
+      // come out of attn_softmax_bwd_block (RG in dA's buffer), else from attn_reverse_last and
+      // attn_transpose_reverse.
+      const bool blocked = W % 16 == 0;
+      Tensor RG, GT;
       {
         Tensor dA;
         if (has_go) {
@@ -209,9 +238,20 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
         } else {
           launch1d("fill_block", static_cast<std::int64_t>(R) * C, dQKV.buffer(), R, C, C3, C2, 0.0f);
         }
-        launch1d("attn_softmax_bwd", static_cast<std::int64_t>(B) * E * W, A.buffer(),
-                 has_go ? dA.buffer() : A.buffer(), has_go ? 1 : 0, has_gr ? gRaw.buffer() : A.buffer(),
-                 has_gr ? 1 : 0, G.buffer(), B * E * W, E, W, scale);
+        const cl::Buffer& dAb = has_go ? dA.buffer() : A.buffer();
+        const cl::Buffer& grb = has_gr ? gRaw.buffer() : A.buffer();
+        if (blocked) {
+          if (has_pos) {
+            RG = has_go ? dA : Tensor::empty({B, E, W, W});
+            GT = Tensor::empty({B, E, W, W});
+          }
+          launchFused("attn_softmax_bwd_block", static_cast<std::int64_t>(B) * E * (W / 16), A.buffer(), dAb,
+                      has_go ? 1 : 0, grb, has_gr ? 1 : 0, G.buffer(), has_pos ? RG.buffer() : G.buffer(),
+                      has_pos ? GT.buffer() : G.buffer(), has_pos ? 1 : 0, B * E, E, W, scale);
+        } else {
+          launch1d("attn_softmax_bwd", static_cast<std::int64_t>(B) * E * W, A.buffer(), dAb, has_go ? 1 : 0,
+                   grb, has_gr ? 1 : 0, G.buffer(), B * E * W, E, W, scale);
+        }
       }
       for (int e = 0; e < E; ++e) {  // dq = G k, dk = G^T q
         gemm(B, W, D, W, 1.0f, view(G, e * WW, E * WW, W, 1), view(QKV, C + e * D, W * C3, C3, 1), 0.0f,
@@ -221,11 +261,11 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
       }
       Tensor dPT;
       if (has_pos) {
-        Tensor RG = Tensor::empty({B, E, W, W});
-        Tensor GT = Tensor::empty({B, E, W, W});
-        launch1d("attn_reverse_last", static_cast<std::int64_t>(B) * E * WW, G.buffer(), RG.buffer(), B * E,
-                 W);
-        {
+        if (!blocked) {
+          RG = Tensor::empty({B, E, W, W});
+          GT = Tensor::empty({B, E, W, W});
+          launch1d("attn_reverse_last", static_cast<std::int64_t>(B) * E * WW, G.buffer(), RG.buffer(), B * E,
+                   W);
           auto& ctx = Context::global();
           cl::Kernel k = ctx.kernel(kFile, "attn_transpose_reverse");
           ctx.launch("attn_transpose_reverse", k,
@@ -253,6 +293,8 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
           }
         }
       }
+      RG = Tensor();
+      GT = Tensor();
       // through the input projections
       if (self) {
         if (query.requiresGrad()) {

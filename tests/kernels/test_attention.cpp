@@ -7,9 +7,14 @@
 // absolute against PyTorch's float32 values.
 #include <gtest/gtest.h>
 
+#include <fmt/format.h>
+
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <string>
+#include <tuple>
+#include <utility>
 
 #include "runtime/autograd.h"
 #include "runtime/context.h"
@@ -104,11 +109,9 @@ struct Case {
   bool self, has_pos, flip, causal, want_raw;
 };
 
-class AttentionGrad : public ::testing::TestWithParam<Case> {};
-
-TEST_P(AttentionGrad, ForwardAndGradients) {
-  const Case c = GetParam();
-  const Dims d{2, 5, 8, 2};
+// The gradient check of one configuration at dimensions d: inputs in [-1, 1), weights in [-0.6, 0.6), biases in
+// [-0.5, 0.5), the encodings in [-1, 1) (not differentiated).
+::testing::AssertionResult gradCase(const Case& c, Dims d, const testing::GradCheckOptions& options) {
   const int n = d.B * d.W * d.C, P = 2 * d.W - 1;
   RelAttentionOptions opt;
   opt.num_heads = d.E;
@@ -125,15 +128,22 @@ TEST_P(AttentionGrad, ForwardAndGradients) {
     return refAttention(v[0], c.self ? v[0] : v[1], v[6], v[2], v[3], v[4], v[5], d, c.has_pos, c.flip,
                         c.causal, c.want_raw);
   };
-  EXPECT_TRUE(testing::gradCheck(c.name, device, reference,
-                                 {GradInput{{d.B, d.W, d.C}, randomValues(n, -1, 1, 31)},
-                                  GradInput{{d.B, d.W, d.C}, randomValues(n, -1, 1, 32), !c.self},
-                                  GradInput{{3 * d.C, d.C}, randomValues(3 * d.C * d.C, -0.6, 0.6, 33)},
-                                  GradInput{{3 * d.C}, randomValues(3 * d.C, -0.5, 0.5, 34)},
-                                  GradInput{{d.C, d.C}, randomValues(d.C * d.C, -0.6, 0.6, 35), !c.want_raw},
-                                  GradInput{{d.C}, randomValues(d.C, -0.5, 0.5, 36), !c.want_raw},
-                                  GradInput{{P, d.C}, randomValues(P * d.C, -1, 1, 37), false}},
-                                 testing::GradCheckOptions{.fwd_rtol = 2e-5, .fwd_atol = 2e-5}));
+  return testing::gradCheck(c.name, device, reference,
+                            {GradInput{{d.B, d.W, d.C}, randomValues(n, -1, 1, 31)},
+                             GradInput{{d.B, d.W, d.C}, randomValues(n, -1, 1, 32), !c.self},
+                             GradInput{{3 * d.C, d.C}, randomValues(3 * d.C * d.C, -0.6, 0.6, 33)},
+                             GradInput{{3 * d.C}, randomValues(3 * d.C, -0.5, 0.5, 34)},
+                             GradInput{{d.C, d.C}, randomValues(d.C * d.C, -0.6, 0.6, 35), !c.want_raw},
+                             GradInput{{d.C}, randomValues(d.C, -0.5, 0.5, 36), !c.want_raw},
+                             GradInput{{P, d.C}, randomValues(P * d.C, -1, 1, 37), false}},
+                            options);
+}
+
+class AttentionGrad : public ::testing::TestWithParam<Case> {};
+
+TEST_P(AttentionGrad, ForwardAndGradients) {
+  EXPECT_TRUE(
+      gradCase(GetParam(), Dims{2, 5, 8, 2}, testing::GradCheckOptions{.fwd_rtol = 2e-5, .fwd_atol = 2e-5}));
 }
 
 INSTANTIATE_TEST_SUITE_P(Layers, AttentionGrad,
@@ -144,6 +154,171 @@ INSTANTIATE_TEST_SUITE_P(Layers, AttentionGrad,
                                            Case{"self_raw_flipped", true, true, true, false, true},
                                            Case{"self_no_pos", true, false, false, false, false}),
                          [](const ::testing::TestParamInfo<Case>& p) { return std::string(p.param.name); });
+
+// The 16-wide paths. W = 32 (a multiple of 16): the fused attn_combine_softmax (attn_combine_softmax as a plain
+// combine + attn_raw_sum + attn_softmax with want_raw) and attn_softmax_bwd_block (with the banded products'
+// reversed and transposed gradients); W = 40 (not a multiple of 16): the general kernels, whose softmax and
+// softmax backward run two 16-wide vectors and an 8-entry scalar tail per row (the raw logits with the mask
+// cannot be finite-differenced: -inf; the kernels' masked combine is checked below). Tolerances (tighter than the
+// W = 5 check's): forward 2e-6 relative + 1e-6 absolute against double, gradients the project's 1e-3 relative
+// with a 1e-5 (not 1e-4) scale-aware floor.
+class AttentionGradWide : public ::testing::TestWithParam<std::tuple<int, Case>> {};
+
+TEST_P(AttentionGradWide, ForwardAndGradients) {
+  const auto [W, c] = GetParam();
+  EXPECT_TRUE(gradCase(c, Dims{2, W, 16, 2},
+                       testing::GradCheckOptions{.atol_scale = 1e-5, .fwd_rtol = 2e-6, .fwd_atol = 1e-6}));
+}
+
+std::string wideName(const ::testing::TestParamInfo<std::tuple<int, Case>>& p) {
+  return "W" + std::to_string(std::get<0>(p.param)) + "_" + std::get<1>(p.param).name;
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Blocked, AttentionGradWide,
+    ::testing::Combine(::testing::Values(32),
+                       ::testing::Values(Case{"self", true, true, false, false, false},
+                                         Case{"cross_flipped", false, true, true, false, false},
+                                         Case{"cross_last_masked", false, true, false, true, false},
+                                         Case{"cross_raw", false, true, false, false, true},
+                                         Case{"self_raw_flipped", true, true, true, false, true},
+                                         Case{"self_no_pos", true, false, false, false, false})),
+    wideName);
+INSTANTIATE_TEST_SUITE_P(
+    General, AttentionGradWide,
+    ::testing::Combine(::testing::Values(40),
+                       ::testing::Values(Case{"self", true, true, false, false, false},
+                                         Case{"cross_last_masked", false, true, false, true, false},
+                                         Case{"cross_raw", false, true, false, false, true})),
+    wideName);
+
+// --- the logits / softmax kernels directly, on crafted inputs ---------------------------------------------------
+
+template <typename... Args>
+void launchKernel(const char* name, cl::NDRange global, cl::NDRange local, const Args&... args) {
+  auto& ctx = Context::global();
+  cl::Kernel k = ctx.kernel("attention.cl", name);
+  ctx.launch(name, k, global, local, args...);
+}
+
+std::vector<float> randomFloats(std::size_t n, double lo, double hi, std::uint32_t seed) {
+  const Vec v = randomValues(n, lo, hi, seed);
+  return {v.begin(), v.end()};
+}
+
+// attn_combine_softmax (W % 16 == 0) and the general attn_logits_combine + attn_softmax on logits in [-4, 4) with
+// one row entirely -inf (zeros after the softmax) and scattered -inf entries, every has_rel / causal combination:
+// the combined logits bit-identical between the two paths, the probabilities within 1e-6 relative + 1e-7
+// absolute of the double-precision softmax of the double-precision sum (W = 40: the general path only, its 16-wide
+// softmax with an 8-entry tail).
+TEST(AttentionKernels, CombineSoftmaxMatchesDouble) {
+  const float scale = 0.35355339f;
+  const float ninf = -std::numeric_limits<float>::infinity();
+  for (int W : {16, 40, 48}) {
+    const int BE = 3;
+    const std::size_t n = static_cast<std::size_t>(BE) * W * W;
+    std::vector<float> qk = randomFloats(n, -4, 4, 41), qkr = randomFloats(n, -4, 4, 42),
+                       kqr = randomFloats(n, -4, 4, 43);
+    for (int j = 0; j < W; ++j) qk[(1 * W + 5) * W + j] = ninf;  // (be 1, i 5): a fully -inf row
+    for (std::size_t t = 7; t < n; t += 97) qk[t] = ninf;
+    for (const int has_rel : {0, 1}) {
+      for (const int causal : {0, 1}) {
+        const std::string what = fmt::format("W {} has_rel {} causal {}", W, has_rel, causal);
+        Vec ref_logit(n), ref_prob(n);
+        for (int be = 0; be < BE; ++be)
+          for (int i = 0; i < W; ++i) {
+            const std::size_t row = (static_cast<std::size_t>(be) * W + i) * W;
+            double m = -INFINITY;
+            for (int j = 0; j < W; ++j) {
+              double t = qk[row + j];
+              if (has_rel) {
+                t += static_cast<double>(qkr[row + (W - 1 - j)]) +
+                     kqr[(static_cast<std::size_t>(be) * W + j) * W + (W - 1 - i)];
+              }
+              ref_logit[row + j] = (causal && j > i) ? -INFINITY : scale * t;
+              m = std::max(m, ref_logit[row + j]);
+            }
+            double z = 0;
+            for (int j = 0; j < W; ++j) z += m == -INFINITY ? 0.0 : std::exp(ref_logit[row + j] - m);
+            for (int j = 0; j < W; ++j)
+              ref_prob[row + j] = m == -INFINITY ? 0.0 : std::exp(ref_logit[row + j] - m) / z;
+          }
+        const Shape sh{static_cast<std::int64_t>(n)};
+        const Tensor QKR = Tensor::fromHost(qkr, sh), KQR = Tensor::fromHost(kqr, sh);
+        // general path
+        const Tensor Lg = Tensor::fromHost(qk, sh);
+        launchKernel("attn_logits_combine", cl::NDRange(roundUp(n, 64)), cl::NDRange(64), Lg.buffer(),
+                     QKR.buffer(), KQR.buffer(), has_rel, BE, W, scale, causal);
+        const std::vector<float> logits = Lg.toHost();
+        EXPECT_TRUE(testing::allClose(logits, ref_logit, 1e-6, 1e-6, what + " general logits"));
+        launchKernel("attn_softmax", cl::NDRange(roundUp(static_cast<std::size_t>(BE) * W, 64)),
+                     cl::NDRange(64), Lg.buffer(), BE * W, W);
+        EXPECT_TRUE(testing::allClose(Lg.toHost(), ref_prob, 1e-6, 1e-7, what + " general probabilities"));
+        if (W % 16 != 0) continue;
+        // fused: logits only (the want_raw path), then with the softmax
+        const std::size_t items = roundUp(static_cast<std::size_t>(BE) * (W / 16), 8);
+        for (const int softmax : {0, 1}) {
+          const Tensor Lf = Tensor::fromHost(qk, sh);
+          launchKernel("attn_combine_softmax", cl::NDRange(items), cl::NDRange(8), Lf.buffer(), QKR.buffer(),
+                       KQR.buffer(), has_rel, BE, W, scale, causal, softmax);
+          if (softmax) {
+            EXPECT_TRUE(testing::allClose(Lf.toHost(), ref_prob, 1e-6, 1e-7, what + " fused probabilities"));
+          } else {
+            EXPECT_TRUE(testing::bitwiseEqual(Lf.toHost(), logits, what + " fused logits vs general"));
+          }
+        }
+      }
+    }
+  }
+}
+
+// attn_softmax_bwd_block (W % 16 == 0, RG written over dA's buffer as the host does) against the general
+// attn_softmax_bwd + attn_reverse_last + attn_transpose_reverse: G, RG and GT bit-identical, G within 1e-6 relative
+// + 1e-7 absolute of double, for every has_dA / has_graw combination.
+TEST(AttentionKernels, SoftmaxBackwardBlockMatchesGeneral) {
+  const float scale = 0.35355339f;
+  for (int W : {16, 48}) {
+    const int B = 2, E = 2, BE = B * E;
+    const std::size_t n = static_cast<std::size_t>(BE) * W * W, nraw = static_cast<std::size_t>(B) * W * W;
+    const std::vector<float> a = randomFloats(n, 0, 0.1, 51), da = randomFloats(n, -1, 1, 52),
+                             graw = randomFloats(nraw, -1, 1, 53);
+    const Shape sh{static_cast<std::int64_t>(n)};
+    const Tensor A = Tensor::fromHost(a, sh), GR = Tensor::fromHost(graw, {static_cast<std::int64_t>(nraw)});
+    for (const auto& [has_dA, has_graw] : {std::pair{1, 1}, std::pair{1, 0}, std::pair{0, 1}}) {
+      const std::string what = fmt::format("W {} has_dA {} has_graw {}", W, has_dA, has_graw);
+      Vec ref(n);
+      for (int r = 0; r < BE * W; ++r) {
+        const std::size_t row = static_cast<std::size_t>(r) * W;
+        const std::size_t rrow = (static_cast<std::size_t>(r / (E * W)) * W + r % W) * W;
+        double d = 0;
+        for (int j = 0; j < W; ++j) d += static_cast<double>(a[row + j]) * da[row + j];
+        for (int j = 0; j < W; ++j) {
+          const double sm = has_dA ? a[row + j] * (da[row + j] - d) : 0.0;
+          ref[row + j] = scale * (sm + (has_graw ? graw[rrow + j] : 0.0));
+        }
+      }
+      // general
+      const Tensor dA = Tensor::fromHost(da, sh), G = Tensor::empty(sh), RG = Tensor::empty(sh),
+                   GT = Tensor::empty(sh);
+      launchKernel("attn_softmax_bwd", cl::NDRange(roundUp(static_cast<std::size_t>(BE) * W, 64)),
+                   cl::NDRange(64), A.buffer(), dA.buffer(), has_dA, GR.buffer(), has_graw, G.buffer(),
+                   BE * W, E, W, scale);
+      launchKernel("attn_reverse_last", cl::NDRange(roundUp(n, 64)), cl::NDRange(64), G.buffer(), RG.buffer(),
+                   BE, W);
+      launchKernel("attn_transpose_reverse", cl::NDRange(roundUp(W, 16), roundUp(W, 16), BE),
+                   cl::NDRange(16, 16, 1), G.buffer(), GT.buffer(), W);
+      EXPECT_TRUE(testing::allClose(G.toHost(), ref, 1e-6, 1e-7, what + " general G"));
+      // blocked, RG in dA's buffer
+      const Tensor dA2 = Tensor::fromHost(da, sh), G2 = Tensor::empty(sh), GT2 = Tensor::empty(sh);
+      launchKernel("attn_softmax_bwd_block", cl::NDRange(roundUp(static_cast<std::size_t>(BE) * (W / 16), 8)),
+                   cl::NDRange(8), A.buffer(), dA2.buffer(), has_dA, GR.buffer(), has_graw, G2.buffer(),
+                   dA2.buffer(), GT2.buffer(), 1, BE, E, W, scale);
+      EXPECT_TRUE(testing::bitwiseEqual(G2.toHost(), G.toHost(), what + " blocked G"));
+      EXPECT_TRUE(testing::bitwiseEqual(dA2.toHost(), RG.toHost(), what + " blocked RG (over dA)"));
+      EXPECT_TRUE(testing::bitwiseEqual(GT2.toHost(), GT.toHost(), what + " blocked GT"));
+    }
+  }
+}
 
 TEST(AttentionReference, MatchesOfficialWxWFormulation) {
   const RelAttentionWeights w{fixtureTensor("attn.in_w", true), fixtureTensor("attn.in_b", true),
