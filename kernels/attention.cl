@@ -34,6 +34,17 @@ __kernel void reverse_rows(__global const float* src, __global float* dst, const
   dst[id] = src[(rows - 1 - r) * cols + c];
 }
 
+// dst[c, r] = src[reverse ? rows - 1 - r : r, c] (dst [cols, rows], src [rows, cols], distinct): a table transposed,
+// optionally with its rows reversed first. One work-item per element of dst (writes contiguous).
+__kernel void transpose_rows(__global const float* src, __global float* dst, const int rows, const int cols,
+                             const int reverse) {
+  const int id = get_global_id(0);
+  if (id >= rows * cols) return;
+  const int c = id / rows;
+  const int r = id % rows;
+  dst[id] = src[(reverse ? rows - 1 - r : r) * cols + c];
+}
+
 // y[r * ld + off + c] = value for r < rows, c < cols.
 __kernel void fill_block(__global float* y, const int rows, const int cols, const int ld, const int off,
                          const float value) {

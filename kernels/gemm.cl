@@ -33,6 +33,16 @@ __kernel void add_matrix(const int M, const int N, __global const float* S, cons
 }
 
 // C[m][n] = beta * C[m][n] (beta == 0 writes zeros): the product with an empty inner dimension.
+// C[oc + m * ldc + n] = bias[boff + n]: the fill before a product accumulated onto a bias (gemmBias on the variants
+// without a bias epilogue).
+__kernel void bias_fill_matrix(const int M, const int N, __global const float* bias, const int boff,
+                               __global float* C, const int oc, const int ldc) {
+  const int n = get_global_id(0);
+  const int m = get_global_id(1);
+  if (n >= N || m >= M) return;
+  C[oc + m * ldc + n] = bias[boff + n];
+}
+
 __kernel void scale_matrix(const int M, const int N, const float beta, __global float* C, const int oc,
                            const int ldc) {
   const int n = get_global_id(0);

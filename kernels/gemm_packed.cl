@@ -15,8 +15,8 @@
 //   GEMM_NR  columns of the register tile, a multiple of 16 (default 32): MR * NR / 16 float16 accumulators
 //   GEMM_KU  unroll factor of the k loop (default 4)
 //
-// The tile kernels take an optional bias (has_bias, used with beta == 0): bias[n] is added to every row of the
-// product, C = alpha * A * B + bias (the same single rounding as filling C with the bias and accumulating with beta 1;
+// The tile kernels take an optional bias (has_bias, used with beta == 0): bias[boff + n] is added to every row of
+// the product, C = alpha * A * B + bias (the same single rounding as filling C with the bias and accumulating with beta 1;
 // a linear layer's or the attention projections' bias without a separate fill pass).
 //
 // gemm_local (GPUs): 16 x 16 work-items compute a 64 x 64 tile of C (4 x 4 each, strided by 16 so that loads and
@@ -269,14 +269,14 @@ inline void tile_compute(const int M, const int N, const int K, const float alph
 // k-chunks that stay in the cache, see runtime/ops_gemm.cpp).
 __kernel void gemm_tile(const int M, const int N, const int K, const int ks, const float alpha,
                         __global const float* Ap, const int oap, __global const float* Bp, const int obp,
-                        const float beta, __global const float* bias, const int has_bias, __global float* C,
+                        const float beta, __global const float* bias, const int boff, const int has_bias, __global float* C,
                         const int oc, const int scb, const int ldc, const int Mt, const int Nt) {
   const int mt = get_global_id(0);
   const int nt = get_global_id(1);
   const int b = get_global_id(2);
   if (mt >= Mt || nt >= Nt) return;
   tile_compute(M, N, K, alpha, Ap + oap + (size_t)(b * Mt + mt) * ks * GEMM_MR, GEMM_MR, 1, 0,
-               Bp + obp + (size_t)(b * Nt + nt) * ks * GEMM_NR, GEMM_NR, beta, bias, has_bias, C, oc, scb, ldc, mt,
+               Bp + obp + (size_t)(b * Nt + nt) * ks * GEMM_NR, GEMM_NR, beta, bias + boff, has_bias, C, oc, scb, ldc, mt,
                nt, b);
 }
 
@@ -286,14 +286,14 @@ __kernel void gemm_tile(const int M, const int N, const int K, const int ks, con
 // read the same GEMM_NR-wide strip of B, which stays in the cache.
 __kernel void gemm_tile_direct_b(const int M, const int N, const int K, const float alpha, __global const float* Ap,
                                  __global const float* B, const int ob, const int sbb, const int ldb,
-                                 const float beta, __global const float* bias, const int has_bias, __global float* C,
+                                 const float beta, __global const float* bias, const int boff, const int has_bias, __global float* C,
                                  const int oc, const int scb, const int ldc, const int Mt, const int Nt) {
   const int mt = get_global_id(0);
   const int nt = get_global_id(1);
   const int b = get_global_id(2);
   if (mt >= Mt || nt >= Nt) return;
   tile_compute(M, N, K, alpha, Ap + (size_t)(b * Mt + mt) * K * GEMM_MR, GEMM_MR, 1, 0,
-               B + ob + (size_t)b * sbb + (size_t)nt * GEMM_NR, ldb, beta, bias, has_bias, C, oc, scb, ldc, mt, nt,
+               B + ob + (size_t)b * sbb + (size_t)nt * GEMM_NR, ldb, beta, bias + boff, has_bias, C, oc, scb, ldc, mt, nt,
                b);
 }
 
@@ -307,14 +307,14 @@ __kernel void gemm_tile_direct_b(const int M, const int N, const int K, const fl
 __kernel void gemm_tile_direct_a(const int M, const int N, const int K, const float alpha, __global const float* A,
                                  const int oa, const int sab, const int sam, const int sak, __global const float* B,
                                  const int ob, const int sbb, const int snt, const int bs, const float beta,
-                                 __global const float* bias, const int has_bias, __global float* C, const int oc,
+                                 __global const float* bias, const int boff, const int has_bias, __global float* C, const int oc,
                                  const int scb, const int ldc, const int Mt, const int Nt) {
   const int mt = get_global_id(0);
   const int nt = get_global_id(1);
   const int b = get_global_id(2);
   if (mt >= Mt || nt >= Nt) return;
   tile_compute(M, N, K, alpha, A + oa + (long)b * sab + (long)mt * GEMM_MR * sam, sak, sam, 1,
-               B + ob + (size_t)b * sbb + (size_t)nt * snt, bs, beta, bias, has_bias, C, oc, scb, ldc, mt, nt, b);
+               B + ob + (size_t)b * sbb + (size_t)nt * snt, bs, beta, bias + boff, has_bias, C, oc, scb, ldc, mt, nt, b);
 }
 
 // Global size (Nt * 16, Mt * 16, batch), local size (16, 16, 1); GEMM_MR = GEMM_NR = 64; Kp % GEMM_KB == 0.

@@ -39,10 +39,10 @@ struct GemmOutput {
 void gemm(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b, float beta,
           const GemmOutput& c);
 
-// C[b] = alpha * A[b] * B[b] + bias, bias[n] (n < N, at the start of `bias`) added to every row, C overwritten
+// C[b] = alpha * A[b] * B[b] + bias, bias[bias_offset + n] (n < N) added to every row, C overwritten
 // (c.batch_stride != 0 or batch == 1): the same values as filling C with the bias and gemm() with beta 1, without
-// the fill pass on the "packed" variant (the other variants fill, and need ldc == N).
+// the fill pass on the "packed" variant (the other variants fill first).
 void gemmBias(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b,
-              const cl::Buffer& bias, const GemmOutput& c);
+              const cl::Buffer& bias, int bias_offset, const GemmOutput& c);
 
 }  // namespace endodepth

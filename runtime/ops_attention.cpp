@@ -118,23 +118,22 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
 
   // q | k | v (unscaled, with biases)
   Tensor QKV = Tensor::empty({R, C3});
-  detail::biasFillRows(bin.buffer(), 0, QKV.buffer(), C3, R * C3);
   if (self) {
-    gemm(1, R, C3, C, 1.0f, GemmOperand::rowMajor(query.buffer(), R, C),
-         GemmOperand::rowMajor(Win.buffer(), C3, C, true), 1.0f, outView(QKV, 0, 0, C3));
+    gemmBias(1, R, C3, C, 1.0f, GemmOperand::rowMajor(query.buffer(), R, C),
+             GemmOperand::rowMajor(Win.buffer(), C3, C, true), bin.buffer(), 0, outView(QKV, 0, 0, C3));
   } else {
-    gemm(1, R, C, C, 1.0f, GemmOperand::rowMajor(query.buffer(), R, C),
-         GemmOperand::rowMajor(Win.buffer(), C, C, true), 1.0f, outView(QKV, 0, 0, C3));
-    gemm(1, R, C2, C, 1.0f, GemmOperand::rowMajor(key_value.buffer(), R, C),
-         GemmOperand::rowMajor(Win.buffer(), C2, C, true, false, C * C), 1.0f, outView(QKV, C, 0, C3));
+    gemmBias(1, R, C, C, 1.0f, GemmOperand::rowMajor(query.buffer(), R, C),
+             GemmOperand::rowMajor(Win.buffer(), C, C, true), bin.buffer(), 0, outView(QKV, 0, 0, C3));
+    gemmBias(1, R, C2, C, 1.0f, GemmOperand::rowMajor(key_value.buffer(), R, C),
+             GemmOperand::rowMajor(Win.buffer(), C2, C, true, false, C * C), bin.buffer(), C,
+             outView(QKV, C, 0, C3));
   }
   // the projected encodings T and their reversal R
   Tensor PT, PR;
   if (has_pos) {
     PT = Tensor::empty({P, C2});
-    detail::biasFillRows(bin.buffer(), 0, PT.buffer(), C2, P * C2);
-    gemm(1, P, C2, C, 1.0f, GemmOperand::rowMajor(pos.buffer(), P, C),
-         GemmOperand::rowMajor(Win.buffer(), C2, C, true), 1.0f, outView(PT, 0, 0, C2));
+    gemmBias(1, P, C2, C, 1.0f, GemmOperand::rowMajor(pos.buffer(), P, C),
+             GemmOperand::rowMajor(Win.buffer(), C2, C, true), bin.buffer(), 0, outView(PT, 0, 0, C2));
     PR = Tensor::empty({P, C2});
     launch1d("reverse_rows", static_cast<std::int64_t>(P) * C2, PT.buffer(), PR.buffer(), P, C2);
   }
@@ -151,10 +150,18 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
   if (has_pos) {
     QKR = Tensor::empty({B, E, W, W});
     KQR = Tensor::empty({B, E, W, W});
+    // The tables transposed ([2C, P], XqT[c][p] = Xq[p][c]): the banded operand of entry i is then a row-major
+    // view starting at column i, which the GEMM reads in place (consecutive entries overlap) instead of packing
+    // 2W - 1 rows per entry.
+    const Tensor XqT = Tensor::empty({C2, P}), XkT = Tensor::empty({C2, P});
+    launch1d("transpose_rows", static_cast<std::int64_t>(P) * C2, PT.buffer(), XqT.buffer(), P, C2,
+             o.flip_pos ? 0 : 1);
+    launch1d("transpose_rows", static_cast<std::int64_t>(P) * C2, PT.buffer(), XkT.buffer(), P, C2,
+             o.flip_pos ? 1 : 0);
     for (int e = 0; e < E; ++e) {
-      gemm(W, B, W, D, 1.0f, view(QKV, e * D, C3, W * C3, 1), view(Xq, C + e * D, C2, 1, C2), 0.0f,
+      gemm(W, B, W, D, 1.0f, view(QKV, e * D, C3, W * C3, 1), view(XqT, (C + e * D) * P, 1, P, 1), 0.0f,
            outView(QKR, e * WW, W, E * WW));
-      gemm(W, B, W, D, 1.0f, view(QKV, C + e * D, C3, W * C3, 1), view(Xk, e * D, C2, 1, C2), 0.0f,
+      gemm(W, B, W, D, 1.0f, view(QKV, C + e * D, C3, W * C3, 1), view(XkT, e * D * P, 1, P, 1), 0.0f,
            outView(KQR, e * WW, W, E * WW));
     }
   }
@@ -185,9 +192,8 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
          outView(O, e * D, W * C, C));
   }
   Tensor out = Tensor::empty({B, W, C});
-  detail::biasFillRows(bo.buffer(), 0, out.buffer(), C, R * C);
-  gemm(1, R, C, C, 1.0f, GemmOperand::rowMajor(O.buffer(), R, C),
-       GemmOperand::rowMajor(Wo.buffer(), C, C, true), 1.0f, outView(out, 0, 0, C));
+  gemmBias(1, R, C, C, 1.0f, GemmOperand::rowMajor(O.buffer(), R, C),
+           GemmOperand::rowMajor(Wo.buffer(), C, C, true), bo.buffer(), 0, outView(out, 0, 0, C));
 
   if (needsGrad({query, key_value, Win, bin, Wo, bo})) {
     std::vector<Tensor> outputs{out};

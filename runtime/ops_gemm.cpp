@@ -15,7 +15,6 @@
 #include "runtime/gemm_packed.h"
 #include "runtime/gemm_tuning.h"
 #include "runtime/ops.h"
-#include "runtime/ops_linear.h"
 
 namespace endodepth {
 
@@ -104,7 +103,8 @@ int chunkDepth(bool split, int K) {
 // "packed" variant does for K > 2 kChunkK; otherwise the product is added to C in one rounding.
 void launchTiles(const GemmConfig& cfg, int batch, int M, int N, int K, float alpha, const Tensor& ap,
                  int a_entry, const Tensor& bp, int b_entry, float beta, const cl::Buffer& c, int c_offset,
-                 int c_batch_stride, int ldc, bool split = false, const cl::Buffer* bias = nullptr) {
+                 int c_batch_stride, int ldc, bool split = false, const cl::Buffer* bias = nullptr,
+                 int bias_offset = 0) {
   auto& ctx = Context::global();
   const int Mt = (M + cfg.mr - 1) / cfg.mr, Nt = (N + cfg.nr - 1) / cfg.nr, Kp = paddedK(cfg, K);
   const int oap = a_entry * Mt * cfg.mr * Kp, obp = b_entry * Nt * cfg.nr * Kp;
@@ -120,7 +120,7 @@ void launchTiles(const GemmConfig& cfg, int batch, int M, int N, int K, float al
     for (int k0 = 0; k0 < K; k0 += chunk) {
       ctx.launch("gemm_tile", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N,
                  std::min(chunk, K - k0), K, alpha, ap.buffer(), oap + k0 * cfg.mr, bp.buffer(),
-                 obp + k0 * cfg.nr, k0 == 0 ? beta : 1.0f, bias != nullptr ? *bias : c,
+                 obp + k0 * cfg.nr, k0 == 0 ? beta : 1.0f, bias != nullptr ? *bias : c, bias_offset,
                  bias != nullptr && k0 == 0 ? 1 : 0, c, c_offset, c_batch_stride, ldc, Mt, Nt);
     }
   }
@@ -129,7 +129,7 @@ void launchTiles(const GemmConfig& cfg, int batch, int M, int N, int K, float al
 // bias (the "packed" variant only, beta 0): bias[n] added to every row of the product (see gemm_packed.cl).
 void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float alpha, const GemmOperand& a,
                   const GemmOperand& b, float beta, const cl::Buffer& c, int c_offset, int c_batch_stride,
-                  int ldc, bool split, const cl::Buffer* bias = nullptr) {
+                  int ldc, bool split, const cl::Buffer* bias = nullptr, int bias_offset = 0) {
   auto& ctx = Context::global();
   const bool local = cfg.variant == "local";
   const std::string opts = cfg.buildOptions();
@@ -166,8 +166,8 @@ void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float a
       ctx.launch("gemm_tile_direct_a", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N,
                  std::min(chunk, K - k0), alpha, *a.buf, a.offset + k0 * a.col_stride, a.batch_stride,
                  a.row_stride, a.col_stride, bbuf, ob + k0 * bs, sbb, snt, bs, k0 == 0 ? beta : 1.0f,
-                 bias != nullptr ? *bias : c, bias != nullptr && k0 == 0 ? 1 : 0, c, c_offset, c_batch_stride,
-                 ldc, Mt, Nt);
+                 bias != nullptr ? *bias : c, bias_offset, bias != nullptr && k0 == 0 ? 1 : 0, c, c_offset,
+                 c_batch_stride, ldc, Mt, Nt);
     }
     return;
   }
@@ -176,13 +176,14 @@ void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float a
     cl::Kernel t = ctx.kernel(kPackedFile, "gemm_tile_direct_b", opts);
     ctx.launch("gemm_tile_direct_b", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N, K,
                alpha, ap.buffer(), *b.buf, b.offset, b.batch_stride, b.row_stride, beta,
-               bias != nullptr ? *bias : c, bias != nullptr ? 1 : 0, c, c_offset, c_batch_stride, ldc, Mt,
-               Nt);
+               bias != nullptr ? *bias : c, bias_offset, bias != nullptr ? 1 : 0, c, c_offset, c_batch_stride,
+               ldc, Mt, Nt);
     return;
   }
   const Tensor bp = Tensor::empty({batch, Nt * cfg.nr, Kp});
   packBInto(cfg, batch, N, K, b, bp);
-  launchTiles(cfg, batch, M, N, K, alpha, ap, 0, bp, 0, beta, c, c_offset, c_batch_stride, ldc, split, bias);
+  launchTiles(cfg, batch, M, N, K, alpha, ap, 0, bp, 0, beta, c, c_offset, c_batch_stride, ldc, split, bias,
+              bias_offset);
 }
 
 // split: C may receive the product in several roundings (see launchTiles).
@@ -229,21 +230,25 @@ void gemm(int batch, int M, int N, int K, float alpha, const GemmOperand& a, con
 }
 
 void gemmBias(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b,
-              const cl::Buffer& bias, const GemmOutput& c) {
+              const cl::Buffer& bias, int bias_offset, const GemmOutput& c) {
   if (M <= 0 || N <= 0 || batch <= 0) return;
   if (batch > 1 && c.batch_stride == 0)
     throw Error("gemmBias: the batch entries need their own outputs (c.batch_stride != 0)");
-  const GemmConfig& cfg = Context::global().gemmConfig();
+  auto& ctx = Context::global();
+  const GemmConfig& cfg = ctx.gemmConfig();
   if (cfg.variant == "packed" && K > 0) {
     // Not split into k-chunks: one rounding of the whole sum onto the bias, as gemm() with beta 1.
     launchPacked(cfg, batch, M, N, K, alpha, a, b, 0.0f, *c.buf, c.offset, c.batch_stride, c.ldc, false,
-                 &bias);
+                 &bias, bias_offset);
     return;
   }
   // The other variants: C filled with the bias, then the product accumulated into it (the same values).
-  if (c.ldc != N) throw Error("gemmBias: this GEMM variant needs contiguous output rows (ldc == N)");
-  for (int i = 0; i < batch; ++i)
-    detail::biasFillRows(bias, 0, *c.buf, N, M * N, c.offset + i * c.batch_stride);
+  cl::Kernel k = ctx.kernel(kFile, "bias_fill_matrix");
+  for (int i = 0; i < batch; ++i) {
+    ctx.launch("bias_fill_matrix", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
+               cl::NDRange(kTile, kTile), M, N, bias, bias_offset, *c.buf, c.offset + i * c.batch_stride,
+               c.ldc);
+  }
   gemm(batch, M, N, K, alpha, a, b, 1.0f, c);
 }
 

@@ -73,7 +73,7 @@ Tensor linear(const Tensor& x, const Tensor& weight, const Tensor& bias) {
   const GemmOperand vwt = GemmOperand::rowMajor(weight.buffer(), outf, in, /*transposed=*/true);
   const GemmOutput vy{&y.buffer(), 0, 0, outf};
   if (has_bias) {
-    gemmBias(1, rows, outf, in, 1.0f, vx, vwt, bias.buffer(), vy);
+    gemmBias(1, rows, outf, in, 1.0f, vx, vwt, bias.buffer(), 0, vy);
   } else {
     gemm(1, rows, outf, in, 1.0f, vx, vwt, 0.0f, vy);
   }

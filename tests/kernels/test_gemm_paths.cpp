@@ -150,22 +150,38 @@ TEST_P(GemmBiasPaths, EqualsFillThenAccumulate) {
   const Shape sb{c.batch, c.K, c.N};
   const Tensor a = Tensor::fromHost(randomValuesF(shapeNumel(sa), 61), sa);
   const Tensor b = Tensor::fromHost(randomValuesF(shapeNumel(sb), 62), sb);
-  const Tensor bias = Tensor::fromHost(randomValuesF(c.N, 63), {c.N});
+  // The bias starts 3 entries into its buffer, and C is a 2-column-offset window of wider rows (ldc = N + 5),
+  // as the cross-attention's key/value projection writes into q | k | v.
+  const int boff = 3, coff = 2, ldc = c.N + 5;
+  const std::vector<float> bias_all = randomValuesF(c.N + boff, 63);
+  const Tensor bias = Tensor::fromHost(bias_all, {c.N + boff});
+  const Tensor bias_slice = Tensor::fromHost({bias_all.begin() + boff, bias_all.end()}, {c.N});
   const GemmOperand va = GemmOperand::rowMajor(a.buffer(), sa[1], sa[2], c.ta, true);
   const GemmOperand vb = GemmOperand::rowMajor(b.buffer(), c.K, c.N, false, true);
-  const Tensor fused = Tensor::empty({c.batch, c.M, c.N});
-  gemmBias(c.batch, c.M, c.N, c.K, 1.0f, va, vb, bias.buffer(),
-           GemmOutput{&fused.buffer(), 0, c.M * c.N, c.N});
+  const Tensor wide = Tensor::zeros({c.batch, c.M, ldc});
+  gemmBias(c.batch, c.M, c.N, c.K, 1.0f, va, vb, bias.buffer(), boff,
+           GemmOutput{&wide.buffer(), coff, c.M * ldc, ldc});
   // The unfused path: every batch entry filled with the bias, then the product accumulated with beta 1.
   const Tensor filled = Tensor::empty({c.batch, c.M, c.N});
-  detail::biasFillRows(bias.buffer(), 0, filled.buffer(), c.N, c.batch * c.M * c.N);
+  detail::biasFillRows(bias_slice.buffer(), 0, filled.buffer(), c.N, c.batch * c.M * c.N);
   gemm(c.batch, c.M, c.N, c.K, 1.0f, va, vb, 1.0f, GemmOutput{&filled.buffer(), 0, c.M * c.N, c.N});
-  const std::vector<float> f = fused.toHost(), u = filled.toHost();
-  ASSERT_EQ(f.size(), u.size());
-  std::size_t differ = 0;
+  const std::vector<float> w = wide.toHost(), u = filled.toHost();
+  std::vector<float> f(u.size());
+  std::size_t differ = 0, outside = 0;
+  for (int r = 0; r < c.batch * c.M; ++r) {
+    for (int n = 0; n < ldc; ++n) {
+      const float v = w[static_cast<std::size_t>(r) * ldc + n];
+      if (n < coff || n >= coff + c.N) {
+        outside += v != 0.0f ? 1 : 0;
+        continue;
+      }
+      f[static_cast<std::size_t>(r) * c.N + n - coff] = v;
+    }
+  }
   for (std::size_t i = 0; i < f.size(); ++i) differ += f[i] != u[i] ? 1 : 0;
   EXPECT_EQ(differ, 0U) << "gemmBias differs from fill + accumulate in " << differ << " of " << f.size();
-  const std::vector<float> ha = a.toHost(), hb = b.toHost(), hbias = bias.toHost();
+  EXPECT_EQ(outside, 0U) << "gemmBias wrote outside its columns";
+  const std::vector<float> ha = a.toHost(), hb = b.toHost(), hbias = bias_slice.toHost();
   std::vector<double> ref = testing::refMatmul(std::vector<double>(ha.begin(), ha.end()), sa,
                                                std::vector<double>(hb.begin(), hb.end()), sb, c.ta, false);
   for (std::size_t i = 0; i < ref.size(); ++i) ref[i] += hbias[i % static_cast<std::size_t>(c.N)];
