@@ -147,7 +147,12 @@ void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float a
   const bool direct_b = b_in_place_ok && (M <= cfg.direct_b_max_m || b_overlaps);
   // A product whose A panels would be read by at most direct_a_max_nt column tiles reads A in place
   // (gemm_tile_direct_a): packing would copy A once for every one or two reads of it.
-  const bool direct_a = !local && Nt <= cfg.direct_a_max_nt;
+  // Up to twice that many when A's rows are near each other (|row stride| <= kNearRows floats): measured on PoCL,
+  // in place pays for those, while rows far apart (a per-sequence view of the banded products, 192 KiB) are
+  // faster packed.
+  constexpr int kNearRows = 4096;
+  const bool near_rows = std::abs(a.row_stride) <= kNearRows;
+  const bool direct_a = !local && (Nt <= cfg.direct_a_max_nt || (near_rows && Nt <= 2 * cfg.direct_a_max_nt));
   if (direct_a) {
     Tensor bp;
     int ob = b.offset, sbb = b.batch_stride, snt = cfg.nr, bs = b.row_stride;
