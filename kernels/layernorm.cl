@@ -68,3 +68,24 @@ __kernel void layernorm_bwd_params_partial(__global const float* g, __global con
   pgamma[p * cols + c] = ag;
   pbeta[p * cols + c] = ab;
 }
+
+// layernorm_bwd_params_partial for cols % 16 == 0: 16 columns per work-item as float16 lanes (each lane the same
+// sums in the same order: the same bits).
+__kernel void layernorm_bwd_params_partial16(__global const float* g, __global const float* x,
+                                             __global const float* mean, __global const float* rstd, const int rows,
+                                             const int cols, __global float* pgamma, __global float* pbeta,
+                                             const int nparts) {
+  const int id = get_global_id(0);
+  const int c16s = cols / 16;
+  if (id >= c16s * nparts) return;
+  const int c = id % c16s * 16;
+  const int p = id / c16s;
+  float16 ag = (float16)(0.0f), ab = (float16)(0.0f);
+  for (int r = p; r < rows; r += nparts) {
+    const float16 gv = vload16(0, g + (size_t)r * cols + c);
+    ag = fma(gv, (vload16(0, x + (size_t)r * cols + c) - mean[r]) * rstd[r], ag);
+    ab += gv;
+  }
+  vstore16(ag, 0, pgamma + p * cols + c);
+  vstore16(ab, 0, pbeta + p * cols + c);
+}

@@ -53,8 +53,10 @@ Tensor layerNorm(const Tensor& x, const Tensor& gamma, const Tensor& beta, float
                const int parts = detail::columnSumParts(rows);
                const Tensor pg = Tensor::empty({parts, cols});
                const Tensor pb = Tensor::empty({parts, cols});
-               cl::Kernel kp = c.kernel(kFile, "layernorm_bwd_params_partial");
-               c.launch("layernorm_bwd_params_partial", kp, range(static_cast<std::int64_t>(parts) * cols),
+               const bool v16 = cols % 16 == 0;  // the same sums, 16 columns per work-item
+               const char* pname = v16 ? "layernorm_bwd_params_partial16" : "layernorm_bwd_params_partial";
+               cl::Kernel kp = c.kernel(kFile, pname);
+               c.launch(pname, kp, range(static_cast<std::int64_t>(parts) * (v16 ? cols / 16 : cols)),
                         cl::NDRange(kLocal), gy.buffer(), x.buffer(), mean.buffer(), rstd.buffer(), rows,
                         cols, pg.buffer(), pb.buffer(), parts);
                cl::Kernel kf = c.kernel(kFile, "colsum_final");

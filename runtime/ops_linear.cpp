@@ -31,8 +31,12 @@ void columnSumInto(const cl::Buffer& x, int xoff, int rows, int cols, int ldx, f
   auto& ctx = Context::global();
   const int parts = columnSumParts(rows);
   const Tensor partials = Tensor::empty({parts, cols});
-  cl::Kernel k1 = ctx.kernel(kFile, "colsum_partial");
-  ctx.launch("colsum_partial", k1, cl::NDRange(roundUp(static_cast<std::size_t>(parts) * cols, kLocal)),
+  // 16 columns per work-item when they divide (colsum_partial16: the same sums, vector loads).
+  const bool v16 = cols % 16 == 0;
+  const char* name = v16 ? "colsum_partial16" : "colsum_partial";
+  cl::Kernel k1 = ctx.kernel(kFile, name);
+  ctx.launch(name, k1,
+             cl::NDRange(roundUp(static_cast<std::size_t>(parts) * (v16 ? cols / 16 : cols), kLocal)),
              cl::NDRange(kLocal), x, xoff, rows, cols, ldx, partials.buffer(), parts);
   cl::Kernel k2 = ctx.kernel(kFile, "colsum_final");
   ctx.launch("colsum_final", k2, cl::NDRange(roundUp(static_cast<std::size_t>(cols), kLocal)),

@@ -3,6 +3,8 @@
 // PyTorch (double-precision references from gen_attention.py) 1e-5 relative + 1e-5 absolute.
 #include <gtest/gtest.h>
 
+#include <string>
+
 #include <cmath>
 
 #include "runtime/ops_layernorm.h"
@@ -92,6 +94,30 @@ TEST(LayerNorm, GradCheck) {
       {GradInput{{3, 5, cols}, randomValues(15 * cols, -2, 3, 6)},
        GradInput{{cols}, randomValues(cols, 0.5, 1.5, 7)}, GradInput{{cols}, randomValues(cols, -1, 1, 8)}},
       testing::GradCheckOptions{.fwd_rtol = 1e-5, .fwd_atol = 1e-5}));
+}
+
+// 32 and 48 features: the parameter gradients' column sums run 16 columns per work-item (colsum_partial16,
+// layernorm_bwd_params_partial16); 70 rows, more than the 64 partial sums, so partials wrap. x is checked at 32
+// only (the finite differences over 70 x 48 inputs would take long), the parameters at both.
+TEST(LayerNorm, GradCheckVectorColumnSums) {
+  for (const int cols : {32, 48}) {
+    const int rows = 70;
+    EXPECT_TRUE(testing::gradCheck(
+        "layerNorm cols " + std::to_string(cols),
+        [](const std::vector<Tensor>& t) { return layerNorm(t[0], t[1], t[2]); },
+        [&](const auto& v) { return refLayerNorm(v[0], v[1], v[2], cols, 1e-5); },
+        {GradInput{{rows, cols}, randomValues(static_cast<std::size_t>(rows) * cols, -2, 3, 9), cols == 32},
+         GradInput{{cols}, randomValues(cols, 0.5, 1.5, 10)},
+         GradInput{{cols}, randomValues(cols, -1, 1, 11)}},
+        testing::GradCheckOptions{.fwd_rtol = 1e-5, .fwd_atol = 1e-5}));
+  }
+  const int rows = 70, in = 3, out = 32;  // linear's bias gradient through colsum_partial16
+  EXPECT_TRUE(testing::gradCheck(
+      "linear out 32", [](const std::vector<Tensor>& t) { return linear(t[0], t[1], t[2]); },
+      [&](const auto& v) { return refLinear(v[0], v[1], &v[2], rows, in, out); },
+      {GradInput{{rows, in}, randomValues(rows * in, -1, 1, 12)},
+       GradInput{{out, in}, randomValues(out * in, -1, 1, 13)},
+       GradInput{{out}, randomValues(out, -1, 1, 14)}}));
 }
 
 TEST(LayerNormReference, MatchesPyTorch) {
