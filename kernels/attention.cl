@@ -95,20 +95,6 @@ inline void transpose16(float16* r) {
   }
 }
 
-// Horizontal maximum / sum of the 16 lanes, halving (a fixed order).
-inline float hmax16(const float16 v) {
-  const float8 a = fmax(v.lo, v.hi);
-  const float4 b = fmax(a.lo, a.hi);
-  const float2 c = fmax(b.lo, b.hi);
-  return fmax(c.x, c.y);
-}
-inline float hsum16(const float16 v) {
-  const float8 a = v.lo + v.hi;
-  const float4 b = a.lo + a.hi;
-  const float2 c = b.lo + b.hi;
-  return c.x + c.y;
-}
-
 // Softmax of one row x[0..n) in place, any n: 16-wide for the first 16 floor(n / 16) entries, scalar for the
 // tail. Three passes (max; exp once, stored, and the sum: 16 lane partial sums over the vectors, then the tail,
 // then the lanes halving; normalise by division). A row that is entirely -inf gives zeros.

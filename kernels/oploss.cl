@@ -61,14 +61,6 @@ inline v3 v3_zero(void) {
 // A GT depth is valid when finite and > 0 (-1 per valid lane).
 inline int16 valid16(const float16 d) { return (d > 0.0f) & (d < INFINITY); }
 
-// Fixed-order sum of the 16 lanes.
-inline float hsum16(const float16 v) {
-  const float8 a = v.lo + v.hi;
-  const float4 b = a.lo + a.hi;
-  const float2 c = b.lo + b.hi;
-  return c.x + c.y;
-}
-
 // Image row `row` at columns xb - 1 + k, xb + k, xb + 1 + k (k the lane): m, c, p; 0 outside the image.
 inline void load_row(__global const float* img, const int row, const int xb, const int H, const int W,
                      const int fast, float16* m, float16* c, float16* p) {

@@ -180,20 +180,6 @@ __kernel void sinkhorn_phi_final(__global const float* phi_part, const int S, co
 // terms in DC. Columns past the last whole 16 and the dustbin run as scalar loops. Same iterates, same formulas as
 // sinkhorn_fwd / sinkhorn_bwd; only the order of the row sums differs (vector partial sums).
 
-inline float sk_hmax16(const float16 v) {
-  const float8 a = fmax(v.lo, v.hi);
-  const float4 b = fmax(a.lo, a.hi);
-  const float2 c = fmax(b.lo, b.hi);
-  return fmax(c.lo, c.hi);
-}
-
-inline float sk_hsum16(const float16 v) {
-  const float8 a = v.lo + v.hi;
-  const float4 b = a.lo + a.hi;
-  const float2 c = b.lo + b.hi;
-  return c.lo + c.hi;
-}
-
 // Row i of the (W+1) x (W+1) similarity: S[i][j] for j < W from attn (phi on the dustbin row).
 inline float16 sk_row16(__global const float* a, const int W, const int i, const int j0, const float phi) {
   return i < W ? vload16(0, a + (size_t)i * W + j0) : (float16)(phi);
@@ -230,12 +216,12 @@ inline void sk_rows_lse(__global const float* a, const int W, const float phi, _
   for (int i = 0; i < n; ++i) {
     float16 mv = (float16)(-INFINITY);
     for (int j0 = 0; j0 < W16; j0 += 16) mv = fmax(mv, sk_row16(a, W, i, j0, phi) + vload16(0, vt + j0));
-    float m = W16 > 0 ? sk_hmax16(mv) : -INFINITY;
+    float m = W16 > 0 ? hmax16(mv) : -INFINITY;
     for (int j = W16; j < n; ++j) m = fmax(m, sk_sim(a, W, i, j, phi) + vt[j]);
     const float sh = isinf(m) ? 0.0f : m;
     float16 av = (float16)(0.0f);
     for (int j0 = 0; j0 < W16; j0 += 16) av += exp(sk_row16(a, W, i, j0, phi) + vload16(0, vt + j0) - sh);
-    float acc = W16 > 0 ? sk_hsum16(av) : 0.0f;
+    float acc = W16 > 0 ? hsum16(av) : 0.0f;
     for (int j = W16; j < n; ++j) acc += exp(sk_sim(a, W, i, j, phi) + vt[j] - sh);
     ut[i] = sk_logmarg(i, W, lpix, lbin) - (log(acc) + sh);
   }
@@ -304,7 +290,7 @@ __kernel void sinkhorn_bwd_rows(__global const float* attn, __global const float
     __global const float* r = dc + (size_t)i * n;
     float16 av = (float16)(0.0f);
     for (int j0 = 0; j0 < W16; j0 += 16) av += vload16(0, r + j0);
-    float acc = W16 > 0 ? sk_hsum16(av) : 0.0f;
+    float acc = W16 > 0 ? hsum16(av) : 0.0f;
     for (int j = W16; j < n; ++j) acc += r[j];
     du[i] = acc;
   }
@@ -355,7 +341,7 @@ __kernel void sinkhorn_bwd_rows(__global const float* attn, __global const float
         vstore16(vload16(0, d + j0) - x, 0, d + j0);
         av += x;
       }
-      float acc = W16 > 0 ? sk_hsum16(av) : 0.0f;
+      float acc = W16 > 0 ? hsum16(av) : 0.0f;
       for (int j = W16; j < n; ++j) {
         const float x = dv[j] * exp(sk_sim(a, W, i, j, phi) + ui + vt[j] - sk_logmarg(j, W, lpix, lbin));
         d[j] -= x;

@@ -35,25 +35,29 @@ Tensor layerNorm(const Tensor& x, const Tensor& gamma, const Tensor& beta, float
   Tensor y = Tensor::empty(x.shape());
   Tensor mean = Tensor::empty({rows});
   Tensor rstd = Tensor::empty({rows});
-  cl::Kernel k = ctx.kernel(kFile, "layernorm_fwd");
-  ctx.launch("layernorm_fwd", k, range(rows), cl::NDRange(kLocal), x.buffer(), gamma.buffer(), beta.buffer(),
+  // Rows of a multiple of 16 features run as float16 vectors along the row (layernorm_fwd16, _bwd_dx16).
+  const bool v16 = cols % 16 == 0;
+  const char* fname = v16 ? "layernorm_fwd16" : "layernorm_fwd";
+  cl::Kernel k = ctx.kernel(kFile, fname);
+  ctx.launch(fname, k, range(rows), cl::NDRange(kLocal), x.buffer(), gamma.buffer(), beta.buffer(),
              y.buffer(), mean.buffer(), rstd.buffer(), rows, cols, eps);
   if (needsGrad({x, gamma, beta})) {
     record("layerNorm", {x, gamma, beta}, {y},
-           [x, gamma, beta, mean, rstd, rows, cols](const std::vector<Tensor>& g) {
+           [x, gamma, beta, mean, rstd, rows, cols, v16](const std::vector<Tensor>& g) {
              auto& c = Context::global();
              const Tensor& gy = g[0];
              if (x.requiresGrad()) {
                GradSlot s = gradSlot(x);
-               cl::Kernel kb = c.kernel(kFile, "layernorm_bwd_dx");
-               c.launch("layernorm_bwd_dx", kb, range(rows), cl::NDRange(kLocal), gy.buffer(), x.buffer(),
-                        gamma.buffer(), mean.buffer(), rstd.buffer(), s.beta, s.grad.buffer(), rows, cols);
+               const char* dname = v16 ? "layernorm_bwd_dx16" : "layernorm_bwd_dx";
+               cl::Kernel kb = c.kernel(kFile, dname);
+               c.launch(dname, kb, range(rows), cl::NDRange(kLocal), gy.buffer(), x.buffer(), gamma.buffer(),
+                        mean.buffer(), rstd.buffer(), s.beta, s.grad.buffer(), rows, cols);
              }
              if (gamma.requiresGrad() || beta.requiresGrad()) {
                const int parts = detail::columnSumParts(rows);
                const Tensor pg = Tensor::empty({parts, cols});
                const Tensor pb = Tensor::empty({parts, cols});
-               const bool v16 = cols % 16 == 0;  // the same sums, 16 columns per work-item
+               // the same sums, 16 columns per work-item when they divide
                const char* pname = v16 ? "layernorm_bwd_params_partial16" : "layernorm_bwd_params_partial";
                cl::Kernel kp = c.kernel(kFile, pname);
                c.launch(pname, kp, range(static_cast<std::int64_t>(parts) * (v16 ? cols / 16 : cols)),
