@@ -184,7 +184,9 @@ __kernel void gemm_pack_b(const int N, const int K, const int Kp, __global const
 // a[k * ak + r * am] (a packed panel: ak = GEMM_MR, am = 1; A in place: its strides, with clamp_rows for the rows
 // past M), `bp` the first of the tile's GEMM_NR columns of B at k = 0, `bs` the distance between consecutive k of B
 // (GEMM_NR in a packed panel, the leading dimension when B is read in place).
-inline void tile_compute(const int M, const int N, const int K, const float alpha, __global const float* a,
+// always_inline: each kernel needs its own copy with its constant strides folded (without it PoCL keeps one
+// out-of-line copy, and the packed path loses 40% to the runtime row offsets).
+inline __attribute__((always_inline)) void tile_compute(const int M, const int N, const int K, const float alpha, __global const float* a,
                          const int ak, const int am, const int clamp_rows, __global const float* bp, const int bs,
                          const float beta, __global const float* bias, const int has_bias, __global float* C,
                          const int oc, const int scb, const int ldc, const int mt, const int nt, const int b) {
