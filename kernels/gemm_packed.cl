@@ -16,8 +16,8 @@
 //   GEMM_KU  unroll factor of the k loop (default 4)
 //
 // The tile kernels take an optional bias (has_bias, used with beta == 0): bias[boff + n] is added to every row of
-// the product, C = alpha * A * B + bias (the same single rounding as filling C with the bias and accumulating with beta 1;
-// a linear layer's or the attention projections' bias without a separate fill pass).
+// the product, C = alpha * A * B + bias (the same single rounding as filling C with the bias and accumulating with
+// beta 1: a linear layer's or the attention projections' bias without a separate fill pass).
 //
 // gemm_local (GPUs): 16 x 16 work-items compute a 64 x 64 tile of C (4 x 4 each, strided by 16 so that loads and
 // stores coalesce), staging GEMM_KB-deep slices of both panels in local memory. Built with GEMM_MR = GEMM_NR = 64.
@@ -186,10 +186,13 @@ __kernel void gemm_pack_b(const int N, const int K, const int Kp, __global const
 // (GEMM_NR in a packed panel, the leading dimension when B is read in place).
 // always_inline: each kernel needs its own copy with its constant strides folded (without it PoCL keeps one
 // out-of-line copy, and the packed path loses 40% to the runtime row offsets).
-inline __attribute__((always_inline)) void tile_compute(const int M, const int N, const int K, const float alpha, __global const float* a,
-                         const int ak, const int am, const int clamp_rows, __global const float* bp, const int bs,
-                         const float beta, __global const float* bias, const int has_bias, __global float* C,
-                         const int oc, const int scb, const int ldc, const int mt, const int nt, const int b) {
+inline __attribute__((always_inline)) void tile_compute(const int M, const int N, const int K, const float alpha,
+                                                        __global const float* a, const int ak, const int am,
+                                                        const int clamp_rows, __global const float* bp, const int bs,
+                                                        const float beta, __global const float* bias,
+                                                        const int has_bias, __global float* C, const int oc,
+                                                        const int scb, const int ldc, const int mt, const int nt,
+                                                        const int b) {
   // Offsets of the tile's rows of A; with clamp_rows, rows past M read row M - 1 (their results are not stored).
   int ro[GEMM_MR];
 #pragma unroll
@@ -271,15 +274,15 @@ inline __attribute__((always_inline)) void tile_compute(const int M, const int N
 // k-chunks that stay in the cache, see runtime/ops_gemm.cpp).
 __kernel void gemm_tile(const int M, const int N, const int K, const int ks, const float alpha,
                         __global const float* Ap, const int oap, __global const float* Bp, const int obp,
-                        const float beta, __global const float* bias, const int boff, const int has_bias, __global float* C,
-                        const int oc, const int scb, const int ldc, const int Mt, const int Nt) {
+                        const float beta, __global const float* bias, const int boff, const int has_bias,
+                        __global float* C, const int oc, const int scb, const int ldc, const int Mt, const int Nt) {
   const int mt = get_global_id(0);
   const int nt = get_global_id(1);
   const int b = get_global_id(2);
   if (mt >= Mt || nt >= Nt) return;
   tile_compute(M, N, K, alpha, Ap + oap + (size_t)(b * Mt + mt) * ks * GEMM_MR, GEMM_MR, 1, 0,
-               Bp + obp + (size_t)(b * Nt + nt) * ks * GEMM_NR, GEMM_NR, beta, bias + boff, has_bias, C, oc, scb, ldc, mt,
-               nt, b);
+               Bp + obp + (size_t)(b * Nt + nt) * ks * GEMM_NR, GEMM_NR, beta, bias + boff, has_bias, C, oc, scb,
+               ldc, mt, nt, b);
 }
 
 // The same tile with a row-major B read in place (no packing): B(b, k, n) = B[ob + b * sbb + k * ldb + n], for
@@ -288,35 +291,37 @@ __kernel void gemm_tile(const int M, const int N, const int K, const int ks, con
 // read the same GEMM_NR-wide strip of B, which stays in the cache.
 __kernel void gemm_tile_direct_b(const int M, const int N, const int K, const float alpha, __global const float* Ap,
                                  __global const float* B, const int ob, const int sbb, const int ldb,
-                                 const float beta, __global const float* bias, const int boff, const int has_bias, __global float* C,
-                                 const int oc, const int scb, const int ldc, const int Mt, const int Nt) {
+                                 const float beta, __global const float* bias, const int boff, const int has_bias,
+                                 __global float* C, const int oc, const int scb, const int ldc, const int Mt,
+                                 const int Nt) {
   const int mt = get_global_id(0);
   const int nt = get_global_id(1);
   const int b = get_global_id(2);
   if (mt >= Mt || nt >= Nt) return;
   tile_compute(M, N, K, alpha, Ap + (size_t)(b * Mt + mt) * K * GEMM_MR, GEMM_MR, 1, 0,
-               B + ob + (size_t)b * sbb + (size_t)nt * GEMM_NR, ldb, beta, bias + boff, has_bias, C, oc, scb, ldc, mt, nt,
-               b);
+               B + ob + (size_t)b * sbb + (size_t)nt * GEMM_NR, ldb, beta, bias + boff, has_bias, C, oc, scb, ldc,
+               mt, nt, b);
 }
 
 // The same tile with A read in place (no packing): A(b, m, k) = A[oa + b * sab + m * sam + k * sak] (strides of
-// any sign: a reversed view reads backwards), and B either packed (sbb = Nt * Kp * GEMM_NR, snt = Kp * GEMM_NR, bs = GEMM_NR) or row-major
-// in place (snt = GEMM_NR, bs = its leading dimension; N a multiple of GEMM_NR). For products whose A panel would
-// be read by one or two column tiles only (N <= 2 GEMM_NR: the attention's per-head products with N = head_dim),
-// where packing A costs more than the tile reads it: the tile loads GEMM_MR broadcasts per k from GEMM_MR rows
-// (row-major A) or one cache line (column-major A), the same values in the same order as from a panel, so the
-// result is bit-identical to the packed path.
+// any sign: a reversed view reads backwards), and B either packed (sbb = Nt * Kp * GEMM_NR, snt = Kp * GEMM_NR,
+// bs = GEMM_NR) or row-major in place (snt = GEMM_NR, bs = its leading dimension; N a multiple of GEMM_NR). For
+// products whose A panel would be read by a few column tiles only (the attention's per-head products with
+// N = head_dim; runtime/ops_gemm.cpp chooses), where packing A costs more than the tile reads it: the tile loads
+// GEMM_MR broadcasts per k from GEMM_MR rows (row-major A) or one cache line (column-major A), the same values in
+// the same order as from a panel, so the result is bit-identical to the packed path.
 __kernel void gemm_tile_direct_a(const int M, const int N, const int K, const float alpha, __global const float* A,
                                  const int oa, const int sab, const int sam, const int sak, __global const float* B,
                                  const int ob, const int sbb, const int snt, const int bs, const float beta,
-                                 __global const float* bias, const int boff, const int has_bias, __global float* C, const int oc,
-                                 const int scb, const int ldc, const int Mt, const int Nt) {
+                                 __global const float* bias, const int boff, const int has_bias, __global float* C,
+                                 const int oc, const int scb, const int ldc, const int Mt, const int Nt) {
   const int mt = get_global_id(0);
   const int nt = get_global_id(1);
   const int b = get_global_id(2);
   if (mt >= Mt || nt >= Nt) return;
   tile_compute(M, N, K, alpha, A + oa + (long)b * sab + (long)mt * GEMM_MR * sam, sak, sam, 1,
-               B + ob + (size_t)b * sbb + (size_t)nt * snt, bs, beta, bias + boff, has_bias, C, oc, scb, ldc, mt, nt, b);
+               B + ob + (size_t)b * sbb + (size_t)nt * snt, bs, beta, bias + boff, has_bias, C, oc, scb, ldc, mt,
+               nt, b);
 }
 
 // Global size (Nt * 16, Mt * 16, batch), local size (16, 16, 1); GEMM_MR = GEMM_NR = 64; Kp % GEMM_KB == 0.

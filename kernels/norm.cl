@@ -62,7 +62,8 @@ inline float bn_relu_grad(const float dy, const float xh, const float w, const f
   return v > 0.0f ? dy : 0.0f;
 }
 
-// sums[c] = sum dy, sums[C + c] = sum dy * xhat (dy after the fused ReLU's mask); with want_w / want_b also dweight / dbias (beta each).
+// sums[c] = sum dy, sums[C + c] = sum dy * xhat (dy after the fused ReLU's mask); with want_w / want_b also
+// dweight / dbias (beta each).
 __kernel void bn_bwd_reduce(__global const float* dy, __global const float* x, __global const float* mean,
                             __global const float* invstd, __global const float* weight,
                             __global const float* bias, const int affine, const int relu, const int N,

@@ -143,7 +143,8 @@ void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float a
   // packing would copy the shared rows once per entry.
   const bool b_in_place_ok =
       !local && b.col_stride == 1 && b.row_stride > 0 && b.batch_stride >= 0 && N % cfg.nr == 0;
-  const bool b_overlaps = batch > 1 && b.batch_stride > 0 && b.batch_stride < K * b.row_stride;
+  const bool b_overlaps =
+      batch > 1 && b.batch_stride > 0 && b.batch_stride < static_cast<std::int64_t>(K) * b.row_stride;
   const bool direct_b = b_in_place_ok && (M <= cfg.direct_b_max_m || b_overlaps);
   // A product whose A panels would be read by at most direct_a_max_nt column tiles reads A in place
   // (gemm_tile_direct_a): packing would copy A once for every one or two reads of it.
