@@ -17,6 +17,8 @@
 #include <fmt/format.h>
 
 #include <cmath>
+#include <cstdlib>
+#include <string>
 
 #include "runtime/autograd.h"
 #include "runtime/context.h"
@@ -38,6 +40,14 @@ void launch1d(const char* name, std::int64_t n, const Args&... args) {
   cl::Kernel k = ctx.kernel(kFile, name);
   ctx.launch(name, k, cl::NDRange(roundUp(static_cast<std::size_t>(n), kLocal)), cl::NDRange(kLocal),
              args...);
+}
+
+// Whether the 16-row block kernels run for this width: W % 16 == 0, unless ENDODEPTH_ATTN_BLOCKS=0 forces the
+// general kernels (read on every call, so a test can compare the two paths through a whole network).
+bool useBlocks(int W) {
+  if (W % 16 != 0) return false;
+  const char* env = std::getenv("ENDODEPTH_ATTN_BLOCKS");
+  return env == nullptr || std::string(env) != "0";
 }
 
 // The W % 16 == 0 kernels (attn_combine_softmax, attn_softmax_bwd_block): a work-item does 16 whole rows, so the
@@ -169,7 +179,7 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
   {
     const cl::Buffer& qkr = has_pos ? QKR.buffer() : A.buffer();
     const cl::Buffer& kqr = has_pos ? KQR.buffer() : A.buffer();
-    const bool fused = W % 16 == 0;  // attn_combine_softmax: 16 x 16 blocks
+    const bool fused = useBlocks(W);  // attn_combine_softmax: 16 x 16 blocks
     if (fused) {
       launchFused("attn_combine_softmax", static_cast<std::int64_t>(B) * E * (W / 16), A.buffer(), qkr, kqr,
                   has_pos ? 1 : 0, B * E, W, scale, o.causal ? 1 : 0, o.want_raw ? 0 : 1);
@@ -228,7 +238,7 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
       // The banded products' gradients: RG = G reversed along j, GT[j, n] = G[W-1-n, j]. With W % 16 == 0 they
       // come out of attn_softmax_bwd_block (RG in dA's buffer), else from attn_reverse_last and
       // attn_transpose_reverse.
-      const bool blocked = W % 16 == 0;
+      const bool blocked = useBlocks(W);
       Tensor RG, GT;
       {
         Tensor dA;

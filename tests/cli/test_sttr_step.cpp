@@ -4,6 +4,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdlib>
+#include <vector>
 
 #include "cli/sttr_step.h"
 #include "data/synth.h"
@@ -145,6 +147,38 @@ TEST(SttrStep, ObjectiveAddsTheWeightedOpLossWithPerSampleIntrinsics) {
     ASSERT_TRUE(logged.op.defined());
     EXPECT_EQ(logged.total.item(), logged.sttr.total.item());
   }
+}
+
+// At 128x128 the transformer's width is W = 32, so its attention runs the 16-row block kernels
+// (attn_combine_softmax, attn_softmax_bwd_block); they are bit-identical to the general kernels
+// (ENDODEPTH_ATTN_BLOCKS=0), which this checks through the whole objective: the loss and every parameter's
+// gradient.
+TEST(SttrStep, AttentionBlockKernelsMatchTheGeneralPathThroughTheNetwork) {
+  const SttrBatch batch = makeSttrBatch({synthSample(128, 128, 5)});
+  nets::Initializer init(0);
+  nets::SttrLight model(init);
+  nets::initSttrWeights(model, 4);
+  model.train();
+  SttrLossConfig cfg;
+  cfg.op_weight = 0.05f;
+  float loss[2] = {0, 0};
+  std::vector<std::vector<float>> grads[2];
+  for (int general = 0; general < 2; ++general) {
+    if (general) ::setenv("ENDODEPTH_ATTN_BLOCKS", "0", 1);
+    for (const auto& [name, p] : model.namedParameters()) p.zeroGrad();
+    const SttrObjective o = sttrObjective(model, batch, cfg);
+    o.total.backward();
+    loss[general] = o.total.item();
+    for (const auto& [name, p] : model.namedParameters())
+      grads[general].push_back(p.grad().defined() ? p.grad().toHost() : std::vector<float>{});
+    clearTape();
+    ::unsetenv("ENDODEPTH_ATTN_BLOCKS");
+  }
+  EXPECT_EQ(loss[0], loss[1]);
+  ASSERT_EQ(grads[0].size(), grads[1].size());
+  std::size_t differ = 0;
+  for (std::size_t i = 0; i < grads[0].size(); ++i) differ += grads[0][i] != grads[1][i] ? 1 : 0;
+  EXPECT_EQ(differ, 0U) << differ << " of " << grads[0].size() << " parameter gradients differ";
 }
 
 TEST(SttrStep, FrameMetricsOfTheGroundTruthAreZero) {
