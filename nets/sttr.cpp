@@ -53,6 +53,10 @@ Tensor WeightNormConv2d::forward(const Tensor& x) const {
   return conv2d(x, weightNorm(weight_v, weight_g), bias, 1, padding);
 }
 
+Tensor WeightNormConv2d::forwardRelu(const Tensor& x) const {
+  return conv2dRelu(x, weightNorm(weight_v, weight_g), bias, 1, padding);
+}
+
 // --- backbone ----------------------------------------------------------------------------------------------
 
 BasicBlock::BasicBlock(Initializer& init, int in, int planes, int stride) {
@@ -264,12 +268,12 @@ std::pair<Tensor, Tensor> ContextAdjustmentLayer::forward(const Tensor& disp_nor
                                                           const Tensor& img) const {
   Tensor feat = in_conv_->forward(concat({disp_norm, img}, 1));
   for (int b = 0; b < blocks_; ++b) {
-    feat = add(feat, res_b_[b]->forward(relu(res_a_[b]->forward(concat({disp_norm, feat}, 1)))));
+    feat = add(feat, res_b_[b]->forward(res_a_[b]->forwardRelu(concat({disp_norm, feat}, 1))));
   }
   const Tensor disp = add(disp_norm, out_conv_->forward(feat));
-  Tensor o = occ_wn_[1]->forward(occ_wn_[0]->forward(concat({occ_norm, img}, 1)));
-  o = occ_wn_[3]->forward(occ_wn_[2]->forward(relu(o)));
-  const Tensor occ = sigmoid(occ_out_->forward(relu(o)));
+  Tensor o = occ_wn_[1]->forwardRelu(occ_wn_[0]->forward(concat({occ_norm, img}, 1)));
+  o = occ_wn_[3]->forwardRelu(occ_wn_[2]->forward(o));
+  const Tensor occ = sigmoid(occ_out_->forward(o));
   return {disp, occ};
 }
 

@@ -46,6 +46,8 @@ class WeightNormConv2d : public Module {
  public:
   WeightNormConv2d(Initializer& init, int in, int out, int kernel, int padding);
   Tensor forward(const Tensor& x) const;
+  // relu(forward(x)) as one fused op (conv2dRelu: same bits, the pre-activation not kept).
+  Tensor forwardRelu(const Tensor& x) const;
   Tensor weight_g, weight_v, bias;
   int padding;
 };

@@ -171,9 +171,27 @@ void directWeightGrad(const ConvConfig& cc, const Tensor& x, const Tensor& G, co
              part.buffer(), g.N * RB, count, beta, dw.buffer());
 }
 
+// The fused ReLU of conv2dRelu: y = max(y, 0) in place (y is the op's own fresh output).
+void reluInPlace(const Tensor& y) {
+  const int n = cnn::toInt(y.numel(), "conv2dRelu");
+  cnn::launch("elementwise.cl", "relu_fwd", cl::NDRange(roundUp(cnn::sz(n), cnn::kLocal)), y.buffer(),
+              y.buffer(), n);
+}
+
+// The gradient reaching the convolution: G itself, or with the fused ReLU (y_saved defined: the ReLU's output) the
+// ReLU's backward of it, as relu() would pass it on (the same bits).
+Tensor reluMaskedGrad(const Tensor& G, const Tensor& y_saved) {
+  if (!y_saved.defined()) return G;
+  const Tensor masked = Tensor::empty(G.shape());
+  const int n = cnn::toInt(G.numel(), "conv2dRelu");
+  cnn::launch("elementwise.cl", "relu_bwd", cl::NDRange(roundUp(cnn::sz(n), cnn::kLocal)), G.buffer(),
+              y_saved.buffer(), 0.0f, masked.buffer(), n);
+  return masked;
+}
+
 // The direct path of conv2d: forward now, the backward recorded on the tape.
 Tensor conv2dDirect(const ConvConfig& cc, const Tensor& x, const Tensor& w, const Tensor& bias, const Geo& g,
-                    int Cout) {
+                    int Cout, bool relu) {
   Tensor y = Tensor::empty({g.N, Cout, g.Ho, g.Wo});
   const int Hp = g.H + 2 * g.ph, Wp = paddedWidth(cc, g.Wo, g.W + 2 * g.pw);
   {
@@ -181,29 +199,32 @@ Tensor conv2dDirect(const ConvConfig& cc, const Tensor& x, const Tensor& w, cons
     directForward(cc, xp, g.N, g.C, packWeights(cc, w, Cout, g.C, g.kh, g.kw, false), Cout, g.kh, y.buffer(),
                   g.Ho, g.Wo, 0.0f, bias);
   }
+  if (relu) reluInPlace(y);
   std::vector<Tensor> inputs{x, w};
   if (bias.defined()) inputs.push_back(bias);
   if (!needsGrad(inputs)) return y;
-  record("conv2d", inputs, {y}, [cc, x, w, bias, g, Cout](const std::vector<Tensor>& grads) {
-    const Tensor& G = grads[0];
-    if (x.requiresGrad()) {
-      // The input gradient: the forward kernel on G padded by k - 1 - p, with the flipped, transposed kernel.
-      const int gy = g.kh - 1 - g.ph, gx = g.kw - 1 - g.pw;
-      const Plane gp =
-          padPlane(cc, G, g.N, Cout, g.Ho, g.Wo, gy, gx, g.Ho + 2 * gy, paddedWidth(cc, g.W, g.Wo + 2 * gx));
-      GradSlot s = gradSlot(x);
-      directForward(cc, gp, g.N, Cout, packWeights(cc, w, g.C, Cout, g.kh, g.kw, true), g.C, g.kh,
-                    s.grad.buffer(), g.H, g.W, s.beta, Tensor());
-    }
-    if (w.requiresGrad()) {
-      GradSlot s = gradSlot(w);
-      directWeightGrad(cc, x, G, g, Cout, s.beta, s.grad);
-    }
-    if (bias.defined() && bias.requiresGrad()) {
-      GradSlot s = gradSlot(bias);
-      channelSum(G, g.N, Cout, g.P(), s.beta, s.grad);
-    }
-  });
+  const Tensor y_saved = relu ? y.detach() : Tensor();
+  record(relu ? "conv2dRelu" : "conv2d", inputs, {y},
+         [cc, x, w, bias, g, Cout, y_saved](const std::vector<Tensor>& grads) {
+           const Tensor G = reluMaskedGrad(grads[0], y_saved);
+           if (x.requiresGrad()) {
+             // The input gradient: the forward kernel on G padded by k - 1 - p, with the flipped, transposed kernel.
+             const int gy = g.kh - 1 - g.ph, gx = g.kw - 1 - g.pw;
+             const Plane gp = padPlane(cc, G, g.N, Cout, g.Ho, g.Wo, gy, gx, g.Ho + 2 * gy,
+                                       paddedWidth(cc, g.W, g.Wo + 2 * gx));
+             GradSlot s = gradSlot(x);
+             directForward(cc, gp, g.N, Cout, packWeights(cc, w, g.C, Cout, g.kh, g.kw, true), g.C, g.kh,
+                           s.grad.buffer(), g.H, g.W, s.beta, Tensor());
+           }
+           if (w.requiresGrad()) {
+             GradSlot s = gradSlot(w);
+             directWeightGrad(cc, x, G, g, Cout, s.beta, s.grad);
+           }
+           if (bias.defined() && bias.requiresGrad()) {
+             GradSlot s = gradSlot(bias);
+             channelSum(G, g.N, Cout, g.P(), s.beta, s.grad);
+           }
+         });
   return y;
 }
 
@@ -223,7 +244,9 @@ void checkGeometry(const char* op, const Conv2dGeometry& g) {
 
 }  // namespace
 
-Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2dGeometry& cg) {
+namespace {
+
+Tensor conv2dImpl(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2dGeometry& cg, bool relu) {
   constexpr const char* op = "conv2d";
   cnn::require4d(op, x, "input");
   cnn::require4d(op, w, "weight");
@@ -252,7 +275,8 @@ Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2d
   g.Ho = eh / g.sh + 1;
   g.Wo = ew / g.sw + 1;
   const int Cout = cnn::toInt(w.size(0), op);
-  if (const ConvConfig cc = convConfig(); useDirect(cc, g)) return conv2dDirect(cc, x, w, bias, g, Cout);
+  if (const ConvConfig cc = convConfig(); useDirect(cc, g))
+    return conv2dDirect(cc, x, w, bias, g, Cout, relu);
   const int K = g.K(), P = g.P(), HW = g.H * g.W;
   cnn::toInt(static_cast<std::int64_t>(g.N) * K * P, op);
   Tensor y = Tensor::empty({g.N, Cout, g.Ho, g.Wo});
@@ -269,63 +293,79 @@ Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2d
   if (bias.defined()) {
     cnn::launchRows(kFile, "bias_add", std::int64_t{g.N} * Cout, P, y.buffer(), bias.buffer(), Cout, P);
   }
+  if (relu) reluInPlace(y);
   std::vector<Tensor> inputs{x, w};
   if (bias.defined()) inputs.push_back(bias);
   if (needsGrad(inputs)) {
-    record(op, inputs, {y}, [x, w, bias, g, Cout, K, P, HW](const std::vector<Tensor>& grads) {
-      const Tensor& G = grads[0];
-      const GemmOperand gm = GemmOperand::rowMajor(G.buffer(), Cout, P, false, true);  // G[n]: [Cout, P]
-      const GemmOperand wt = GemmOperand::rowMajor(w.buffer(), Cout, K);
-      if (x.requiresGrad()) {
-        GradSlot s = gradSlot(x);
-        if (g.identity()) {
-          gemm(g.N, K, P, Cout, 1.0f, wt.transposed(), gm, s.beta,
-               GemmOutput{&s.grad.buffer(), 0, K * HW, HW});
-        } else if (gemmUsesPackedB() && g.sh == 1 && g.sw == 1 && g.ph <= g.kh - 1 && g.pw <= g.kw - 1) {
-          // Stride 1: dx is the correlation of G (padded by k - 1 - p) with the flipped, transposed kernel, so
-          // it runs as a forward convolution (im2col of G into panels, one product straight into dx): no
-          // [K, P] dcol written and read back by col2im.
-          const Tensor wf = Tensor::empty({g.C, Cout, g.kh, g.kw});
-          const int nw = Cout * K;
-          cnn::launch(kFile, "conv_weight_flip", cl::NDRange(roundUp(cnn::sz(nw), cnn::kLocal)), w.buffer(),
-                      Cout, g.C, g.kh, g.kw, wf.buffer(), nw);
-          Geo gg = g;
-          gg.C = Cout;
-          gg.H = g.Ho;
-          gg.W = g.Wo;
-          gg.ph = g.kh - 1 - g.ph;
-          gg.pw = g.kw - 1 - g.pw;
-          gg.Ho = g.H;
-          gg.Wo = g.W;
-          gemmPackedB(g.N, g.C, 1.0f, GemmOperand::rowMajor(wf.buffer(), g.C, Cout * g.kh * g.kw),
-                      im2colPanels(G, gg), s.beta, GemmOutput{&s.grad.buffer(), 0, g.C * HW, HW});
-        } else {
-          const Tensor dcol = Tensor::empty({g.N, K, P});
-          gemm(g.N, K, P, Cout, 1.0f, wt.transposed(), gm, 0.0f, GemmOutput{&dcol.buffer(), 0, K * P, P});
-          col2im(dcol, g, s.beta, s.grad, Tensor());
-        }
-      }
-      if (w.requiresGrad()) {
-        GradSlot s = gradSlot(w);
-        const GemmOutput out{&s.grad.buffer(), 0, 0, K};  // summed over the batch
-        if (g.identity()) {
-          gemm(g.N, Cout, K, P, 1.0f, gm, GemmOperand::rowMajor(x.buffer(), K, P, true, true), s.beta, out);
-        } else {
-          const Tensor col = im2col(x, g);
-          gemm(g.N, Cout, K, P, 1.0f, gm, GemmOperand::rowMajor(col.buffer(), K, P, true, true), s.beta, out);
-        }
-      }
-      if (bias.defined() && bias.requiresGrad()) {
-        GradSlot s = gradSlot(bias);
-        channelSum(G, g.N, Cout, P, s.beta, s.grad);
-      }
-    });
+    const Tensor y_saved = relu ? y.detach() : Tensor();
+    record(
+        relu ? "conv2dRelu" : op, inputs, {y},
+        [x, w, bias, g, Cout, K, P, HW, y_saved](const std::vector<Tensor>& grads) {
+          const Tensor G = reluMaskedGrad(grads[0], y_saved);
+          const GemmOperand gm = GemmOperand::rowMajor(G.buffer(), Cout, P, false, true);  // G[n]: [Cout, P]
+          const GemmOperand wt = GemmOperand::rowMajor(w.buffer(), Cout, K);
+          if (x.requiresGrad()) {
+            GradSlot s = gradSlot(x);
+            if (g.identity()) {
+              gemm(g.N, K, P, Cout, 1.0f, wt.transposed(), gm, s.beta,
+                   GemmOutput{&s.grad.buffer(), 0, K * HW, HW});
+            } else if (gemmUsesPackedB() && g.sh == 1 && g.sw == 1 && g.ph <= g.kh - 1 && g.pw <= g.kw - 1) {
+              // Stride 1: dx is the correlation of G (padded by k - 1 - p) with the flipped, transposed kernel, so
+              // it runs as a forward convolution (im2col of G into panels, one product straight into dx): no
+              // [K, P] dcol written and read back by col2im.
+              const Tensor wf = Tensor::empty({g.C, Cout, g.kh, g.kw});
+              const int nw = Cout * K;
+              cnn::launch(kFile, "conv_weight_flip", cl::NDRange(roundUp(cnn::sz(nw), cnn::kLocal)),
+                          w.buffer(), Cout, g.C, g.kh, g.kw, wf.buffer(), nw);
+              Geo gg = g;
+              gg.C = Cout;
+              gg.H = g.Ho;
+              gg.W = g.Wo;
+              gg.ph = g.kh - 1 - g.ph;
+              gg.pw = g.kw - 1 - g.pw;
+              gg.Ho = g.H;
+              gg.Wo = g.W;
+              gemmPackedB(g.N, g.C, 1.0f, GemmOperand::rowMajor(wf.buffer(), g.C, Cout * g.kh * g.kw),
+                          im2colPanels(G, gg), s.beta, GemmOutput{&s.grad.buffer(), 0, g.C * HW, HW});
+            } else {
+              const Tensor dcol = Tensor::empty({g.N, K, P});
+              gemm(g.N, K, P, Cout, 1.0f, wt.transposed(), gm, 0.0f, GemmOutput{&dcol.buffer(), 0, K * P, P});
+              col2im(dcol, g, s.beta, s.grad, Tensor());
+            }
+          }
+          if (w.requiresGrad()) {
+            GradSlot s = gradSlot(w);
+            const GemmOutput out{&s.grad.buffer(), 0, 0, K};  // summed over the batch
+            if (g.identity()) {
+              gemm(g.N, Cout, K, P, 1.0f, gm, GemmOperand::rowMajor(x.buffer(), K, P, true, true), s.beta,
+                   out);
+            } else {
+              const Tensor col = im2col(x, g);
+              gemm(g.N, Cout, K, P, 1.0f, gm, GemmOperand::rowMajor(col.buffer(), K, P, true, true), s.beta,
+                   out);
+            }
+          }
+          if (bias.defined() && bias.requiresGrad()) {
+            GradSlot s = gradSlot(bias);
+            channelSum(G, g.N, Cout, P, s.beta, s.grad);
+          }
+        });
   }
   return y;
 }
 
+}  // namespace
+
+Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2dGeometry& cg) {
+  return conv2dImpl(x, w, bias, cg, false);
+}
+
 Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, int stride, int padding) {
   return conv2d(x, w, bias, Conv2dGeometry::square(stride, padding));
+}
+
+Tensor conv2dRelu(const Tensor& x, const Tensor& w, const Tensor& bias, int stride, int padding) {
+  return conv2dImpl(x, w, bias, Conv2dGeometry::square(stride, padding), true);
 }
 
 Tensor convTranspose2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2dGeometry& cg) {

@@ -16,6 +16,9 @@ struct Conv2dGeometry {
 // Output [N, Cout, (H + 2 pad_h - kh) / stride_h + 1, (W + 2 pad_w - kw) / stride_w + 1].
 Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias, const Conv2dGeometry& g);
 Tensor conv2d(const Tensor& x, const Tensor& w, const Tensor& bias = {}, int stride = 1, int padding = 0);
+// relu(conv2d(...)) as one op: the same values and gradients bit for bit, without keeping the convolution's output
+// before the ReLU (the ReLU runs in place; the backward masks the gradient with the output's sign).
+Tensor conv2dRelu(const Tensor& x, const Tensor& w, const Tensor& bias = {}, int stride = 1, int padding = 0);
 
 // PyTorch F.conv_transpose2d (groups 1, dilation 1, output_padding 0): x [N, Cin, H, W], w [Cin, Cout, kh,
 // kw], bias [Cout] or undefined. Output [N, Cout, (H - 1) stride_h - 2 pad_h + kh, (W - 1) stride_w - 2 pad_w

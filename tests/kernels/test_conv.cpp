@@ -10,6 +10,7 @@
 #include <cstdlib>
 #include <string>
 
+#include "runtime/ops.h"
 #include "runtime/ops_conv.h"
 #include "runtime/ops_tensor.h"
 #include "tests/kernels/cnn_fixture.h"
@@ -258,6 +259,35 @@ TEST(Conv2d, RepeatedRunsAreBitwiseIdentical) {
     } else {
       for (std::size_t k = 0; k < now.size(); ++k)
         EXPECT_TRUE(testing::bitwiseEqual(now[k], first[k], "run 2"));
+    }
+  }
+}
+
+// conv2dRelu is relu(conv2d) bit for bit, forward and the three gradients (accumulated twice), on both paths (the
+// direct 3x3 stride-1 kernels and im2col + GEMM) and for a strided convolution (always the GEMM path).
+TEST(Conv2dRelu, EqualsConvThenReluBitForBit) {
+  const ConvCase c{2, 3, 9, 37, 5, 3, 3, 1, 1, 1, 1, true};
+  const auto in = convInputs(c, false, 93);
+  for (const char* variant : {"direct", "gemm"}) {
+    const ScopedConvVariant scoped(variant);
+    for (const int stride : {1, 2}) {
+      std::vector<std::vector<float>> res[2];
+      for (int fused = 0; fused < 2; ++fused) {
+        std::vector<Tensor> t;
+        for (const auto& i : in)
+          t.push_back(Tensor::fromHost({i.values.begin(), i.values.end()}, i.shape, true));
+        const Tensor y =
+            fused ? conv2dRelu(t[0], t[1], t[2], stride, 1) : relu(conv2d(t[0], t[1], t[2], stride, 1));
+        const auto gv = testing::randomValues(static_cast<std::size_t>(y.numel()), -1, 1, 94);
+        const Tensor G = Tensor::fromHost({gv.begin(), gv.end()}, y.shape());
+        y.backward(G);
+        y.backward(G);
+        res[fused] = {y.toHost(), t[0].grad().toHost(), t[1].grad().toHost(), t[2].grad().toHost()};
+      }
+      for (std::size_t k = 0; k < res[0].size(); ++k) {
+        EXPECT_TRUE(testing::bitwiseEqual(res[1][k], res[0][k], "conv2dRelu"))
+            << variant << " stride " << stride << " tensor " << k;
+      }
     }
   }
 }
