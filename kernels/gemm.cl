@@ -32,7 +32,6 @@ __kernel void add_matrix(const int M, const int N, __global const float* S, cons
   ACCUMULATE(C[oc + m * ldc + n], beta, S[m * N + n]);
 }
 
-// C[m][n] = beta * C[m][n] (beta == 0 writes zeros): the product with an empty inner dimension.
 // C[oc + m * ldc + n] = bias[boff + n]: the fill before a product accumulated onto a bias (gemmBias on the variants
 // without a bias epilogue).
 __kernel void bias_fill_matrix(const int M, const int N, __global const float* bias, const int boff,
@@ -43,6 +42,7 @@ __kernel void bias_fill_matrix(const int M, const int N, __global const float* b
   C[oc + m * ldc + n] = bias[boff + n];
 }
 
+// C[m][n] = beta * C[m][n] (beta == 0 writes zeros): the product with an empty inner dimension.
 __kernel void scale_matrix(const int M, const int N, const float beta, __global float* C, const int oc,
                            const int ldc) {
   const int n = get_global_id(0);

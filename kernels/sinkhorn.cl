@@ -178,7 +178,8 @@ __kernel void sinkhorn_phi_final(__global const float* phi_part, const int S, co
 // sequence's S stays in L2), row passes reduce a row's vectors and finish with one horizontal reduction. No
 // transposed copy is needed, so ST (forward) and DR (backward) are not used; the backward accumulates both passes'
 // terms in DC. Columns past the last whole 16 and the dustbin run as scalar loops. Same iterates, same formulas as
-// sinkhorn_fwd / sinkhorn_bwd; only the order of the row sums differs (vector partial sums).
+// sinkhorn_fwd / sinkhorn_bwd; the rounding differs where sums are vector partial sums and where an exponent's
+// argument is grouped differently (the backward's S + v + (u - log_mu)).
 
 // Row i of the (W+1) x (W+1) similarity: S[i][j] for j < W from attn (phi on the dustbin row).
 inline float16 sk_row16(__global const float* a, const int W, const int i, const int j0, const float phi) {

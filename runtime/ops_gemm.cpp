@@ -110,6 +110,8 @@ void launchTiles(const GemmConfig& cfg, int batch, int M, int N, int K, float al
   const int oap = a_entry * Mt * cfg.mr * Kp, obp = b_entry * Nt * cfg.nr * Kp;
   const std::string opts = cfg.buildOptions();
   if (cfg.variant == "local") {
+    if (bias != nullptr)
+      throw Error("gemm: the local-memory variant has no bias epilogue (gemmBias fills first)");
     cl::Kernel t = ctx.kernel(kPackedFile, "gemm_local", opts);
     ctx.launch("gemm_local", t, cl::NDRange(sz(Nt * 16), sz(Mt * 16), sz(batch)), cl::NDRange(16, 16, 1), M,
                N, Kp, alpha, ap.buffer(), oap, bp.buffer(), obp, beta, c, c_offset, c_batch_stride, ldc, Mt,
@@ -153,7 +155,8 @@ void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float a
   // faster packed.
   constexpr int kNearRows = 4096;
   const bool near_rows = std::abs(a.row_stride) <= kNearRows;
-  const bool direct_a = !local && (Nt <= cfg.direct_a_max_nt || (near_rows && Nt <= 2 * cfg.direct_a_max_nt));
+  const bool direct_a =
+      !local && (Nt <= cfg.direct_a_max_nt || (near_rows && Nt <= 2 * std::int64_t{cfg.direct_a_max_nt}));
   if (direct_a) {
     Tensor bp;
     int ob = b.offset, sbb = b.batch_stride, snt = cfg.nr, bs = b.row_stride;

@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstdlib>
+#include <string>
 #include <vector>
 
 #include "cli/sttr_step.h"
@@ -163,8 +164,10 @@ TEST(SttrStep, AttentionBlockKernelsMatchTheGeneralPathThroughTheNetwork) {
   cfg.op_weight = 0.05f;
   float loss[2] = {0, 0};
   std::vector<std::vector<float>> grads[2];
+  const char* before = std::getenv("ENDODEPTH_ATTN_BLOCKS");
+  const std::string saved = before != nullptr ? before : "";
   for (int general = 0; general < 2; ++general) {
-    if (general) ::setenv("ENDODEPTH_ATTN_BLOCKS", "0", 1);
+    ::setenv("ENDODEPTH_ATTN_BLOCKS", general ? "0" : "1", 1);
     for (const auto& [name, p] : model.namedParameters()) p.zeroGrad();
     const SttrObjective o = sttrObjective(model, batch, cfg);
     o.total.backward();
@@ -172,6 +175,10 @@ TEST(SttrStep, AttentionBlockKernelsMatchTheGeneralPathThroughTheNetwork) {
     for (const auto& [name, p] : model.namedParameters())
       grads[general].push_back(p.grad().defined() ? p.grad().toHost() : std::vector<float>{});
     clearTape();
+  }
+  if (before != nullptr) {
+    ::setenv("ENDODEPTH_ATTN_BLOCKS", saved.c_str(), 1);
+  } else {
     ::unsetenv("ENDODEPTH_ATTN_BLOCKS");
   }
   EXPECT_EQ(loss[0], loss[1]);

@@ -75,10 +75,11 @@ std::vector<float> randomValuesF(std::int64_t n, std::uint32_t seed) {
 }
 
 // Views with negative strides (a reversed operand, as the attention's backward reads its logit gradient), for A
-// (read in place when N is thin, packed otherwise) and B, batched; against the double reference at 1e-5.
+// (read in place up to four column tiles of near rows, packed beyond) and B, batched; against the double reference
+// at 1e-5.
 TEST(GemmReversedViews, MatchReference) {
   const int batch = 3, M = 21, K = 19;
-  for (const int N : {40, 100}) {  // A read in place (two column tiles) / packed
+  for (const int N : {40, 100, 200}) {  // A read in place (2 and 4 column tiles) / packed (7)
     const Tensor a = Tensor::fromHost(randomValuesF(batch * M * K, 71), {batch, M, K});
     const Tensor b = Tensor::fromHost(randomValuesF(batch * K * N, 72), {batch, K, N});
     const std::vector<float> ha = a.toHost(), hb = b.toHost();
@@ -109,13 +110,14 @@ TEST(GemmReversedViews, MatchReference) {
 
 // A banded B: batch entry t is rows t .. t + K - 1 of one table (the attention's relative-position products), so
 // consecutive entries overlap and B is read in place instead of packed once per entry; N a multiple of the tile
-// width (in place) and not (packed), A thin (read in place) and wide (packed). Double reference at 1e-5.
+// width (B in place) and not (B packed), A read in place (up to 2 column tiles) and packed (N = 160: 5 tiles).
+// Double reference at 1e-5.
 TEST(GemmBandedB, MatchesReference) {
-  const int batch = 9, K = 23, ld = 70;
+  const int batch = 9, K = 23, ld = 170;
   const int rows = batch + K - 1;
   const Tensor table = Tensor::fromHost(randomValuesF(rows * ld, 81), {rows, ld});
   const std::vector<float> ht = table.toHost();
-  for (const int N : {32, 64, 50}) {
+  for (const int N : {32, 64, 50, 160}) {
     for (const int M : {13, 40}) {
       const Tensor a = Tensor::fromHost(randomValuesF(batch * M * K, 82), {batch, M, K});
       const std::vector<float> ha = a.toHost();
@@ -191,7 +193,8 @@ TEST_P(GemmBiasPaths, EqualsFillThenAccumulate) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Shapes, GemmBiasPaths,
-                         ::testing::Values(BiasCase{1, 37, 96, 20, false},   // packed A, full tiles in n
+                         ::testing::Values(BiasCase{1, 37, 96, 20, false},  // A in place (3 tiles), full in n
+                                           BiasCase{1, 37, 200, 20, false},  // packed A (7 tiles), n tail
                                            BiasCase{1, 29, 70, 33, false},   // n tail
                                            BiasCase{3, 21, 32, 45, false},   // batched, A in place
                                            BiasCase{2, 19, 50, 17, true},    // transposed A in place, n tail

@@ -11,6 +11,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <limits>
+#include <string>
 
 #include "runtime/autograd.h"
 #include "runtime/context.h"
@@ -112,7 +113,7 @@ TEST(OptimalTransport, MarginalsAndMaskedEntries) {
 }
 
 // The two variants (runtime/ops_sinkhorn.cpp) at STTR-light's width with masked entries, forward and backward:
-// the same recursion, only the order of the row sums differs. 1e-5 relative + 1e-7 absolute on the plan (entries
+// the same recursion, with sums and exponent arguments formed in different orders (vector partial sums). 1e-5 relative + 1e-7 absolute on the plan (entries
 // up to ~1), 1e-4 relative + 1e-6 absolute on the gradients.
 TEST(OptimalTransport, RowsAndGroupVariantsAgree) {
   const int S = 3, W = 128, n = W + 1;
@@ -125,6 +126,9 @@ TEST(OptimalTransport, RowsAndGroupVariantsAgree) {
   const auto g = randomValues(static_cast<std::size_t>(S) * n * n, -1, 1, 46);
   const Tensor G = Tensor::fromHost(std::vector<float>(g.begin(), g.end()), {S, n, n});
   std::vector<float> plan[2], grad[2], dphi[2];
+  // Restored afterwards: SinkhornVariant.group runs this binary with ENDODEPTH_SINKHORN=group for the tests after.
+  const char* before = std::getenv("ENDODEPTH_SINKHORN");
+  const std::string saved = before != nullptr ? before : "";
   for (int v = 0; v < 2; ++v) {
     ::setenv("ENDODEPTH_SINKHORN", v == 0 ? "rows" : "group", 1);
     const Tensor A = Tensor::fromHost(a, {S, W, W}, true), phi = Tensor::fromHost({0.4f}, {1}, true);
@@ -134,7 +138,11 @@ TEST(OptimalTransport, RowsAndGroupVariantsAgree) {
     grad[v] = A.grad().toHost();
     dphi[v] = phi.grad().toHost();
   }
-  ::unsetenv("ENDODEPTH_SINKHORN");
+  if (before != nullptr) {
+    ::setenv("ENDODEPTH_SINKHORN", saved.c_str(), 1);
+  } else {
+    ::unsetenv("ENDODEPTH_SINKHORN");
+  }
   EXPECT_TRUE(testing::allClose(plan[0], std::vector<double>(plan[1].begin(), plan[1].end()), 1e-5, 1e-7,
                                 "plan rows vs group"));
   EXPECT_TRUE(testing::allClose(grad[0], std::vector<double>(grad[1].begin(), grad[1].end()), 1e-4, 1e-6,
