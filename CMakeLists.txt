@@ -40,10 +40,14 @@ endif()
 set(ENDODEPTH_SOURCE_KERNELS_DIR ${CMAKE_SOURCE_DIR}/kernels)
 set(ENDODEPTH_INSTALL_KERNELS_REL ${CMAKE_INSTALL_DATADIR}/endodepth/kernels)
 
+# The libraries, each folder including only those above it (tests/check_layers.cmake enforces it).
 add_subdirectory(runtime)
+add_subdirectory(data)
 add_subdirectory(nets)
 add_subdirectory(loss)
-add_subdirectory(data)
+add_subdirectory(specular)
+add_subdirectory(eval)
+add_subdirectory(train)
 add_subdirectory(cli)
 
 if(ENDODEPTH_BUILD_TESTS)

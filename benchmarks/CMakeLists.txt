@@ -1,7 +1,7 @@
 find_package(benchmark REQUIRED)
 add_executable(endodepth_bench bench_main.cpp bench_sttr.cpp)
-# endodepth_cli_support: cli/sttr_step.h and cli/sttr_bench_step.h (the whole STTR-light steps of bench_sttr.cpp).
-target_link_libraries(endodepth_bench PRIVATE endodepth_runtime endodepth_loss endodepth_cli_support
+# endodepth_train: train/whole_step.h (the whole STTR-light steps of bench_sttr.cpp).
+target_link_libraries(endodepth_bench PRIVATE endodepth_runtime endodepth_loss endodepth_train
                       benchmark::benchmark Eigen3::Eigen Threads::Threads endodepth_warnings)
 # CLBlast as an optional reference (BM_ClBlastGemm): Debian's libclblast-dev; the benchmark is left out without it.
 option(ENDODEPTH_BENCH_CLBLAST "Add BM_ClBlastGemm when CLBlast is installed" ON)

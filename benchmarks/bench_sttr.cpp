@@ -15,8 +15,8 @@
 #include <sys/resource.h>
 
 #include "benchmarks/bench_common.h"
-#include "cli/sttr_bench_step.h"
 #include "runtime/context.h"
+#include "train/whole_step.h"
 
 namespace endodepth {
 namespace {
@@ -27,10 +27,10 @@ double hostPeakRssBytes() {
   return static_cast<double>(ru.ru_maxrss) * 1024.0;  // Linux: KiB
 }
 
-void sttrStep(benchmark::State& state, cli::SttrBenchStep::Kind kind, const char* name) {
+void sttrStep(benchmark::State& state, train::SttrBenchStep::Kind kind, const char* name) {
   const int H = static_cast<int>(state.range(0)), W = static_cast<int>(state.range(1));
   auto& ctx = Context::global();
-  cli::SttrBenchStep step(kind, H, W);
+  train::SttrBenchStep step(kind, H, W);
   step.run();  // warm-up
   auto& pool = *ctx.pool();
   pool.resetPeak();
@@ -42,15 +42,15 @@ void sttrStep(benchmark::State& state, cli::SttrBenchStep::Kind kind, const char
   state.counters["peak_device_bytes"] = static_cast<double>(at_end.peak_bytes_in_use);
   state.counters["persistent_device_bytes"] = static_cast<double>(at_start.bytes_in_use);
   state.counters["host_peak_rss_bytes"] = hostPeakRssBytes();
-  state.counters[kind == cli::SttrBenchStep::Kind::kTrain ? "loss" : "mean_disp_px"] = value;
+  state.counters[kind == train::SttrBenchStep::Kind::kTrain ? "loss" : "mean_disp_px"] = value;
   state.SetLabel(ctx.device().name);
 }
 
 void BM_SttrTrainStep(benchmark::State& state) {
-  sttrStep(state, cli::SttrBenchStep::Kind::kTrain, "BM_SttrTrainStep");
+  sttrStep(state, train::SttrBenchStep::Kind::kTrain, "BM_SttrTrainStep");
 }
 void BM_SttrInfer(benchmark::State& state) {
-  sttrStep(state, cli::SttrBenchStep::Kind::kInfer, "BM_SttrInfer");
+  sttrStep(state, train::SttrBenchStep::Kind::kInfer, "BM_SttrInfer");
 }
 
 // Fixed iteration counts: Google Benchmark would otherwise run a 15 s step several times to settle its count.

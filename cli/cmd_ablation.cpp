@@ -19,11 +19,11 @@
 #include <vector>
 
 #include "cli/common.h"
-#include "cli/evaluation.h"
 #include "cli/sttr_cli.h"
-#include "cli/trainer.h"
 #include "data/fs.h"
+#include "eval/evaluation.h"
 #include "runtime/error.h"
+#include "train/trainer.h"
 
 namespace endodepth::cli {
 namespace {
@@ -44,7 +44,7 @@ struct AblationFlags {
   int test_max = 0;
   float max_depth = -1.0f;
   std::string only;  // comma-separated subset of variant keys
-  DespecularFlags despecular;
+  specular::StageConfig despecular;
   bool quiet = false;
 };
 
@@ -78,8 +78,8 @@ std::vector<Variant> selected(const AblationFlags& f) {
   return out;
 }
 
-TrainConfig baseConfig(const AblationFlags& f, const data::fs::path& out) {
-  TrainConfig c;
+train::TrainConfig baseConfig(const AblationFlags& f, const data::fs::path& out) {
+  train::TrainConfig c;
   c.dataset = f.dataset;
   c.data = f.data;
   c.out = out;
@@ -139,23 +139,23 @@ void runAblation(AblationFlags& f) {
 
   std::string init = f.init;
   if (f.pretrain_steps > 0) {
-    TrainConfig pre = baseConfig(f, out / "pretrain");
+    train::TrainConfig pre = baseConfig(f, out / "pretrain");
     pre.steps = f.pretrain_steps;
     pre.loss.op_weight = 0.0f;
     pre.val_every = 0;
     if (!f.quiet)
       fmt::print(stderr, "ablation: shared pre-training, {} steps (STTR losses)\n", f.pretrain_steps);
-    const TrainResult r = runTraining(pre);
+    const train::TrainResult r = train::runTraining(pre);
     init = r.final_weights.string();
   }
 
   // The test frames: --test, else the held-out tail of --data (the trainer's validation split).
   const std::string kind = f.dataset == "synthetic" ? "folder" : f.dataset;
   const std::unique_ptr<data::Dataset> test_set = data::openDataset(f.test.empty() ? f.data : f.test, kind);
-  EvalOptions eo;
+  eval::EvalOptions eo;
   eo.kind_label = f.dataset == "synthetic" ? std::string("synthetic") : test_set->kind();
   eo.dataset_root = f.test.empty() ? f.data : f.test;
-  eo.max_depth = f.max_depth >= 0.0f ? f.max_depth : defaultMaxDepth(test_set->kind());
+  eo.max_depth = f.max_depth >= 0.0f ? f.max_depth : eval::defaultMaxDepth(test_set->kind());
   eo.progress = !f.quiet;
   eo.save_frames = 2;
   std::size_t first = 0;
@@ -176,13 +176,13 @@ void runAblation(AblationFlags& f) {
   const std::size_t count =
       f.test_max > 0 ? std::min<std::size_t>(f.test_max, test_set->size() - first) : test_set->size() - first;
   const Subset test_frames(*test_set, first, count);
-  const Despecularizer stage(f.despecular);
+  const specular::Despecularizer stage(f.despecular);
   eo.despecular = stage.enabled() ? &stage : nullptr;
 
-  std::vector<TableRow> rows;
+  std::vector<eval::TableRow> rows;
   nlohmann::json jv = nlohmann::json::array();
   for (const Variant& v : vs) {
-    TrainConfig c = baseConfig(f, out / v.key);
+    train::TrainConfig c = baseConfig(f, out / v.key);
     c.init = init;
     c.loss.op_weight = v.op_weight;
     c.loss.op.alpha1 = v.alpha1;
@@ -191,13 +191,13 @@ void runAblation(AblationFlags& f) {
       fmt::print(stderr, "ablation: {} ({} steps, op weight {}, alpha1 {}, alpha2 {})\n", v.label, c.steps,
                  v.op_weight, v.alpha1, v.alpha2);
     }
-    const TrainResult tr = runTraining(c);
-    auto model = std::shared_ptr<nets::SttrLight>(loadSttrModel(tr.final_weights.string()));
+    const train::TrainResult tr = train::runTraining(c);
+    auto model = std::shared_ptr<nets::SttrLight>(nets::loadSttrModel(tr.final_weights.string()));
     model->eval();
-    SttrPredictor predictor(model, v.label);
+    eval::SttrPredictor predictor(model, v.label);
     eo.out = out / v.key / "eval";
-    const EvalResult er = evaluate(test_frames, predictor, eo);
-    writeEvalOutputs(eo.out, er);
+    const eval::EvalResult er = eval::evaluate(test_frames, predictor, eo);
+    eval::writeEvalOutputs(eo.out, er);
     rows.push_back({v.label, er});
     jv.push_back({{"variant", v.key},
                   {"label", v.label},
@@ -224,12 +224,12 @@ void runAblation(AblationFlags& f) {
       f.pretrain_steps > 0 ? fmt::format(" after {} shared pre-training steps", f.pretrain_steps) : "",
       f.crop == "0x0" ? "whole image" : f.crop, f.lr, f.op_weight, f.beta, f.seed,
       f.init.empty() ? "seeded" : f.init, f.despecular.method, minutes);
-  TableOptions md;
-  md.style = TableStyle::Markdown;
-  const std::string table = formatTable(rows);
+  eval::TableOptions md;
+  md.style = eval::TableStyle::Markdown;
+  const std::string table = eval::formatTable(rows);
   fmt::print("{}\n{}\n", settings, table);
   data::writeFileAtomic(out / "ablation.md",
-                        fmt::format("# Ablation\n\n{}\n\n{}\n", settings, formatTable(rows, md)));
+                        fmt::format("# Ablation\n\n{}\n\n{}\n", settings, eval::formatTable(rows, md)));
   nlohmann::json j;
   j["settings"] = settings;
   j["steps"] = f.steps;

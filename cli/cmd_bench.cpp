@@ -13,7 +13,7 @@
 // adds what the pool caches in its free lists at the end (what the process holds from the driver).
 // host_peak_rss_bytes is getrusage's ru_maxrss of the whole process (on a CPU device the buffers are host memory).
 // With --profile the per-kernel device times of the timed steps go to stderr, and the top kernels into the JSON;
-// --memory-stages adds where a training step's device memory goes (SttrBenchStep::trainMemoryStages).
+// --memory-stages adds where a training step's device memory goes (train::SttrBenchStep::trainMemoryStages).
 #include <fmt/core.h>
 #include <sys/resource.h>
 
@@ -27,10 +27,10 @@
 #include <vector>
 
 #include "cli/common.h"
-#include "cli/sttr_bench_step.h"
 #include "nets/sttr.h"
 #include "runtime/context.h"
 #include "runtime/error.h"
+#include "train/whole_step.h"
 
 namespace endodepth::cli {
 namespace {
@@ -91,11 +91,11 @@ std::int64_t hostPeakRssBytes() {
 }
 
 void runBench(const BenchOptions& o) {
-  SttrBenchStep::Kind kind;
+  train::SttrBenchStep::Kind kind;
   if (o.what == "train-step") {
-    kind = SttrBenchStep::Kind::kTrain;
+    kind = train::SttrBenchStep::Kind::kTrain;
   } else if (o.what == "infer") {
-    kind = SttrBenchStep::Kind::kInfer;
+    kind = train::SttrBenchStep::Kind::kInfer;
   } else {
     throw Error(fmt::format("--what '{}': expected train-step or infer", o.what));
   }
@@ -112,7 +112,7 @@ void runBench(const BenchOptions& o) {
   };
 
   const auto t_setup = clock::now();
-  SttrBenchStep step(kind, H, W, o.op_weight, o.seed);
+  train::SttrBenchStep step(kind, H, W, o.op_weight, o.seed);
   const double setup_s = seconds(t_setup, clock::now());
 
   const int builds_before = ctx.programBuilds();
@@ -163,7 +163,7 @@ void runBench(const BenchOptions& o) {
   j["host_peak_rss_bytes"] = hostPeakRssBytes();
   j["parameters"] = step.model().parameterCount();
   j["seed"] = o.seed;
-  if (kind == SttrBenchStep::Kind::kTrain) {
+  if (kind == train::SttrBenchStep::Kind::kTrain) {
     j["loss"] = value;                                           // of the last timed step
     j["op_weight"] = std::stod(fmt::format("{}", o.op_weight));  // 0.05, not 0.0500000007
     j["clip"] = 0.1;
@@ -171,7 +171,7 @@ void runBench(const BenchOptions& o) {
   } else {
     j["mean_disparity_px"] = value;
   }
-  if (o.memory_stages && kind == SttrBenchStep::Kind::kTrain) {
+  if (o.memory_stages && kind == train::SttrBenchStep::Kind::kTrain) {
     if (ctx.profiler().enabled()) ctx.profiler().setEnabled(false);  // the table is of the timed steps only
     nlohmann::ordered_json m = nlohmann::ordered_json::array();
     for (const auto& [name, bytes] : step.trainMemoryStages())

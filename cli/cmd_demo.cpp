@@ -13,14 +13,14 @@
 #include <tuple>
 
 #include "cli/common.h"
-#include "cli/evaluation.h"
 #include "cli/sttr_cli.h"
-#include "cli/trainer.h"
 #include "data/datasets.h"
 #include "data/fs.h"
 #include "data/synth.h"
+#include "eval/evaluation.h"
 #include "runtime/context.h"
 #include "runtime/error.h"
+#include "train/trainer.h"
 
 namespace endodepth::cli {
 namespace {
@@ -83,7 +83,7 @@ void runDemo(const DemoOptions& o) {
   data::writeSynthDataset(test_dir, sp, static_cast<std::size_t>(o.test_pairs), o.seed + 1000003);
   fmt::print("      {:.1f} s\n", secondsSince(t0));
 
-  TrainConfig tc;
+  train::TrainConfig tc;
   tc.dataset = "synthetic";
   tc.data = train_dir;
   tc.val_data = test_dir;
@@ -99,40 +99,40 @@ void runDemo(const DemoOptions& o) {
   tc.quiet = o.quiet;
   fmt::print("[2/3] training STTR-light with STTR's losses + {} L_OP: {} steps, lr {}, seed {} -> {}\n",
              o.op_weight, o.steps, o.lr, o.seed, tc.out.string());
-  const TrainResult tr = runTraining(tc);
+  const train::TrainResult tr = train::runTraining(tc);
 
   fmt::print("[3/3] evaluation on the {} test pairs\n", o.test_pairs);
   const std::unique_ptr<data::Dataset> test = data::openDataset(test_dir, "folder");
-  EvalOptions eo;
+  eval::EvalOptions eo;
   eo.kind_label = "synthetic";
   eo.dataset_root = test_dir.string();
   eo.progress = !o.quiet;
   eo.save_frames = std::min(3, o.test_pairs);
-  std::vector<TableRow> rows;
+  std::vector<eval::TableRow> rows;
   {
     nets::Initializer init(0);
     auto untrained = std::make_shared<nets::SttrLight>(init);
     nets::initSttrWeights(*untrained, o.seed);
     untrained->eval();
-    SttrPredictor p(untrained, "STTR-light, untrained");
+    eval::SttrPredictor p(untrained, "STTR-light, untrained");
     eo.out.clear();  // no frames for the untrained model
-    rows.push_back({p.name(), evaluate(*test, p, eo)});
+    rows.push_back({p.name(), eval::evaluate(*test, p, eo)});
   }
   {
-    auto model = std::shared_ptr<nets::SttrLight>(loadSttrModel(tr.final_weights.string()));
+    auto model = std::shared_ptr<nets::SttrLight>(nets::loadSttrModel(tr.final_weights.string()));
     model->eval();
-    SttrPredictor p(model, "STTR-light + L_OP");
+    eval::SttrPredictor p(model, "STTR-light + L_OP");
     eo.out = out / "eval" / "sttr";
-    rows.push_back({p.name(), evaluate(*test, p, eo)});
-    writeEvalOutputs(eo.out, rows.back().result);
+    rows.push_back({p.name(), eval::evaluate(*test, p, eo)});
+    eval::writeEvalOutputs(eo.out, rows.back().result);
   }
   {
-    SgbmPredictor p;
+    eval::SgbmPredictor p;
     eo.out = out / "eval" / "sgbm";
-    rows.push_back({"StereoSGBM", evaluate(*test, p, eo)});
-    writeEvalOutputs(eo.out, rows.back().result);
+    rows.push_back({"StereoSGBM", eval::evaluate(*test, p, eo)});
+    eval::writeEvalOutputs(eo.out, rows.back().result);
   }
-  fmt::print("\n{}\n", formatTable(rows));
+  fmt::print("\n{}\n", eval::formatTable(rows));
   const double before = rows[0].result.all.depth.mae(), after = rows[1].result.all.depth.mae();
   fmt::print(
       "training: {} steps at {:.2f} s/step; test depth MAE {:.2f} mm -> {:.2f} mm, RMSE {:.2f} -> {:.2f} mm, "

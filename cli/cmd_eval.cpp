@@ -8,13 +8,13 @@
 #include <string>
 #include <vector>
 
-#include "cli/cmd_despecular.h"
 #include "cli/common.h"
-#include "cli/evaluation.h"
 #include "cli/sttr_cli.h"
 #include "data/datasets.h"
 #include "data/fs.h"
+#include "eval/evaluation.h"
 #include "runtime/error.h"
+#include "specular/stage.h"
 
 namespace endodepth::cli {
 namespace {
@@ -27,9 +27,9 @@ struct EvalCliOptions {
   std::string all = "pixel", table = "text", sgbm_invalid = "fill";
   double hamlyn_baseline_mm = data::kHamlynDefaultBaselineMm, hamlyn_depth_scale = 1.0, png_depth_scale = 1.0;
   bool quiet = false;
-  SgbmParams sgbm;
+  eval::SgbmParams sgbm;
   DeviceFlags device;
-  DespecularFlags despecular;
+  specular::StageConfig despecular;
 };
 
 const std::vector<std::string> kKinds = {"synthetic",  "scared", "hamlyn", "sceneflow",
@@ -54,19 +54,19 @@ void runEval(const EvalCliOptions& o) {
   if (!data::fs::is_directory(o.data, ec)) throw Error(fmt::format("--data {}: not a directory", o.data));
   if (o.all != "pixel" && o.all != "frame")
     throw Error(fmt::format("--all {}: must be pixel or frame", o.all));
-  TableOptions table;
-  table.weighting = o.all == "pixel" ? AllWeighting::Pixel : AllWeighting::Frame;
+  eval::TableOptions table;
+  table.weighting = o.all == "pixel" ? eval::AllWeighting::Pixel : eval::AllWeighting::Frame;
   if (o.table == "text") {
-    table.style = TableStyle::Text;
+    table.style = eval::TableStyle::Text;
   } else if (o.table == "markdown") {
-    table.style = TableStyle::Markdown;
+    table.style = eval::TableStyle::Markdown;
   } else if (o.table == "latex") {
-    table.style = TableStyle::Latex;
+    table.style = eval::TableStyle::Latex;
   } else {
     throw Error(fmt::format("--table {}: must be text, markdown or latex", o.table));
   }
-  SgbmParams sgbm = o.sgbm;
-  sgbm.invalid = parseSgbmInvalid(o.sgbm_invalid);
+  eval::SgbmParams sgbm = o.sgbm;
+  sgbm.invalid = eval::parseSgbmInvalid(o.sgbm_invalid);
   sgbm.validate();
 
   data::DatasetOptions dopt;
@@ -84,16 +84,17 @@ void runEval(const EvalCliOptions& o) {
   if (ds->size() == 0) throw Error(fmt::format("--data {}: the dataset holds no sample", o.data));
 
   applyDeviceFlags(o.device);
-  const Despecularizer stage(o.despecular);
-  std::unique_ptr<Predictor> predictor;
+  const specular::Despecularizer stage(o.despecular);
+  std::unique_ptr<eval::Predictor> predictor;
   if (o.model == "sgbm") {
-    predictor = std::make_unique<SgbmPredictor>(sgbm);
+    predictor = std::make_unique<eval::SgbmPredictor>(sgbm);
   } else {
-    predictor = std::make_unique<SttrPredictor>(std::shared_ptr<nets::SttrLight>(loadSttrModel(o.weights)));
+    predictor = std::make_unique<eval::SttrPredictor>(
+        std::shared_ptr<nets::SttrLight>(nets::loadSttrModel(o.weights)));
   }
 
-  EvalOptions eo;
-  eo.max_depth = o.max_depth < 0 ? defaultMaxDepth(ds->kind()) : o.max_depth;
+  eval::EvalOptions eo;
+  eo.max_depth = o.max_depth < 0 ? eval::defaultMaxDepth(ds->kind()) : o.max_depth;
   eo.max_disp = o.max_disp;
   eo.kind_label = o.dataset == "synthetic" ? "synthetic" : ds->kind();
   eo.whole_sequence = data::fs::path(o.data).lexically_normal().filename().string();
@@ -114,18 +115,18 @@ void runEval(const EvalCliOptions& o) {
                fmt::format("eval: {} on {} ({} frames, kind {}), max depth {}, despecular {}",
                            predictor->name(), o.data, ds->size(), eo.kind_label,
                            eo.max_depth > 0 ? fmt::format("{} mm", eo.max_depth) : std::string("none"),
-                           despecularMethodName(stage.method()))
+                           specular::despecularMethodName(stage.method()))
                    .c_str());
-  EvalResult r = evaluate(*ds, *predictor, eo);
-  writeEvalOutputs(out, r);
+  eval::EvalResult r = eval::evaluate(*ds, *predictor, eo);
+  eval::writeEvalOutputs(out, r);
   const std::string label = o.label.empty() ? r.model : o.label;
-  const std::string text = formatTable({TableRow{label, r}}, table);
+  const std::string text = eval::formatTable({eval::TableRow{label, r}}, table);
   data::writeFileAtomic(data::fs::path(out) / "table.txt", text);
   fmt::print("{}", text);
   if (r.all.no_prediction > 0) {
     fmt::print("{} of the GT pixels ({:.2f} %) had no prediction of {}'s own ({})\n", r.all.no_prediction,
                100.0 * r.all.noPredictionShare(), r.model,
-               o.model == "sgbm" ? fmt::format("--sgbm-invalid {}", sgbmInvalidName(sgbm.invalid))
+               o.model == "sgbm" ? fmt::format("--sgbm-invalid {}", eval::sgbmInvalidName(sgbm.invalid))
                                  : std::string("scored as depth 0"));
   }
   fmt::print(

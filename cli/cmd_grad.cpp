@@ -16,6 +16,7 @@
 #include "loss/sttr_loss.h"
 #include "runtime/error.h"
 #include "runtime/safetensors.h"
+#include "train/objective.h"
 
 namespace endodepth::cli {
 namespace {
@@ -53,7 +54,7 @@ void runGrad(const GradOptions& o) {
   if (gt.type() != CV_32FC1) gt.convertTo(gt, CV_32F);
   const std::size_t valid = data::sanitizeInvalid(gt);  // non-finite or <= 0 -> 0 (invalid)
   applyDeviceFlags(o.device);
-  auto model = loadSttrModel(o.weights);
+  auto model = nets::loadSttrModel(o.weights);
   model->train();
   const auto [left, right] = sttrInputs(pair);
   const Tensor occ =
@@ -62,15 +63,7 @@ void runGrad(const GradOptions& o) {
       o.occlusion_right.empty() ? Tensor() : readMask(o.occlusion_right, "--occlusion-right", H, W);
   const std::vector<float> gv(gt.ptr<float>(), gt.ptr<float>() + gt.total());
   const nets::SttrOutput out = model->forward(left, right, occ);
-  SttrLossInputs in;
-  in.attn = out.attn_ot;
-  in.disp_low = out.disp_low;
-  in.disp = out.disp;
-  in.occ = out.occ;
-  in.gt_disp = Tensor::fromHost(gv, {1, H, W});
-  in.occ_mask = occ;
-  in.occ_mask_right = occ_r;
-  const SttrLosses l = sttrLosses(in);
+  const SttrLosses l = sttrLosses(train::sttrLossInputs(out, Tensor::fromHost(gv, {1, H, W}), occ, occ_r));
   l.total.backward();
   nlohmann::json j;
   j["rr"] = l.rr.item();

@@ -10,7 +10,6 @@
 #include <string>
 #include <vector>
 
-#include "cli/cmd_despecular.h"
 #include "cli/common.h"
 #include "cli/sttr_cli.h"
 #include "data/calib.h"
@@ -20,6 +19,7 @@
 #include "loss/depth.h"
 #include "runtime/autograd.h"
 #include "runtime/error.h"
+#include "specular/stage.h"
 
 namespace endodepth::cli {
 namespace {
@@ -27,7 +27,7 @@ namespace {
 struct InferOptions {
   std::string model = "sttr-light", weights, left, right, out, calib;
   DeviceFlags device;
-  DespecularFlags despecular;  // --despecular none|classical|net, applied to both views before matching
+  specular::StageConfig despecular;  // --despecular none|classical|net, applied to both views before matching
 };
 
 cv::Mat toMat(const std::vector<float>& v, int h, int w) {
@@ -50,12 +50,12 @@ void runInfer(const InferOptions& o) {
   }
   data::fs::create_directories(o.out);
   applyDeviceFlags(o.device);
-  const Despecularizer stage(o.despecular);
+  const specular::Despecularizer stage(o.despecular);
   if (stage.enabled()) {
     pair.left = stage.apply(pair.left);
     pair.right = stage.apply(pair.right);
   }
-  auto model = loadSttrModel(o.weights);
+  auto model = nets::loadSttrModel(o.weights);
   model->eval();
   const int H = pair.left.rows, W = pair.left.cols;
   NoGradGuard no_grad;
@@ -68,7 +68,7 @@ void runInfer(const InferOptions& o) {
   data::writePfm(dir / "occlusion.pfm", occ);
   nlohmann::json j;
   j["model"] = o.model;
-  j["despecular"] = despecularMethodName(stage.method());
+  j["despecular"] = specular::despecularMethodName(stage.method());
   j["width"] = W;
   j["height"] = H;
   j["disparity"] = (dir / "disparity.pfm").string();

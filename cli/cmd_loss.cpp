@@ -1,4 +1,4 @@
-// `endodepth loss`: the Oriented Point loss (DESIGN.md section 6) of a predicted depth map against a GT depth
+// `endodepth loss`: the Oriented Point loss (docs/design.md, "Losses") of a predicted depth map against a GT depth
 // map, as one JSON object on stdout; optionally dL_OP/dPRED as a one-channel float image.
 #include <fmt/core.h>
 

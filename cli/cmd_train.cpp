@@ -6,15 +6,15 @@
 
 #include "cli/common.h"
 #include "cli/sttr_cli.h"
-#include "cli/trainer.h"
 #include "runtime/error.h"
+#include "train/trainer.h"
 
 namespace endodepth::cli {
 namespace {
 
 struct TrainFlags {
   DeviceFlags dev;
-  TrainConfig cfg;
+  train::TrainConfig cfg;
   std::string data, val, out, init, resume;
   std::string crop = "256x512";
   std::string loss = "rr:1,l1_raw:1,l1:1,occ_be:1";
@@ -31,7 +31,7 @@ std::int64_t envStep(const char* name) {
 }
 
 void runTrainCommand(TrainFlags& f) {
-  TrainConfig& c = f.cfg;
+  train::TrainConfig& c = f.cfg;
   checkModelName(c.model);
   c.data = f.data;
   c.val_data = f.val;
@@ -46,7 +46,7 @@ void runTrainCommand(TrainFlags& f) {
   c.debug_nan_step = envStep("ENDODEPTH_DEBUG_NAN_STEP");
   c.validate();  // flag errors before the device starts
   applyDeviceFlags(f.dev);
-  runTraining(c);
+  train::runTraining(c);
   printProfileIfEnabled(f.dev);
 }
 
@@ -54,7 +54,7 @@ void runTrainCommand(TrainFlags& f) {
 
 void registerTrain(CLI::App& app) {
   static TrainFlags f;
-  TrainConfig& c = f.cfg;
+  train::TrainConfig& c = f.cfg;
   auto* cmd = app.add_subcommand(
       "train",
       "Train STTR-light (STTR's losses + the weighted Oriented Point loss) with AdamW, gradient clipping and "

@@ -4,6 +4,8 @@
 
 #include <cstdio>
 
+#include "runtime/error.h"
+
 #include "runtime/context.h"
 
 namespace endodepth::cli {
@@ -25,6 +27,16 @@ void printProfileIfEnabled(const DeviceFlags& flags) {
   auto& ctx = Context::global();
   ctx.finish();
   fmt::print(stderr, "\nper-kernel profile on {}:\n{}", ctx.device().name, ctx.profiler().report());
+}
+
+std::pair<int, int> parseHxW(const std::string& text, const std::string& flag) {
+  int h = 0, w = 0;
+  char x = 0, extra = 0;
+  if (std::sscanf(text.c_str(), "%d%c%d%c", &h, &x, &w, &extra) != 3 || (x != 'x' && x != 'X') || h < 0 ||
+      w < 0) {
+    throw Error(fmt::format("{} must look like HxW (e.g. 256x512), got '{}'", flag, text));
+  }
+  return {h, w};
 }
 
 }  // namespace endodepth::cli

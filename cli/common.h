@@ -3,6 +3,11 @@
 
 #include <CLI/CLI.hpp>
 #include <string>
+#include <utility>
+
+namespace endodepth::specular {
+struct StageConfig;
+}
 
 namespace endodepth::cli {
 
@@ -20,21 +25,27 @@ void applyDeviceFlags(const DeviceFlags& flags);
 // Prints the per-kernel profile table to stderr when --profile was given.
 void printProfileIfEnabled(const DeviceFlags& flags);
 
+// Adds --despecular none|classical|net and --despecular-weights FILE (cli/cmd_despecular.cpp).
+void addDespecularFlags(CLI::App& app, specular::StageConfig& config);
+
+// "HxW" -> (h, w); throws naming `flag`.
+std::pair<int, int> parseHxW(const std::string& text, const std::string& flag);
+
 // Subcommand registration; each lives in its own cmd_*.cpp.
 void registerDevices(CLI::App& app);
 void registerSelftest(CLI::App& app);  // cli/cmd_selftest.cpp: the runtime exercised end to end
-void registerDemo(CLI::App& app);      // cli/cmd_demo.cpp: synthetic data, training, evaluation (issue 8)
-void registerAblation(CLI::App& app);  // cli/cmd_ablation.cpp: the paper's Table 1 ablation (issue 8)
+void registerDemo(CLI::App& app);      // cli/cmd_demo.cpp: synthetic data, training, evaluation
+void registerAblation(CLI::App& app);  // cli/cmd_ablation.cpp: the paper's Table 1 ablation
 void registerSynth(CLI::App& app);
 void registerRectify(CLI::App& app);
 void registerLoss(CLI::App& app);
-void registerInfer(CLI::App& app);            // cli/cmd_infer.cpp (issue 9)
-void registerGrad(CLI::App& app);             // cli/cmd_grad.cpp (issue 9)
-void registerInitWeights(CLI::App& app);      // cli/cmd_init_weights.cpp (issue 9)
-void registerDespecular(CLI::App& app);       // cli/cmd_despecular.cpp (issue 6)
-void registerDespecularTrain(CLI::App& app);  // cli/cmd_despecular_train.cpp (issue 6)
-void registerTrain(CLI::App& app);            // cli/cmd_train.cpp (issue 8)
-void registerEval(CLI::App& app);             // cli/cmd_eval.cpp (issue 8)
-void registerBench(CLI::App& app);            // cli/cmd_bench.cpp (issue 7)
+void registerInfer(CLI::App& app);            // cli/cmd_infer.cpp
+void registerGrad(CLI::App& app);             // cli/cmd_grad.cpp
+void registerInitWeights(CLI::App& app);      // cli/cmd_init_weights.cpp
+void registerDespecular(CLI::App& app);       // cli/cmd_despecular.cpp
+void registerDespecularTrain(CLI::App& app);  // cli/cmd_despecular_train.cpp
+void registerTrain(CLI::App& app);            // cli/cmd_train.cpp
+void registerEval(CLI::App& app);             // cli/cmd_eval.cpp
+void registerBench(CLI::App& app);            // cli/cmd_bench.cpp
 
 }  // namespace endodepth::cli

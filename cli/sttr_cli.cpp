@@ -43,11 +43,4 @@ void checkModelName(const std::string& model) {
     throw Error(fmt::format("--model {}: unknown model (available: sttr-light)", model));
 }
 
-std::unique_ptr<nets::SttrLight> loadSttrModel(const std::string& path) {
-  nets::Initializer init(0);
-  auto model = std::make_unique<nets::SttrLight>(init);
-  nets::loadSttrWeights(*model, path);
-  return model;
-}
-
 }  // namespace endodepth::cli

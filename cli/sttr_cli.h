@@ -23,7 +23,5 @@ std::pair<Tensor, Tensor> sttrInputs(const StereoPair& pair);
 // Adds --model (only "sttr-light") to a subcommand.
 void addModelFlag(CLI::App& cmd, std::string& model);
 void checkModelName(const std::string& model);
-// A model with the weights of `path` (official names; see nets/sttr.h loadSttrWeights).
-std::unique_ptr<nets::SttrLight> loadSttrModel(const std::string& path);
 
 }  // namespace endodepth::cli

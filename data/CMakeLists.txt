@@ -1,5 +1,5 @@
-# endodepth_data: dataset readers, rectification, calibration checks, the synthetic endoscopic generator and
-# image/depth I/O. Host-only (OpenCV, OpenEXR, Eigen); it uses runtime/error.h for endodepth::Error and nothing else
+# endodepth_data: dataset readers, rectification, calibration checks, the synthetic endoscopic generator,
+# image/depth I/O, run logs (progress lines, CSV) and plots. Host-only (OpenCV, OpenEXR, Eigen); it uses runtime/error.h for endodepth::Error and nothing else
 # from runtime/, so it never touches OpenCL.
 add_library(endodepth_data STATIC
   calib.cpp
@@ -9,16 +9,13 @@ add_library(endodepth_data STATIC
   io_depth.cpp
   plot.cpp
   rectify.cpp
+  run_log.cpp
   sanity.cpp
   synth.cpp
   synth_noise.cpp
-  specular.cpp  # issue 6: classical highlight detection + inpainting
-  visualize.cpp  # issue 8: depth/error colour maps, PLY (infer, eval)
+  visualize.cpp  # depth/error colour maps, PLY (infer, eval)
 )
 target_include_directories(endodepth_data PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endodepth_data
   PUBLIC ${OpenCV_LIBS} fmt::fmt
   PRIVATE OpenEXR::OpenEXR nlohmann_json::nlohmann_json Eigen3::Eigen Threads::Threads endodepth_warnings)
-# issue 6: cv::inpaint (data/specular.cpp) lives in OpenCV's photo module.
-find_package(OpenCV 4 REQUIRED COMPONENTS photo)
-target_link_libraries(endodepth_data PUBLIC opencv_photo)

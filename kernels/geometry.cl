@@ -1,4 +1,4 @@
-// Geometry of depth maps (DESIGN.md section 6, derivation in docs/oploss.md); the Oriented Point (OP) loss itself is
+// Geometry of depth maps (docs/design.md, "Losses", derivation in docs/oploss.md); the Oriented Point (OP) loss itself is
 // in kernels/oploss.cl.
 //
 // Layouts: a depth map is [B, H, W] (row-major, x = column, y = row, 0-based); point images, Sobel gradients and

@@ -1,4 +1,4 @@
-// The Oriented Point (OP) loss, forward and backward fused (DESIGN.md section 6; derivation and implementation
+// The Oriented Point (OP) loss, forward and backward fused (docs/design.md, "Losses"; derivation and implementation
 // notes in docs/oploss.md, host side loss/oploss.cpp).
 //
 // Tiling: a work-item owns OP_OUT = 12 consecutive columns x `rows` rows (a kernel argument) of one image and

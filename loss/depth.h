@@ -1,8 +1,7 @@
 // Disparity <-> depth for a rectified stereo rig (kernels/geometry.cl), differentiable.
 //
-//   Z = fx * B / max(disp + doffs, disp_min)        (predicted depth from predicted disparity, DESIGN.md
-//   section 6) disp = fx * B / Z - doffs                        (GT disparity from GT depth; invalid Z -> 0 =
-//   invalid)
+//   Z = fx * B / max(disp + doffs, disp_min)   predicted depth from predicted disparity (docs/design.md)
+//   disp = fx * B / Z - doffs                  GT disparity from GT depth (invalid Z -> 0 = invalid)
 // with fx in pixels, B the baseline in mm (so Z is in mm) and doffs the Middlebury 2014 principal-point
 // offset x_right - x_left in pixels (0 for SCARED, Hamlyn, SceneFlow).
 #pragma once

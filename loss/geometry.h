@@ -1,5 +1,5 @@
 // Geometry of depth maps as differentiable ops (kernels/geometry.cl): back-projection with the intrinsics,
-// Sobel gradients of a point image, normals as the normalised cross product (DESIGN.md section 6).
+// Sobel gradients of a point image, normals as the normalised cross product (docs/design.md, "Losses").
 //
 // A depth map is [H, W], [B, H, W] or [B, 1, H, W] (mm); pixel (x, y) is column x, row y, 0-based. Point
 // images, gradients and normals are [B, 3, H, W]. Every op records its analytic backward on the autograd

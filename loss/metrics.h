@@ -1,4 +1,4 @@
-// Evaluation metrics of DESIGN.md section 8 (kernels/loss.cl; fp32 sums in a fixed order, read back as
+// Evaluation metrics of docs/design.md, "Evaluation" (kernels/loss.cl; fp32 sums in a fixed order, read back as
 // double).
 //
 // Depth: MAE and RMSE in mm over valid GT pixels (finite, > 0, and <= max_depth when max_depth > 0: 150 mm

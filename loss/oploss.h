@@ -1,4 +1,4 @@
-// The Oriented Point loss of DESIGN.md section 6 (kernels/geometry.cl; derivation in docs/oploss.md).
+// The Oriented Point loss of docs/design.md, "Losses" (kernels/geometry.cl; derivation in docs/oploss.md).
 //
 //   L_p2p = mean over valid u of |P^(u) - P(u)|_1   (valid: GT finite and > 0)
 //   L_n2n = mean over normal-valid u of (1 - <n^(u), n(u)>) + beta * S

@@ -327,7 +327,8 @@ void checkSttrInputSize(int left_h, int left_w, int right_h, int right_w) {
   }
 }
 
-SttrOutput SttrLight::forward(const Tensor& left, const Tensor& right, const Tensor& occ_mask) const {
+SttrOutput SttrLight::forward(const Tensor& left, const Tensor& right, const Tensor& occ_mask,
+                              const StageHook& on_stage) const {
   if (left.ndim() != 4 || left.size(1) != 3 || right.shape() != left.shape()) {
     throw Error(fmt::format("STTR-light: left {} and right {} must be equal [N, 3, H, W]", left.shapeStr(),
                             right.shapeStr()));
@@ -352,16 +353,28 @@ SttrOutput SttrLight::forward(const Tensor& left, const Tensor& right, const Ten
   } else if (training()) {
     occ_low = Tensor::zeros({N, h, w});
   }
-  const std::vector<Tensor> feats = backbone->forward(concat({left, right}, 0));
-  const Tensor tokens = tokenizer->forward(feats);  // [2N, C, h, w]
+  const auto stage = [&](const char* name) {
+    if (on_stage) on_stage(name);
+  };
+  std::vector<Tensor> feats = backbone->forward(concat({left, right}, 0));
+  stage("backbone");
+  Tensor tokens = tokenizer->forward(feats);  // [2N, C, h, w]
+  feats.clear();
   if (tokens.size(2) != h || tokens.size(3) != w) {
     throw Error(
         fmt::format("STTR-light: internal: tokens {} for an image of {}x{}", tokens.shapeStr(), W, H));
   }
-  const Tensor seq = reshape(permute(tokens, {0, 2, 3, 1}), {2 * N * h, w, kChannels});
-  const Tensor pos = relativePositionEncoding(static_cast<int>(w), kChannels, 10000.0f);
-  const Tensor raw = transformer->forward(narrow(seq, 0, 0, N * h), narrow(seq, 0, N * h, N * h), pos);
-  return regression_head->forward(reshape(raw, {N, h, w, w}), occ_low, left);
+  stage("tokenizer");
+  Tensor seq = reshape(permute(tokens, {0, 2, 3, 1}), {2 * N * h, w, kChannels});
+  tokens = Tensor();
+  Tensor raw = transformer->forward(narrow(seq, 0, 0, N * h), narrow(seq, 0, N * h, N * h),
+                                    relativePositionEncoding(static_cast<int>(w), kChannels, 10000.0f));
+  seq = Tensor();
+  stage("transformer");
+  SttrOutput out = regression_head->forward(reshape(raw, {N, h, w, w}), occ_low, left);
+  raw = Tensor();
+  stage("regression_head");
+  return out;
 }
 
 std::vector<std::string> SttrLight::batchNormNames() const {

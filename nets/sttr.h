@@ -1,4 +1,4 @@
-// STTR-light (DESIGN.md section 5), the model of the official PyTorch code (mli0603/stereo-transformer,
+// STTR-light (docs/design.md, "STTR-light"), the model of the official PyTorch code (mli0603/stereo-transformer,
 // branch sttr-light) assembled from the kernel library, with the official state_dict names and shapes
 // (2,333,347 parameters) so that a converted official checkpoint loads as it is. docs/sttr.md describes it.
 //
@@ -15,6 +15,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -170,7 +171,13 @@ class SttrLight : public Module {
   // is occluded; the official x.occ_mask) or undefined. With a mask the regression head uses the training
   // rule (norm = 1 only at occluded pixels); without one, in train() mode nothing is occluded (an all-zero
   // mask) and in eval() mode the official inference rule applies (norm < 0.1 -> 1).
-  SttrOutput forward(const Tensor& left, const Tensor& right, const Tensor& occ_mask = {}) const;
+  //
+  // `on_stage`, when given, is called after each stage ("backbone", "tokenizer", "transformer",
+  // "regression_head") once that stage's inputs that the next stages do not need are released, so a memory
+  // profile sees what the tape and the live outputs keep (`endodepth bench --memory-stages`).
+  using StageHook = std::function<void(const char* stage)>;
+  SttrOutput forward(const Tensor& left, const Tensor& right, const Tensor& occ_mask = {},
+                     const StageHook& on_stage = {}) const;
 
   SppBackbone* backbone;
   Tokenizer* tokenizer;
@@ -203,6 +210,8 @@ double sttrInitNormal(std::uint64_t seed, const std::string& name, std::uint64_t
 // `<bn>.num_batches_tracked` buffers; every other missing, unexpected or mis-shaped tensor is an error
 // naming it.
 void loadSttrWeights(SttrLight& model, const std::filesystem::path& path);
+// A model holding the weights of `path` (loadSttrWeights).
+std::unique_ptr<SttrLight> loadSttrModel(const std::filesystem::path& path);
 // Saves the parameters (F32) plus an I64 `num_batches_tracked` = 0 per BatchNorm, so that the file loads into
 // the official PyTorch model with load_state_dict(strict=True). Atomic.
 void saveSttrWeights(const SttrLight& model, const std::filesystem::path& path,

@@ -110,6 +110,13 @@ void loadSttrWeights(SttrLight& model, const std::filesystem::path& path) {
   model.loadStateDict(f);
 }
 
+std::unique_ptr<SttrLight> loadSttrModel(const std::filesystem::path& path) {
+  Initializer init(0);
+  auto model = std::make_unique<SttrLight>(init);
+  loadSttrWeights(*model, path);
+  return model;
+}
+
 void saveSttrWeights(const SttrLight& model, const std::filesystem::path& path,
                      const std::map<std::string, std::string>& metadata) {
   SafetensorsFile f;

@@ -67,25 +67,30 @@ endodepth_add_test(test_nets SOURCES nets/test_module.cpp nets/test_checkpoint.c
 endodepth_add_test(test_cli SOURCES cli/test_cli.cpp LABELS cli)
 target_compile_definitions(test_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_cli endodepth)
-endodepth_add_test(test_run_log SOURCES cli/test_run_log.cpp LIBS endodepth_cli_support LABELS cli)
-# Issue 8: `endodepth train` (exact resume, kill during a checkpoint write, non-finite stop, skipped samples).
-endodepth_add_test(test_train SOURCES cli/test_train.cpp LIBS endodepth_cli_support endodepth_data LABELS cli train)
+# --- train -----------------------------------------------------------------------------------------------------------
+# train/trainer.h and `endodepth train` (exact resume, kill during a checkpoint write, non-finite stop, skipped
+# samples).
+endodepth_add_test(test_train SOURCES train/test_train.cpp LIBS endodepth_train LABELS cli train)
 target_compile_definitions(test_train PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_train endodepth)
-# The STTR-light objective and prediction helpers shared by train, eval, ablation, demo and bench.
-endodepth_add_test(test_sttr_step SOURCES cli/test_sttr_step.cpp LIBS endodepth_cli_support LABELS cli nets)
+# The STTR-light objective (train/objective.h) and the prediction helpers (eval/predict.h) shared by train, eval,
+# ablation, demo and bench.
+endodepth_add_test(test_sttr_step SOURCES train/test_objective.cpp LIBS endodepth_train LABELS train nets)
+
+# --- command line ----------------------------------------------------------------------------------------------------
 # `demo` (the Quick start's main job) and `ablation` through the real command, tiny budgets.
 endodepth_add_test(test_demo SOURCES cli/test_demo.cpp LIBS nlohmann_json::nlohmann_json LABELS cli train)
 target_compile_definitions(test_demo PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_demo endodepth)
-# `endodepth bench` (issue 7): JSON fields of whole STTR-light steps at 128x128 and its argument errors (no speed).
-endodepth_add_test(test_bench SOURCES cli/test_bench.cpp LIBS nlohmann_json::nlohmann_json LABELS cli bench)
+# `endodepth bench`: JSON fields of whole STTR-light steps at 128x128 and its argument errors (no speed).
+endodepth_add_test(test_bench SOURCES cli/test_bench.cpp LIBS endodepth_nets nlohmann_json::nlohmann_json LABELS cli bench)
 target_compile_definitions(test_bench PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_bench endodepth)
 
-# `endodepth eval` and cli/evaluation.h (issue 8): oracle / offset metrics, pixel-weighted merging, SGBM and
-# STTR-light through the command, argument errors.
-endodepth_add_test(test_eval SOURCES cli/test_eval.cpp LIBS endodepth_cli_support nlohmann_json::nlohmann_json
+# --- eval ------------------------------------------------------------------------------------------------------------
+# eval/evaluation.h and `endodepth eval`: oracle / offset metrics, pixel-weighted merging, SGBM and STTR-light
+# through the command, argument errors.
+endodepth_add_test(test_eval SOURCES eval/test_eval.cpp LIBS endodepth_eval nlohmann_json::nlohmann_json
                    LABELS cli eval)
 target_compile_definitions(test_eval PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_eval endodepth)
@@ -93,8 +98,10 @@ add_dependencies(test_eval endodepth)
 # --- data ------------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_data SOURCES data/test_io_depth.cpp data/test_calib.cpp data/test_rectify.cpp
                    data/test_datasets.cpp data/test_synth.cpp data/test_plot.cpp LIBS endodepth_data LABELS data)
-# data/visualize.h (issue 8): colour maps, error maps, PLY.
+# data/visualize.h: colour maps, error maps, PLY.
 endodepth_add_test(test_visualize SOURCES data/test_visualize.cpp LIBS endodepth_data LABELS data)
+# data/run_log.h: progress lines and CSV logs that survive a resume.
+endodepth_add_test(test_run_log SOURCES data/test_run_log.cpp LIBS endodepth_data LABELS data train)
 endodepth_add_test(test_data_cli SOURCES data/test_data_cli.cpp LIBS endodepth_data LABELS data)
 target_compile_definitions(test_data_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_data_cli endodepth)
@@ -108,21 +115,29 @@ target_compile_definitions(test_loss_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE
 add_dependencies(test_loss_cli endodepth)
 
 # --- specular --------------------------------------------------------------------------------------------------------
-# Issue 6: classical highlight detection/inpainting, the BCE/L1 ops, the two-stage network, the despecular commands.
-endodepth_add_test(test_specular_classical SOURCES specular/test_specular_classical.cpp LIBS endodepth_data
+# Classical highlight detection/inpainting, the BCE/L1 losses, the two-stage network and the stage
+# (specular/stage.h), the despecular commands.
+endodepth_add_test(test_specular_classical SOURCES specular/test_specular_classical.cpp LIBS endodepth_specular
                    LABELS specular data)
-endodepth_add_test(test_specular_ops SOURCES specular/test_specular_ops.cpp LABELS specular kernels)
-# The network test also checks the reusable stage (cli/cmd_despecular.h, in endodepth_cli_support).
-endodepth_add_test(test_specular_net SOURCES specular/test_specular_net.cpp LIBS endodepth_cli_support
+endodepth_add_test(test_specular_ops SOURCES specular/test_specular_ops.cpp LIBS endodepth_loss
+                   LABELS specular kernels)
+endodepth_add_test(test_specular_net SOURCES specular/test_specular_net.cpp LIBS endodepth_specular
                    LABELS specular nets)
 endodepth_add_test(test_specular_cli SOURCES specular/test_specular_cli.cpp LIBS endodepth_data LABELS specular cli)
 target_compile_definitions(test_specular_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_specular_cli endodepth)
 
 # --- nets: STTR ------------------------------------------------------------------------------------------------------
-# Issue 9: STTR-light against tests/reference/gen_sttr.py (names, seeded init, weight files, eval outputs, train
+# STTR-light against tests/reference/gen_sttr.py (names, seeded init, weight files, eval outputs, train
 # losses and every parameter's gradient).
 endodepth_add_test(test_sttr SOURCES nets/test_sttr.cpp LIBS endodepth_nets endodepth_loss endodepth_data
                    nlohmann_json::nlohmann_json LABELS nets)
 target_compile_definitions(test_sttr PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_sttr endodepth)
+
+# --- layout ----------------------------------------------------------------------------------------------------------
+# Every include points down the layers (runtime, data, nets, loss, specular, eval, train, cli); tests/ and
+# benchmarks/ include libraries only, never cli/.
+add_test(NAME Layers.IncludeDirection
+         COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/check_layers.cmake)
+set_tests_properties(Layers.IncludeDirection PROPERTIES LABELS layout)

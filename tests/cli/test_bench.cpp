@@ -6,6 +6,8 @@
 #include <cstdio>
 #include <nlohmann/json.hpp>
 #include <string>
+
+#include "nets/sttr.h"
 #include "tests/support/cli_run.h"
 
 #ifndef ENDODEPTH_BINARY
@@ -67,11 +69,11 @@ void expectCommonFields(const nlohmann::json& j, const std::string& what, int re
   }
   const auto peak = j["peak_device_bytes"].get<std::int64_t>();
   // At least the parameters (2,333,347 floats) are on the device; the peak includes what is alive throughout.
-  EXPECT_GE(peak, 2333347 * 4);
+  EXPECT_GE(peak, endodepth::nets::kSttrParameterCount * 4);
   EXPECT_GE(peak, j["device_bytes_persistent"].get<std::int64_t>());
   EXPECT_GE(j["device_bytes_held"].get<std::int64_t>(), peak);
   EXPECT_GT(j["host_peak_rss_bytes"].get<std::int64_t>(), 0);
-  EXPECT_EQ(j.value("parameters", 0), 2333347);
+  EXPECT_EQ(j.value("parameters", std::int64_t{0}), endodepth::nets::kSttrParameterCount);
 }
 
 TEST(Bench, InferJson) {
@@ -89,7 +91,7 @@ TEST(Bench, TrainStepJson) {
   EXPECT_GT(j["loss"].get<double>(), 0.0);
   EXPECT_NEAR(j.value("op_weight", -1.0), 0.05, 1e-7);
   // A training step keeps the AdamW moments alive: more persistent memory than the parameters alone (x3).
-  EXPECT_GE(j["device_bytes_persistent"].get<std::int64_t>(), 3 * 2333347 * 4);
+  EXPECT_GE(j["device_bytes_persistent"].get<std::int64_t>(), 3 * endodepth::nets::kSttrParameterCount * 4);
 }
 
 TEST(Bench, ProfileAddsTopKernels) {

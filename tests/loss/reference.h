@@ -1,4 +1,4 @@
-// Double-precision host references of the geometry and the OP loss (DESIGN.md section 6), written from the
+// Double-precision host references of the geometry and the OP loss (docs/design.md, "Losses"), written from the
 // specification independently of the kernels; used by the gradient checks (finite differences in double).
 #pragma once
 

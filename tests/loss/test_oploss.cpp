@@ -1,4 +1,4 @@
-// The OP loss (DESIGN.md section 6): analytic surfaces, gradient checks of every term, PyTorch reference
+// The OP loss (docs/design.md, "Losses"): analytic surfaces, gradient checks of every term, PyTorch reference
 // values, the empty-valid-set case, determinism. Tolerances: forward 1e-5 relative + 1e-6 absolute against
 // the double host reference; gradients 1e-3 relative per element with the toolkit's scale-aware 1e-4 floor;
 // against PyTorch (float64 on the same fp32 inputs): 1e-4 relative on every loss value and 1e-3 relative (max

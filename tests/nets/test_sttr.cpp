@@ -4,7 +4,7 @@
 // the eval()-mode outputs and the train()-mode losses and gradients for a procedural 128 x 136 stereo pair,
 // and the commands.
 //
-// Tolerances (issue 9): eval disparity within 0.01 px of the float64 model on >= 99% of pixels; each loss
+// Tolerances: eval disparity within 0.01 px of the float64 model on >= 99% of pixels; each loss
 // term 1e-4 relative; each parameter's gradient (norm of the difference over the norm, on the fixture's
 // fixed subset of at most 1024 elements, and the norms of the whole tensors) 1e-3 relative, or 3x the
 // float32 model's own error where that is larger (its largest over three float32 runs of the reference, on
@@ -321,7 +321,7 @@ TEST(SttrCli, InitWeightsInferAndGradMatchTheReference) {
   EXPECT_GE(double(within) / (H * W), 0.99);
   EXPECT_TRUE(std::filesystem::exists(dir / "inf" / "occlusion.pfm"));
 
-  // The specularity stage runs on both views before matching (issue 6); a network without weights is an error.
+  // The specularity stage runs on both views before matching; a network without weights is an error.
   r = runCli("infer --model sttr-light --weights " + d + "w.safetensors --left " + d + "left.png --right " +
                  d + "right.png --out " + d + "inf_spec --despecular classical",
              dir);

@@ -7,14 +7,14 @@
 #include <cstdio>
 #include <opencv2/imgproc.hpp>
 
-#include "data/specular.h"
 #include "data/synth.h"
 #include "runtime/error.h"
+#include "specular/classical.h"
 
 namespace endodepth {
 namespace {
 
-using data::HighlightParams;
+using specular::HighlightParams;
 
 struct Figures {
   double iou = 0, psnr_input = 0, psnr_restored = 0;
@@ -33,14 +33,14 @@ Figures evaluate(int count, int w, int h, std::uint64_t seed, const HighlightPar
       const cv::Mat& clean = v == 0 ? pr.left_clean : pr.right_clean;
       const cv::Mat& gt = v == 0 ? pr.highlight_left : pr.highlight_right;
       cv::Mat mask;
-      const cv::Mat out = data::removeHighlightsClassical(img, params, &mask);
+      const cv::Mat out = specular::removeHighlightsClassical(img, params, &mask);
       inter += cv::countNonZero(mask & gt);
       uni += cv::countNonZero(mask | gt);
       double s = 0, c = 0;
-      data::squaredErrorInMask(img, clean, gt, s, c);
+      specular::squaredErrorInMask(img, clean, gt, s, c);
       sse_in += s;
       n += c;
-      data::squaredErrorInMask(out, clean, gt, s, c);
+      specular::squaredErrorInMask(out, clean, gt, s, c);
       sse_out += s;
     }
   }
@@ -66,14 +66,14 @@ TEST(SpecularClassical, CleanImageHasFewDetections) {
   sp.width = 160;
   sp.height = 128;
   const data::SynthPair pr = data::renderSynthPair(sp, 5, 0);
-  const cv::Mat mask = data::detectHighlights(pr.left_clean);
+  const cv::Mat mask = specular::detectHighlights(pr.left_clean);
   EXPECT_LT(cv::countNonZero(mask), static_cast<int>(0.06 * static_cast<double>(mask.total())));
 }
 
 TEST(SpecularClassical, NoHighlightLeavesImageUntouched) {
   cv::Mat flat(40, 50, CV_8UC3, cv::Scalar(150, 70, 60));
   cv::Mat mask;
-  const cv::Mat out = data::removeHighlightsClassical(flat, {}, &mask);
+  const cv::Mat out = specular::removeHighlightsClassical(flat, {}, &mask);
   EXPECT_EQ(cv::countNonZero(mask), 0);
   EXPECT_EQ(cv::norm(out, flat, cv::NORM_INF), 0.0);
 }
@@ -81,11 +81,11 @@ TEST(SpecularClassical, NoHighlightLeavesImageUntouched) {
 TEST(SpecularClassical, FindsAWhiteSpotOnRedTissue) {
   cv::Mat img(64, 64, CV_8UC3, cv::Scalar(170, 80, 70));
   cv::circle(img, {30, 20}, 4, cv::Scalar(255, 250, 245), cv::FILLED);
-  const cv::Mat mask = data::detectHighlights(img);
+  const cv::Mat mask = specular::detectHighlights(img);
   cv::Mat truth(img.size(), CV_8UC1, cv::Scalar(0));
   cv::circle(truth, {30, 20}, 4, cv::Scalar(255), cv::FILLED);
-  EXPECT_GT(data::maskIoU(mask, truth), 0.8);
-  const cv::Mat out = data::inpaintHighlights(img, mask);
+  EXPECT_GT(specular::maskIoU(mask, truth), 0.8);
+  const cv::Mat out = specular::inpaintHighlights(img, mask);
   const cv::Vec3b c = out.at<cv::Vec3b>(20, 30);
   EXPECT_NEAR(c[0], 170, 3);
   EXPECT_NEAR(c[1], 80, 3);
@@ -93,25 +93,25 @@ TEST(SpecularClassical, FindsAWhiteSpotOnRedTissue) {
 }
 
 TEST(SpecularClassical, RejectsBadInputAndParameters) {
-  EXPECT_THROW(data::detectHighlights(cv::Mat()), Error);
-  EXPECT_THROW(data::detectHighlights(cv::Mat(8, 8, CV_8UC1, cv::Scalar(0))), Error);
+  EXPECT_THROW(specular::detectHighlights(cv::Mat()), Error);
+  EXPECT_THROW(specular::detectHighlights(cv::Mat(8, 8, CV_8UC1, cv::Scalar(0))), Error);
   HighlightParams p;
   p.rel_ratio = 0.5;
-  EXPECT_THROW(data::detectHighlights(cv::Mat(8, 8, CV_8UC3, cv::Scalar(0)), p), Error);
-  EXPECT_THROW(data::inpaintHighlights(cv::Mat(8, 8, CV_8UC3), cv::Mat(4, 4, CV_8UC1)), Error);
+  EXPECT_THROW(specular::detectHighlights(cv::Mat(8, 8, CV_8UC3, cv::Scalar(0)), p), Error);
+  EXPECT_THROW(specular::inpaintHighlights(cv::Mat(8, 8, CV_8UC3), cv::Mat(4, 4, CV_8UC1)), Error);
 }
 
 TEST(SpecularMetrics, IoUAndPsnr) {
   cv::Mat a(4, 4, CV_8UC1, cv::Scalar(0)), b(4, 4, CV_8UC1, cv::Scalar(0));
-  EXPECT_EQ(data::maskIoU(a, b), 1.0);
+  EXPECT_EQ(specular::maskIoU(a, b), 1.0);
   a(cv::Rect(0, 0, 2, 2)) = 255;
   b(cv::Rect(1, 0, 2, 2)) = 255;
-  EXPECT_NEAR(data::maskIoU(a, b), 2.0 / 6.0, 1e-12);
+  EXPECT_NEAR(specular::maskIoU(a, b), 2.0 / 6.0, 1e-12);
   cv::Mat x(4, 4, CV_8UC3, cv::Scalar(10, 10, 10)), y(4, 4, CV_8UC3, cv::Scalar(20, 10, 10));
   // MSE inside the mask: 100 / 3 per value.
-  EXPECT_NEAR(data::psnrInMask(x, y, a), 10 * std::log10(255.0 * 255.0 / (100.0 / 3)), 1e-9);
-  EXPECT_TRUE(std::isinf(data::psnrInMask(x, x, a)));
-  EXPECT_TRUE(std::isnan(data::psnrInMask(x, y, cv::Mat(4, 4, CV_8UC1, cv::Scalar(0)))));
+  EXPECT_NEAR(specular::psnrInMask(x, y, a), 10 * std::log10(255.0 * 255.0 / (100.0 / 3)), 1e-9);
+  EXPECT_TRUE(std::isinf(specular::psnrInMask(x, x, a)));
+  EXPECT_TRUE(std::isnan(specular::psnrInMask(x, y, cv::Mat(4, 4, CV_8UC1, cv::Scalar(0)))));
 }
 
 }  // namespace

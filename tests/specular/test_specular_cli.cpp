@@ -104,10 +104,11 @@ TEST_F(DespecularCli, TrainThenRunNet) {
                        " --steps 3 --crop 32x32 --batch 2 --depth 3 --base-channels 4 --max-channels 8 "
                        "--checkpoint-every 2 --log-every 1 --seed 3");
   ASSERT_EQ(t.status, 0) << t.out;
-  EXPECT_TRUE(contains(t.out, "step     3/3")) << t.out;
+  EXPECT_TRUE(contains(t.out, "step 3/3")) << t.out;
   EXPECT_TRUE(contains(t.out, "ETA")) << t.out;
   EXPECT_TRUE(contains(t.out, "held-out")) << t.out;
-  for (const char* f : {"weights.safetensors", "checkpoint.safetensors", "log.csv", "metrics.json"})
+  for (const char* f : {"weights.safetensors", "ckpt_00000002.safetensors", "ckpt_00000003.safetensors",
+                        "log.csv", "metrics.json"})
     EXPECT_TRUE(fs::exists(run_dir / f)) << f;
   std::ifstream log(run_dir / "log.csv");
   std::string header;
@@ -119,6 +120,40 @@ TEST_F(DespecularCli, TrainThenRunNet) {
           in.string() + " --out " + (dir_ / "n.png").string() + " --mask-out " + (dir_ / "nm.png").string());
   ASSERT_EQ(r.status, 0) << r.out;
   EXPECT_EQ(endodepth::data::readRgb8(dir_ / "n.png").size(), cv::Size(64, 64));
+}
+
+// Stopped after 2 steps and resumed to 4, the run ends with the uninterrupted run's weights bit for bit (the same
+// crops, flips and AdamW state), and its log reads as the uninterrupted one's.
+TEST_F(DespecularCli, ResumeIsExact) {
+  const std::string common = " --data " + (dir_ / "synth").string() +
+                             " --crop 32x32 --batch 2 --depth 3 --base-channels 4 --max-channels 8 "
+                             "--checkpoint-every 2 --log-every 1 --seed 5";
+  const fs::path full = dir_ / "full", part = dir_ / "part";
+  ASSERT_EQ(run("despecular-train --out " + full.string() + " --steps 4" + common).status, 0);
+  ASSERT_EQ(run("despecular-train --out " + part.string() + " --steps 4 --stop-after 2" + common).status, 0);
+  EXPECT_FALSE(fs::exists(part / "weights.safetensors"));  // stopped: checkpoints only
+  const Result again = run("despecular-train --out " + part.string() + " --steps 4" + common);
+  EXPECT_NE(again.status, 0);  // a run folder with checkpoints needs --resume
+  EXPECT_TRUE(contains(again.out, "--resume")) << again.out;
+  const Result r = run("despecular-train --resume " + part.string() + " --steps 4" + common);
+  ASSERT_EQ(r.status, 0) << r.out;
+  auto bytes = [](const fs::path& p) {
+    std::ifstream in(p, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  // The weight files carry the same metadata (config, step, seed), so the whole files agree; so do the last
+  // checkpoints (weights, AdamW moments, RNG state).
+  EXPECT_TRUE(bytes(full / "weights.safetensors") == bytes(part / "weights.safetensors"));
+  EXPECT_TRUE(bytes(full / "ckpt_00000004.safetensors") == bytes(part / "ckpt_00000004.safetensors"));
+  auto steps = [](const fs::path& log) {
+    std::ifstream in(log);
+    std::string line, out;
+    std::getline(in, line);
+    while (std::getline(in, line)) out += line.substr(0, line.find(',')) + " ";
+    return out;
+  };
+  EXPECT_EQ(steps(part / "log.csv"), "1 2 3 4 ");
+  EXPECT_EQ(steps(full / "log.csv"), steps(part / "log.csv"));
 }
 
 }  // namespace

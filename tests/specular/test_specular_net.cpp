@@ -8,19 +8,19 @@
 #include <filesystem>
 #include <set>
 
-#include "cli/cmd_despecular.h"
-#include "data/specular.h"
 #include "data/synth.h"
-#include "nets/specular.h"
 #include "runtime/error.h"
 #include "runtime/optim.h"
+#include "specular/classical.h"
+#include "specular/net.h"
+#include "specular/stage.h"
 
 namespace endodepth {
 namespace {
 
 namespace fs = std::filesystem;
-using nets::SpecularNet;
-using nets::SpecularNetConfig;
+using specular::SpecularNet;
+using specular::SpecularNetConfig;
 
 const SpecularNetConfig kSmall{.base_channels = 4, .max_channels = 8, .depth = 3};
 
@@ -69,7 +69,7 @@ TEST(SpecularNet, ForwardBlendAndGradients) {
       }
   EXPECT_LT(worst, 1e-5);
   const auto loss =
-      nets::specularLoss(out, Tensor::fromHost(mv, {2, 1, H, W}), Tensor::fromHost(cv, {2, 3, H, W}));
+      specular::specularLoss(out, Tensor::fromHost(mv, {2, 1, H, W}), Tensor::fromHost(cv, {2, 3, H, W}));
   loss.total.backward();
   EXPECT_TRUE(std::isfinite(loss.total.item()));
   EXPECT_NEAR(loss.total.item(), loss.bce.item() + 10.0f * loss.l1.item(), 1e-4);
@@ -81,7 +81,7 @@ TEST(SpecularNet, ForwardBlendAndGradients) {
   }
   EXPECT_THROW(net.forward(Tensor::zeros({1, 3, 12, 16})), Error);  // not a multiple of 8
   EXPECT_THROW(net.forward(Tensor::zeros({1, 4, 16, 16})), Error);
-  EXPECT_THROW(nets::specularLoss(out, Tensor::zeros({2, 1, H, H}), Tensor::fromHost(cv, {2, 3, H, W})),
+  EXPECT_THROW(specular::specularLoss(out, Tensor::zeros({2, 1, H, H}), Tensor::fromHost(cv, {2, 3, H, W})),
                Error);
 }
 
@@ -90,15 +90,15 @@ TEST(SpecularNet, WeightsRoundTripAndErrors) {
   fs::create_directories(dir);
   const SpecularNet net(7, kSmall);
   nets::saveWeights(net, dir / "w.safetensors", net.metadata());
-  const auto back = nets::loadSpecularNet(dir / "w.safetensors");
+  const auto back = specular::loadSpecularNet(dir / "w.safetensors");
   EXPECT_EQ(back->config().depth, 3);
   EXPECT_EQ(back->config().base_channels, 4);
   const auto a = net.stateDict(), b = back->stateDict();
   for (const auto& [k, t] : a) EXPECT_EQ(t.toHost(), b.at(k).toHost()) << k;
-  EXPECT_THROW(nets::loadSpecularNet(dir / "missing.safetensors"), Error);
+  EXPECT_THROW(specular::loadSpecularNet(dir / "missing.safetensors"), Error);
   nets::saveWeights(net, dir / "other.safetensors", {{"model", "sttr"}});
   try {
-    nets::loadSpecularNet(dir / "other.safetensors");
+    specular::loadSpecularNet(dir / "other.safetensors");
     ADD_FAILURE() << "expected an error";
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("other.safetensors"), std::string::npos) << e.what();
@@ -110,18 +110,18 @@ TEST(SpecularNet, StageHandlesAnySize) {
   const SpecularNet net(9, kSmall);
   cv::Mat img(37, 51, CV_8UC3, cv::Scalar(160, 80, 70));
   cv::Mat mask;
-  const cv::Mat out = cli::despecular(img, cli::DespecularMethod::Net, &net, &mask);
+  const cv::Mat out = specular::despecular(img, specular::DespecularMethod::Net, &net, &mask);
   EXPECT_EQ(out.size(), img.size());
   EXPECT_EQ(out.type(), CV_8UC3);
   EXPECT_EQ(mask.size(), img.size());
   EXPECT_EQ(mask.type(), CV_8UC1);
-  EXPECT_THROW(cli::despecular(img, cli::DespecularMethod::Net, nullptr), Error);
-  const cv::Mat same = cli::despecular(img, cli::DespecularMethod::None, nullptr, &mask);
+  EXPECT_THROW(specular::despecular(img, specular::DespecularMethod::Net, nullptr), Error);
+  const cv::Mat same = specular::despecular(img, specular::DespecularMethod::None, nullptr, &mask);
   EXPECT_EQ(cv::norm(same, img, cv::NORM_INF), 0.0);
   EXPECT_EQ(cv::countNonZero(mask), 0);
-  EXPECT_EQ(cli::parseDespecularMethod("classical"), cli::DespecularMethod::Classical);
-  EXPECT_THROW(cli::parseDespecularMethod("magic"), Error);
-  EXPECT_THROW(cli::Despecularizer(cli::DespecularMethod::Net), Error);  // no weights
+  EXPECT_EQ(specular::parseDespecularMethod("classical"), specular::DespecularMethod::Classical);
+  EXPECT_THROW(specular::parseDespecularMethod("magic"), Error);
+  EXPECT_THROW(specular::Despecularizer(specular::DespecularMethod::Net), Error);  // no weights
 }
 
 // A short fit on two synthetic views (64x64 crops): the restored image must beat the untouched input inside the
@@ -140,15 +140,15 @@ TEST(SpecularNet, ShortFitBeatsInputInsideHighlights) {
     masks.push_back(pr.highlight_left(r).clone());
   }
   ASSERT_EQ(imgs.size(), 2u);
-  const Tensor x = Tensor::fromHost(cli::rgbToNetInput(imgs), {2, 3, 64, 64});
-  const Tensor clean = Tensor::fromHost(cli::rgbToNetInput(cleans), {2, 3, 64, 64});
-  const Tensor gt = Tensor::fromHost(cli::masksToNet(masks), {2, 1, 64, 64});
+  const Tensor x = Tensor::fromHost(specular::rgbToNetInput(imgs), {2, 3, 64, 64});
+  const Tensor clean = Tensor::fromHost(specular::rgbToNetInput(cleans), {2, 3, 64, 64});
+  const Tensor gt = Tensor::fromHost(specular::masksToNet(masks), {2, 1, 64, 64});
   SpecularNet net(11, SpecularNetConfig{.base_channels = 8, .max_channels = 16, .depth = 3});
   AdamW opt(net.parameters(), AdamWOptions{.lr = 3e-3f, .beta1 = 0.5f, .weight_decay = 0.0f});
   float first = 0, last = 0;
   for (int step = 0; step < 80; ++step) {
     const auto out = net.forward(x);
-    const auto loss = nets::specularLoss(out, gt, clean);
+    const auto loss = specular::specularLoss(out, gt, clean);
     opt.zeroGrad();
     loss.total.backward();
     opt.step();
@@ -159,15 +159,15 @@ TEST(SpecularNet, ShortFitBeatsInputInsideHighlights) {
   const auto restored = out.restored.toHost(), prob = out.mask.toHost();
   double sse_in = 0, sse_out = 0, cnt = 0, inter = 0, uni = 0;
   for (int n = 0; n < 2; ++n) {
-    const cv::Mat r = cli::netOutputToRgb(restored, n, 64, 64),
-                  m = cli::netProbabilityToMask(prob, n, 64, 64);
+    const cv::Mat r = specular::netOutputToRgb(restored, n, 64, 64),
+                  m = specular::netProbabilityToMask(prob, n, 64, 64);
     double s = 0, c = 0;
-    data::squaredErrorInMask(imgs[static_cast<std::size_t>(n)], cleans[static_cast<std::size_t>(n)],
-                             masks[static_cast<std::size_t>(n)], s, c);
+    specular::squaredErrorInMask(imgs[static_cast<std::size_t>(n)], cleans[static_cast<std::size_t>(n)],
+                                 masks[static_cast<std::size_t>(n)], s, c);
     sse_in += s;
     cnt += c;
-    data::squaredErrorInMask(r, cleans[static_cast<std::size_t>(n)], masks[static_cast<std::size_t>(n)], s,
-                             c);
+    specular::squaredErrorInMask(r, cleans[static_cast<std::size_t>(n)], masks[static_cast<std::size_t>(n)],
+                                 s, c);
     sse_out += s;
     inter += cv::countNonZero(m & masks[static_cast<std::size_t>(n)]);
     uni += cv::countNonZero(m | masks[static_cast<std::size_t>(n)]);

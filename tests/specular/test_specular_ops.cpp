@@ -8,8 +8,8 @@
 #include <cmath>
 #include <cstdio>
 
+#include "loss/bce.h"
 #include "runtime/error.h"
-#include "runtime/ops_bce.h"
 #include "tests/support/compare.h"
 #include "tests/support/fixtures.h"
 #include "tests/support/gradcheck.h"

@@ -16,10 +16,10 @@
 #include <string>
 #include <vector>
 
-#include "cli/evaluation.h"
-#include "cli/sttr_step.h"
 #include "data/datasets.h"
 #include "data/io_depth.h"
+#include "eval/evaluation.h"
+#include "eval/predict.h"
 #include "runtime/error.h"
 #include "tests/support/cli_run.h"
 
@@ -29,7 +29,7 @@
 
 namespace fs = std::filesystem;
 
-namespace endodepth::cli {
+namespace endodepth::eval {
 namespace {
 
 using RunResult = testing::CliResult;
@@ -402,7 +402,7 @@ TEST_F(Eval, SgbmThroughTheCommandWritesEverythingAndBeatsAZeroGuess) {
   }
   EXPECT_TRUE(fs::is_directory(fs::path(out) / "frames" / "0002_000002"));
 
-  // Specularity removal before matching (issue 6): recorded, and it changes what SGBM sees.
+  // Specularity removal before matching: recorded, and it changes what SGBM sees.
   const std::string out2 = d() + "sgbm_despec";
   const RunResult r2 =
       runCli("eval --dataset synthetic --data " + synth().string() +
@@ -480,4 +480,4 @@ TEST_F(Eval, BadInputNamesTheFlagOrFile) {
 }
 
 }  // namespace
-}  // namespace endodepth::cli
+}  // namespace endodepth::eval

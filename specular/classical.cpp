@@ -1,5 +1,5 @@
 // Classical highlight detection (Arnold et al. 2010 style) and inpainting; see data/specular.h.
-#include "data/specular.h"
+#include "specular/classical.h"
 
 #include <fmt/format.h>
 
@@ -12,7 +12,7 @@
 
 #include "runtime/error.h"
 
-namespace endodepth::data {
+namespace endodepth::specular {
 namespace {
 
 void requireRgb(const cv::Mat& rgb, const char* op) {
@@ -246,4 +246,4 @@ double psnrInMask(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
   return 10.0 * std::log10(255.0 * 255.0 / (sse / count));
 }
 
-}  // namespace endodepth::data
+}  // namespace endodepth::specular

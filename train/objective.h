@@ -1,17 +1,14 @@
-// The STTR-light training objective and inference on dataset samples, shared by `train`, `eval`, `ablation`,
-// `demo` and `bench` (and their tests):
+// The STTR-light training objective on dataset samples, shared by `train`, `ablation`, `demo`, `grad` and the
+// whole-step benchmarks (and their tests):
 //
 //   SttrBatch b = makeSttrBatch({sample});             // host Sample(s) -> device tensors (one size)
 //   SttrObjective obj = sttrObjective(model, b, cfg);  // training-mode forward, STTR losses + w * L_OP
 //   obj.total.backward();                              // then clipGradNorm + AdamW::step
 //
-//   SttrPrediction p = predictSttr(model, left, right, camera);   // eval-mode forward (no tape), host maps
-//   FrameMetrics m = frameMetrics(p.disparity, p.depth, p.occlusion, sample, max_depth, max_disp);
-//
 // L_OP is computed on depth from the predicted full-resolution disparity (after the context adjustment layer),
-// Z = fx * B / max(disp + doffs, disp_min) (DESIGN.md section 6), against the sample's GT depth with the sample's
-// intrinsics (a crop shifts cx, cy: each sample of a batch has its own; the OP loss of a batch is the mean of the
-// samples' OP losses).
+// Z = fx * B / max(disp + doffs, disp_min) (docs/design.md, "Depth from disparity"), against the sample's GT depth
+// with the sample's intrinsics (a crop shifts cx, cy: each sample of a batch has its own; the OP loss of a batch is
+// the mean of the samples' OP losses). Inference and per-frame metrics are in eval/predict.h.
 #pragma once
 
 #include <cstdint>
@@ -28,7 +25,7 @@
 #include "loss/sttr_loss.h"
 #include "nets/sttr.h"
 
-namespace endodepth::cli {
+namespace endodepth::train {
 
 // Device tensors of N samples of one size.
 struct SttrBatch {
@@ -60,6 +57,10 @@ struct SttrLossConfig {
   std::string sttrWeightsString() const;
 };
 
+// The inputs of STTR's losses: the model's outputs and the GT of the batch (occ_mask_right may be undefined).
+SttrLossInputs sttrLossInputs(const nets::SttrOutput& out, const Tensor& gt_disp, const Tensor& occ_mask,
+                              const Tensor& occ_mask_right = {});
+
 struct SttrObjective {
   nets::SttrOutput out;
   SttrLosses sttr;      // rr, l1_raw, l1, occ_be, total (weighted), counts
@@ -70,30 +71,8 @@ struct SttrObjective {
 // The training-mode forward (the model's train()/eval() state is the caller's) with the GT occlusion mask, the
 // STTR losses and, when cfg.op_weight > 0 or `always_op`, the OP loss (recorded on the tape so it can be logged
 // even with weight 0).
+// `on_stage` is passed to SttrLight::forward (a memory profile's marks; see nets/sttr.h).
 SttrObjective sttrObjective(const nets::SttrLight& model, const SttrBatch& batch, const SttrLossConfig& cfg,
-                            bool always_op = false);
+                            bool always_op = false, const nets::SttrLight::StageHook& on_stage = {});
 
-// Host maps of one prediction (CV_32FC1, the image size).
-struct SttrPrediction {
-  cv::Mat disparity;  // px
-  cv::Mat occlusion;  // probability
-  cv::Mat depth;      // mm, 0 where the disparity is at or below the clamp (no meaningful depth)
-};
-
-// Eval-mode forward of one rectified pair (CV_8UC3 RGB, same size, >= 128 x 128) without a tape. The caller sets
-// model.eval() for the official inference rule.
-SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, const cv::Mat& right,
-                           const data::Camera& camera);
-
-// Host depth from disparity: fx * B / (d + doffs) where d + doffs > disp_min, else 0.
-cv::Mat depthFromDisparity(const cv::Mat& disparity, const data::Camera& camera, float disp_min = 1e-2f);
-
-struct FrameMetrics {
-  DepthMetrics depth;     // mm, GT <= max_depth when max_depth > 0
-  DisparityMetrics disp;  // EPE, 3-px error (non-occluded GT pixels), occlusion IoU when both maps exist
-};
-// Metrics of one frame against a sample with GT. `occlusion` may be empty (no IoU).
-FrameMetrics frameMetrics(const cv::Mat& disparity, const cv::Mat& depth, const cv::Mat& occlusion,
-                          const data::Sample& sample, float max_depth = 0.0f, float max_disp = 0.0f);
-
-}  // namespace endodepth::cli
+}  // namespace endodepth::train

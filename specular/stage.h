@@ -1,32 +1,30 @@
-// Specularity removal as a pipeline stage (issue 6), for every command that reads images: `despecular`,
+// Specularity removal as a pipeline stage, for every command that reads images: `despecular`,
 // `despecular-train`, and `infer` / `train` / `eval` with `--despecular none|classical|net` (applied to both
 // views). Usage:
 //
-//   #include "cli/cmd_despecular.h"
-//   cli::DespecularFlags flags;                       // --despecular, --despecular-weights
-//   cli::addDespecularFlags(*cmd, flags);             // adds the two options to a subcommand
-//   ...                                               // after applyDeviceFlags(...)
-//   const cli::Despecularizer stage(flags);           // loads the network once (method net)
+//   #include "specular/stage.h"
+//   specular::StageConfig config{"classical"};        // cli: --despecular, --despecular-weights
+//   ...                                               // after Context::configure (the device)
+//   const specular::Despecularizer stage(config);     // loads the network once (method net)
 //   sample.left = stage.apply(sample.left);           // cv::Mat CV_8UC3 RGB in, same size/type out
 //   sample.right = stage.apply(sample.right);
 //
 // or, for one image, `cv::Mat despecular(rgb, method, net, &mask)`. `none` returns the input; `classical` is the
-// OpenCV detector + inpainting (data/specular.h, host only, no device needed); `net` runs the two-stage network
-// (nets/specular.h) on the configured OpenCL device (call applyDeviceFlags first). docs/specular.md describes both.
+// OpenCV detector + inpainting (specular/classical.h, host only, no device needed); `net` runs the two-stage network
+// (specular/net.h) on the configured OpenCL device (call applyDeviceFlags first). docs/specular.md describes both.
 #pragma once
 
-#include <CLI/CLI.hpp>
 #include <filesystem>
 #include <memory>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
 
-#include "data/specular.h"
-#include "nets/specular.h"
 #include "runtime/tensor.h"
+#include "specular/classical.h"
+#include "specular/net.h"
 
-namespace endodepth::cli {
+namespace endodepth::specular {
 
 enum class DespecularMethod { None, Classical, Net };
 
@@ -34,34 +32,33 @@ enum class DespecularMethod { None, Classical, Net };
 DespecularMethod parseDespecularMethod(const std::string& name);
 std::string despecularMethodName(DespecularMethod method);
 
-struct DespecularFlags {
-  std::string method = "none";  // --despecular
-  std::string weights;          // --despecular-weights (method net)
+// Which method, and the network's weights for method net (the commands' --despecular / --despecular-weights).
+struct StageConfig {
+  std::string method = "none";  // none | classical | net
+  std::string weights;          // a file written by despecular-train (method net)
 };
-// Adds --despecular none|classical|net and --despecular-weights FILE to a subcommand.
-void addDespecularFlags(CLI::App& app, DespecularFlags& flags);
 
 // One image: CV_8UC3 RGB in, restored CV_8UC3 RGB out (same size). `net` is required for Net (throws otherwise).
 // `mask_out` (optional) receives the highlight mask, CV_8UC1 255 = highlight (None: all zero; Net: probability
 // > 0.5). Any image size: the network input is padded by reflection to a multiple of net->multiple().
-cv::Mat despecular(const cv::Mat& rgb, DespecularMethod method, const nets::SpecularNet* net,
-                   cv::Mat* mask_out = nullptr, const data::HighlightParams& params = {});
+cv::Mat despecular(const cv::Mat& rgb, DespecularMethod method, const SpecularNet* net,
+                   cv::Mat* mask_out = nullptr, const HighlightParams& params = {});
 
 // The stage with its network loaded once (reused for every frame).
 class Despecularizer {
  public:
   // Net needs `weights` (a file written by despecular-train); throws naming the file when it cannot be loaded.
   explicit Despecularizer(DespecularMethod method, const std::filesystem::path& weights = {},
-                          const data::HighlightParams& params = {});
-  explicit Despecularizer(const DespecularFlags& flags);
+                          const HighlightParams& params = {});
+  explicit Despecularizer(const StageConfig& config);
   cv::Mat apply(const cv::Mat& rgb, cv::Mat* mask_out = nullptr) const;
   DespecularMethod method() const { return method_; }
   bool enabled() const { return method_ != DespecularMethod::None; }
 
  private:
   DespecularMethod method_;
-  data::HighlightParams params_;
-  std::shared_ptr<nets::SpecularNet> net_;
+  HighlightParams params_;
+  std::shared_ptr<SpecularNet> net_;
 };
 
 // --- conversions shared with the trainer ---------------------------------------------------------------------
@@ -74,8 +71,4 @@ cv::Mat netOutputToRgb(const std::vector<float>& data, int n, int h, int w);
 // Image n of a [N, 1, H, W] probability array to a CV_8UC1 mask (255 where p > 0.5).
 cv::Mat netProbabilityToMask(const std::vector<float>& data, int n, int h, int w);
 
-// Registration (cli/common.h declares them too).
-void registerDespecular(CLI::App& app);
-void registerDespecularTrain(CLI::App& app);
-
-}  // namespace endodepth::cli
+}  // namespace endodepth::specular

@@ -24,7 +24,7 @@
 #include <opencv2/core.hpp>
 #include <string>
 
-namespace endodepth::data {
+namespace endodepth::specular {
 
 struct HighlightParams {
   // 1. absolute test
@@ -67,4 +67,4 @@ double psnrInMask(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask);
 // Sum of squared differences and number of values over the mask (for pooling PSNR over a set of images).
 void squaredErrorInMask(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask, double& sse, double& count);
 
-}  // namespace endodepth::data
+}  // namespace endodepth::specular

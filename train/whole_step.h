@@ -7,7 +7,7 @@
 // A training step is what `endodepth train` does per batch (cli/sttr_step.h): zero the gradients, training-mode
 // forward with the GT occlusion mask, the four STTR losses (weights 1) + op_weight * L_OP (0.05), backward,
 // gradient-norm clipping at 0.1, an AdamW step (lr 1e-5, weight decay 1e-4), clearing the tape, and reading the
-// loss back (the one host synchronisation a training loop makes to log it). An inference step is predictSttr:
+// loss back (the one host synchronisation a training loop makes to log it). An inference step is eval::predictSttr:
 // eval-mode forward without a tape and the read-back of the disparity and occlusion maps.
 #pragma once
 
@@ -17,8 +17,8 @@
 #include <utility>
 #include <vector>
 
-#include "cli/sttr_step.h"
 #include "data/synth.h"
+#include "eval/predict.h"
 #include "nets/sttr.h"
 #include "runtime/autograd.h"
 #include "runtime/context.h"
@@ -27,8 +27,9 @@
 #include "runtime/ops_layout.h"
 #include "runtime/ops_tensor.h"
 #include "runtime/optim.h"
+#include "train/objective.h"
 
-namespace endodepth::cli {
+namespace endodepth::train {
 
 // Synthetic pair `index` of seed `seed` at H x W (data/synth.h) as a training sample with GT.
 inline data::Sample synthBenchSample(int height, int width, std::uint64_t seed = 1, std::size_t index = 0) {
@@ -88,7 +89,7 @@ class SttrBenchStep {
       Context::global().finish();
       return loss;
     }
-    const SttrPrediction p = predictSttr(*model_, sample_.left, sample_.right, sample_.camera);
+    const eval::SttrPrediction p = eval::predictSttr(*model_, sample_.left, sample_.right, sample_.camera);
     Context::global().finish();
     double sum = 0.0;
     for (int y = 0; y < p.disparity.rows; ++y) {
@@ -98,8 +99,8 @@ class SttrBenchStep {
     return static_cast<float>(sum / static_cast<double>(p.disparity.total()));
   }
 
-  // Diagnostic (train only; `endodepth bench --memory-stages`): one training step with the forward split into
-  // SttrLight::forward's stages (mirrored here: backbone, tokenizer, transformer, regression head), returning
+  // Diagnostic (train only; `endodepth bench --memory-stages`): one training step whose forward reports
+  // SttrLight::forward's stages (backbone, tokenizer, transformer, regression head) through its stage hook,
   // the buffer pool's bytes in use after each stage minus those before the step (what the tape and the live
   // outputs keep), then the peak during the losses + backward, and what is in use after the optimizer step.
   std::vector<std::pair<std::string, std::int64_t>> trainMemoryStages() {
@@ -115,41 +116,12 @@ class SttrBenchStep {
     };
     pool.resetPeak();
     {
-      const nets::SttrLight& m = *model_;
-      const std::int64_t N = batch_.n, H = batch_.height, W = batch_.width, h = (H + 3) / 4, w = (W + 3) / 4;
-      const std::vector<float> full = batch_.occ_mask.toHost();
-      std::vector<float> low(static_cast<std::size_t>(N * h * w));
-      for (std::int64_t n = 0; n < N; ++n)
-        for (std::int64_t y = 0; y < h; ++y)
-          for (std::int64_t x = 0; x < w; ++x) low[(n * h + y) * w + x] = full[(n * H + 4 * y) * W + 4 * x];
-      const Tensor occ_low = Tensor::fromHost(low, {N, h, w});
-      std::vector<Tensor> feats = m.backbone->forward(concat({batch_.left, batch_.right}, 0));
-      mark("backbone");
-      Tensor tokens = m.tokenizer->forward(feats);
-      feats.clear();
-      mark("tokenizer");
-      const Tensor seq = reshape(permute(tokens, {0, 2, 3, 1}), {2 * N * h, w, 128});
-      tokens = Tensor();
-      const Tensor pos = relativePositionEncoding(static_cast<int>(w), 128, 10000.0f);
-      Tensor raw = m.transformer->forward(narrow(seq, 0, 0, N * h), narrow(seq, 0, N * h, N * h), pos);
-      mark("transformer");
-      nets::SttrOutput o = m.regression_head->forward(reshape(raw, {N, h, w, w}), occ_low, batch_.left);
-      raw = Tensor();
-      mark("regression_head");
-      SttrLossInputs in;
-      in.attn = o.attn_ot;
-      in.disp_low = o.disp_low;
-      in.disp = o.disp;
-      in.occ = o.occ;
-      in.gt_disp = batch_.gt_disp;
-      in.occ_mask = batch_.occ_mask;
-      Tensor total = sttrLosses(in, cfg_.sttr).total;
-      StereoRig rig = batch_.rigs[0];
-      rig.disp_min = cfg_.disp_min;
-      const OPLoss l = opLoss(dispToDepth(o.disp, rig), batch_.gt_depth, batch_.intrinsics[0], cfg_.op);
-      total = add(total, scale(l.op, cfg_.op_weight));
-      mark("losses");
-      o = nets::SttrOutput();
+      Tensor total;
+      {
+        SttrObjective obj = sttrObjective(*model_, batch_, cfg_, false, mark);
+        mark("losses");
+        total = obj.total;
+      }
       total.backward();
       ctx.finish();
       out.emplace_back("peak_forward_and_backward",
@@ -175,4 +147,4 @@ class SttrBenchStep {
   std::unique_ptr<AdamW> opt_;
 };
 
-}  // namespace endodepth::cli
+}  // namespace endodepth::train

@@ -1,7 +1,7 @@
 // The learned specularity-removal network: two stages after Fu et al. 2021 (a highlight detection network, then
 // a removal network conditioned on its mask), each a pix2pix-style U-Net of 4x4 stride-2 convolutions and 4x4
 // stride-2 transposed convolutions (padding 1) with skip connections, LeakyReLU(0.2) in the encoder, ReLU in the
-// decoder, BatchNorm2d (batch statistics, as every BatchNorm of this project).
+// decoder, nets::BatchNorm2d (batch statistics, as every BatchNorm of this project).
 //
 //   image x [N, 3, H, W] in [-1, 1]  (RGB / 127.5 - 1; H and W multiples of 2^depth)
 //   mask  m = sigmoid(detector(x))                  [N, 1, H, W], highlight probability
@@ -22,7 +22,7 @@
 #include "nets/layers.h"
 #include "nets/module.h"
 
-namespace endodepth::nets {
+namespace endodepth::specular {
 
 struct SpecularNetConfig {
   int base_channels = 16;  // channels after the first down-step; doubled per level up to max_channels
@@ -34,22 +34,22 @@ struct SpecularNetConfig {
 
 // One U-Net: `in` channels -> `out` channels at the same resolution, pre-activation (the caller applies sigmoid
 // or tanh). Parameters: down<i>.conv.weight (+ .bias on the first level), down<i>.bn.*, up<i>.conv.*, up<i>.bn.*.
-class SpecularUNet : public Module {
+class SpecularUNet : public nets::Module {
  public:
-  SpecularUNet(Initializer& init, int in, int out, const SpecularNetConfig& config);
+  SpecularUNet(nets::Initializer& init, int in, int out, const SpecularNetConfig& config);
   Tensor forward(const Tensor& x) const;
 
  private:
   struct Level {
-    Conv2d* down = nullptr;
-    BatchNorm2d* down_bn = nullptr;  // null on the outermost and innermost levels
-    ConvTranspose2d* up = nullptr;
-    BatchNorm2d* up_bn = nullptr;  // null on the outermost level
+    nets::Conv2d* down = nullptr;
+    nets::BatchNorm2d* down_bn = nullptr;  // null on the outermost and innermost levels
+    nets::ConvTranspose2d* up = nullptr;
+    nets::BatchNorm2d* up_bn = nullptr;  // null on the outermost level
   };
   std::vector<Level> levels_;
 };
 
-class SpecularNet : public Module {
+class SpecularNet : public nets::Module {
  public:
   explicit SpecularNet(std::uint64_t seed = 1, const SpecularNetConfig& config = {});
 
@@ -73,7 +73,7 @@ class SpecularNet : public Module {
   SpecularNetConfig config_;
 };
 
-// Builds the network described by a weight file's metadata (written by saveWeights(net, path, net.metadata()))
+// Builds the network described by a weight file's metadata (written by nets::saveWeights(net, path, net.metadata()))
 // and loads the weights. Throws endodepth::Error naming the file when it is missing, not a specularity network,
 // or its tensors do not match.
 std::unique_ptr<SpecularNet> loadSpecularNet(const std::filesystem::path& path);
@@ -92,4 +92,4 @@ struct SpecularLoss {
 SpecularLoss specularLoss(const SpecularNet::Output& out, const Tensor& gt_mask, const Tensor& clean,
                           const SpecularLossWeights& weights = {});
 
-}  // namespace endodepth::nets
+}  // namespace endodepth::specular

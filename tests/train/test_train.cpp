@@ -18,13 +18,13 @@
 #include <thread>
 #include <vector>
 
-#include "cli/run_log.h"
-#include "cli/trainer.h"
+#include "data/run_log.h"
 #include "data/synth.h"
 #include "nets/checkpoint.h"
 #include "nets/sttr.h"
 #include "runtime/safetensors.h"
 #include "tests/support/cli_run.h"
+#include "train/trainer.h"
 
 #ifndef ENDODEPTH_BINARY
 #define ENDODEPTH_BINARY "endodepth"
@@ -32,7 +32,7 @@
 
 namespace fs = std::filesystem;
 
-namespace endodepth::cli {
+namespace endodepth::train {
 namespace {
 
 struct TmpDir {
@@ -262,8 +262,8 @@ TEST(Train, ResumeGivesTheUninterruptedWeightsBitForBit) {
 
   expectSameTensors(ra.final_weights, rb.final_weights);
   expectSameTensors(ra.last_checkpoint, rb.last_checkpoint);  // optimizer moments too
-  const auto [ha, rows_a] = CsvLog::read(ra.log_csv);
-  const auto [hb, rows_b] = CsvLog::read(rb.log_csv);
+  const auto [ha, rows_a] = data::CsvLog::read(ra.log_csv);
+  const auto [hb, rows_b] = data::CsvLog::read(rb.log_csv);
   ASSERT_EQ(rows_a.size(), 4u);
   ASSERT_EQ(rows_b.size(), 4u);
   for (std::size_t i = 0; i < 4; ++i) {
@@ -355,7 +355,7 @@ TEST(TrainCommand, KillWhileWritingACheckpointLeavesThePreviousOneLoadable) {
   EXPECT_TRUE(contains(r.out, "step 4/4")) << r.out;
   EXPECT_TRUE(fs::exists(runDir / "ckpt_00000004.safetensors"));
   EXPECT_FALSE(fs::exists(torn)) << "the stale temporary file is cleaned up";
-  const auto [header, rows] = CsvLog::read(runDir / "log.csv");
+  const auto [header, rows] = data::CsvLog::read(runDir / "log.csv");
   ASSERT_EQ(rows.size(), 4u) << "one row per step, none twice";
   for (std::size_t i = 0; i < rows.size(); ++i) EXPECT_EQ(rows[i][0], static_cast<double>(i + 1));
 }
@@ -381,7 +381,7 @@ TEST(TrainCommand, NonFiniteLossStopsWithAClearMessage) {
   nets::SttrLight m(init);
   AdamW opt(m.parameters(), {});
   EXPECT_EQ(nets::loadCheckpoint(runDir / "ckpt_00000002.safetensors", m, opt).step, 2);
-  const auto [header, rows] = CsvLog::read(runDir / "log.csv");
+  const auto [header, rows] = data::CsvLog::read(runDir / "log.csv");
   ASSERT_EQ(rows.size(), 3u);
   EXPECT_TRUE(std::isfinite(rows[1][3]));
   EXPECT_TRUE(std::isnan(rows[2][3])) << "the failed step is logged as nan";
@@ -395,13 +395,13 @@ TEST(Train, SamplesWithoutGtAreSkippedAndCounted) {
   fs::remove(data / "disparity" / "000001.pfm");
   TrainConfig c = smallConfig(data, tmp.path / "run");
   c.steps = 3;
-  c.despecular.method = "classical";  // issue 6: the stage runs on both views of every sample
+  c.despecular.method = "classical";  // the stage runs on both views of every sample
   const TrainResult r = runTraining(c);
   EXPECT_EQ(r.final_step, 3);
   // each step needs the one sample with GT, one per epoch: epochs 1 and 2 certainly skipped sample 1
   EXPECT_GE(r.skipped, 2);
   EXPECT_LE(r.skipped, 3);
-  const auto [header, rows] = CsvLog::read(r.log_csv);
+  const auto [header, rows] = data::CsvLog::read(r.log_csv);
   ASSERT_EQ(rows.size(), 3u);
   const auto col =
       static_cast<std::size_t>(std::find(header.begin(), header.end(), "skipped") - header.begin());
@@ -436,7 +436,7 @@ TEST(Train, LossFallsAndTheRunFolderIsComplete) {
   c.keep_last = 1;
   const TrainResult r = runTraining(c);
   EXPECT_EQ(r.final_step, 6);
-  const auto [header, rows] = CsvLog::read(r.log_csv);
+  const auto [header, rows] = data::CsvLog::read(r.log_csv);
   ASSERT_EQ(rows.size(), 6u);
   auto col = [&](const char* name) {
     const auto it = std::find(header.begin(), header.end(), name);
@@ -469,4 +469,4 @@ TEST(Train, LossFallsAndTheRunFolderIsComplete) {
 }
 
 }  // namespace
-}  // namespace endodepth::cli
+}  // namespace endodepth::train

@@ -6,9 +6,9 @@
 #include <filesystem>
 #include <fstream>
 
-#include "cli/run_log.h"
+#include "data/run_log.h"
 
-namespace endodepth::cli {
+namespace endodepth::data {
 namespace {
 
 TEST(Progress, Durations) {
@@ -52,4 +52,4 @@ TEST(CsvLog, ResumeKeepsRowsUpToTheStepAndDropsTheRest) {
 }
 
 }  // namespace
-}  // namespace endodepth::cli
+}  // namespace endodepth::data

@@ -1,35 +1,18 @@
-#include "cli/sttr_step.h"
+#include "train/objective.h"
 
 #include <fmt/core.h>
 
 #include <cmath>
 #include <sstream>
 
+#include "eval/predict.h"
 #include "runtime/autograd.h"
 #include "runtime/error.h"
 #include "runtime/ops.h"
 #include "runtime/ops_tensor.h"
 
-namespace endodepth::cli {
+namespace endodepth::train {
 namespace {
-
-std::vector<std::uint8_t> bytesOf(const cv::Mat& m) {
-  const cv::Mat c = m.isContinuous() ? m : m.clone();
-  return {c.datastart, c.dataend};
-}
-
-void appendFloats(std::vector<float>& dst, const cv::Mat& m) {
-  cv::Mat f;
-  m.convertTo(f, CV_32F);
-  if (!f.isContinuous()) f = f.clone();
-  dst.insert(dst.end(), f.ptr<float>(), f.ptr<float>() + f.total());
-}
-
-cv::Mat toMat(const std::vector<float>& v, int h, int w) {
-  cv::Mat m(h, w, CV_32FC1);
-  std::copy(v.begin(), v.end(), m.ptr<float>());
-  return m;
-}
 
 StereoRig rigOf(const data::Camera& c, float disp_min) {
   StereoRig r;
@@ -58,10 +41,10 @@ SttrBatch makeSttrBatch(const std::vector<data::Sample>& samples) {
     }
     if (!s.hasGt()) throw Error(fmt::format("{}: no ground truth (a training sample needs GT)", s.name));
     nets::checkSttrInputSize(s.left.rows, s.left.cols, s.right.rows, s.right.cols);
-    lefts.push_back(bytesOf(s.left));
-    rights.push_back(bytesOf(s.right));
-    appendFloats(disp, s.disparity_px);
-    appendFloats(depth, s.depth_mm);
+    lefts.push_back(eval::imageBytes(s.left));
+    rights.push_back(eval::imageBytes(s.right));
+    eval::appendFloats(disp, s.disparity_px);
+    eval::appendFloats(depth, s.depth_mm);
     if (s.occlusion.empty()) {
       occ.insert(occ.end(), s.left.total(), 0.0f);
     } else {
@@ -125,19 +108,24 @@ std::string SttrLossConfig::sttrWeightsString() const {
   return fmt::format("rr:{},l1_raw:{},l1:{},occ_be:{}", sttr.w_rr, sttr.w_l1_raw, sttr.w_l1, sttr.w_occ_be);
 }
 
-SttrObjective sttrObjective(const nets::SttrLight& model, const SttrBatch& batch, const SttrLossConfig& cfg,
-                            bool always_op) {
-  SttrObjective o;
-  o.out = model.forward(batch.left, batch.right, batch.occ_mask);
+SttrLossInputs sttrLossInputs(const nets::SttrOutput& out, const Tensor& gt_disp, const Tensor& occ_mask,
+                              const Tensor& occ_mask_right) {
   SttrLossInputs in;
-  in.attn = o.out.attn_ot;
-  in.disp_low = o.out.disp_low;
-  in.disp = o.out.disp;
-  in.occ = o.out.occ;
-  in.gt_disp = batch.gt_disp;
-  in.occ_mask = batch.occ_mask;
-  in.occ_mask_right = batch.occ_mask_right;
-  o.sttr = sttrLosses(in, cfg.sttr);
+  in.attn = out.attn_ot;
+  in.disp_low = out.disp_low;
+  in.disp = out.disp;
+  in.occ = out.occ;
+  in.gt_disp = gt_disp;
+  in.occ_mask = occ_mask;
+  in.occ_mask_right = occ_mask_right;
+  return in;
+}
+
+SttrObjective sttrObjective(const nets::SttrLight& model, const SttrBatch& batch, const SttrLossConfig& cfg,
+                            bool always_op, const nets::SttrLight::StageHook& on_stage) {
+  SttrObjective o;
+  o.out = model.forward(batch.left, batch.right, batch.occ_mask, on_stage);
+  o.sttr = sttrLosses(sttrLossInputs(o.out, batch.gt_disp, batch.occ_mask, batch.occ_mask_right), cfg.sttr);
   o.total = o.sttr.total;
   if (cfg.op_weight > 0.0f || always_op) {
     for (int i = 0; i < batch.n; ++i) {
@@ -162,79 +150,4 @@ SttrObjective sttrObjective(const nets::SttrLight& model, const SttrBatch& batch
   return o;
 }
 
-SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, const cv::Mat& right,
-                           const data::Camera& camera) {
-  nets::checkSttrInputSize(left.rows, left.cols, right.rows, right.cols);
-  NoGradGuard no_grad;
-  const int H = left.rows, W = left.cols;
-  const Tensor l = nets::sttrNormalizeImages({bytesOf(left)}, H, W);
-  const Tensor r = nets::sttrNormalizeImages({bytesOf(right)}, H, W);
-  const nets::SttrOutput out = model.forward(l, r);
-  SttrPrediction p;
-  p.disparity = toMat(out.disp.toHost(), H, W);
-  p.occlusion = toMat(out.occ.toHost(), H, W);
-  p.depth = depthFromDisparity(p.disparity, camera);
-  return p;
-}
-
-cv::Mat depthFromDisparity(const cv::Mat& disparity, const data::Camera& camera, float disp_min) {
-  CV_Assert(disparity.type() == CV_32FC1);
-  cv::Mat depth(disparity.size(), CV_32FC1, cv::Scalar(0));
-  const double fb = camera.fx * camera.baseline_mm;
-  for (int y = 0; y < disparity.rows; ++y) {
-    const float* d = disparity.ptr<float>(y);
-    float* z = depth.ptr<float>(y);
-    for (int x = 0; x < disparity.cols; ++x) {
-      const double dd = static_cast<double>(d[x]) + camera.doffs;
-      z[x] = std::isfinite(dd) && dd > disp_min ? static_cast<float>(fb / dd) : 0.0f;
-    }
-  }
-  return depth;
-}
-
-FrameMetrics frameMetrics(const cv::Mat& disparity, const cv::Mat& depth, const cv::Mat& occlusion,
-                          const data::Sample& sample, float max_depth, float max_disp) {
-  if (!sample.hasGt()) throw Error(fmt::format("{}: no ground truth to evaluate against", sample.name));
-  const int H = sample.left.rows, W = sample.left.cols;
-  auto check = [&](const cv::Mat& m, const char* what) {
-    if (m.rows != H || m.cols != W || m.type() != CV_32FC1) {
-      throw Error(fmt::format("{}: the predicted {} is {}x{} (type {}) but the sample is {}x{} CV_32FC1",
-                              sample.name, what, m.cols, m.rows, m.type(), W, H));
-    }
-  };
-  check(disparity, "disparity");
-  check(depth, "depth");
-  auto tensorOf = [&](const cv::Mat& m) {
-    std::vector<float> v;
-    appendFloats(v, m);
-    return Tensor::fromHost(v, {H, W});
-  };
-  NoGradGuard no_grad;
-  FrameMetrics f;
-  f.depth = depthMetrics(tensorOf(depth), tensorOf(sample.depth_mm), max_depth);
-  const Tensor gt_disp = tensorOf(sample.disparity_px);
-  // Occluded GT pixels are left out of EPE / 3-px. Without the dataset's mask, the official rule marks the left
-  // pixels whose GT match x - d falls outside the right image; that partial mask gives no IoU.
-  const bool derived = sample.occlusion.empty();
-  cv::Mat occ_gt = sample.occlusion;
-  if (derived) {
-    occ_gt = cv::Mat(H, W, CV_8UC1, cv::Scalar(0));
-    for (int y = 0; y < H; ++y) {
-      const float* d = sample.disparity_px.ptr<float>(y);
-      for (int x = 0; x < W; ++x) {
-        if (d[x] > 0.0f && static_cast<float>(x) - d[x] < 0.0f) occ_gt.at<std::uint8_t>(y, x) = 255;
-      }
-    }
-  }
-  const bool has_pred = !occlusion.empty() && !derived;
-  if (!occlusion.empty()) check(occlusion, "occlusion");
-  const Tensor occ_pred = has_pred ? tensorOf(occlusion) : Tensor::zeros({H, W});
-  f.disp = disparityMetrics(tensorOf(disparity), gt_disp, occ_pred, tensorOf(occ_gt), max_disp);
-  if (!has_pred) {
-    f.disp.has_occlusion = false;
-    f.disp.inter_occ = f.disp.union_occ = f.disp.inter_noc = f.disp.union_noc = 0;
-  }
-  return f;
-}
-
-}  // namespace endodepth::cli
+}  // namespace endodepth::train

@@ -1,19 +1,19 @@
 // The two-stage specularity network (nets/specular.h).
-#include "nets/specular.h"
+#include "specular/net.h"
 
 #include <fmt/format.h>
 
 #include <algorithm>
 
+#include "loss/bce.h"
 #include "runtime/autograd.h"
 #include "runtime/error.h"
 #include "runtime/ops.h"
 #include "runtime/ops_activation.h"
-#include "runtime/ops_bce.h"
 #include "runtime/ops_tensor.h"
 #include "runtime/safetensors.h"
 
-namespace endodepth::nets {
+namespace endodepth::specular {
 
 void SpecularNetConfig::validate() const {
   if (base_channels < 1 || max_channels < base_channels) {
@@ -24,7 +24,7 @@ void SpecularNetConfig::validate() const {
     throw Error(fmt::format("specular network: depth must be in [2, 8], got {}", depth));
 }
 
-SpecularUNet::SpecularUNet(Initializer& init, int in, int out, const SpecularNetConfig& c) {
+SpecularUNet::SpecularUNet(nets::Initializer& init, int in, int out, const SpecularNetConfig& c) {
   c.validate();
   std::vector<int> ch(static_cast<std::size_t>(c.depth));
   for (int i = 0; i < c.depth; ++i)
@@ -37,13 +37,16 @@ SpecularUNet::SpecularUNet(Initializer& init, int in, int out, const SpecularNet
     const int cme = ch[static_cast<std::size_t>(i)];
     const std::string d = fmt::format("down{}", i), u = fmt::format("up{}", i);
     // Down: conv 4x4 s2 p1 (bias only where no BatchNorm follows), BatchNorm except outermost / innermost.
-    L.down = &registerModule(d + ".conv", std::make_unique<Conv2d>(init, cin, cme, 4, 2, 1, outer || inner));
-    if (!outer && !inner) L.down_bn = &registerModule(d + ".bn", std::make_unique<BatchNorm2d>(init, cme));
+    L.down =
+        &registerModule(d + ".conv", std::make_unique<nets::Conv2d>(init, cin, cme, 4, 2, 1, outer || inner));
+    if (!outer && !inner)
+      L.down_bn = &registerModule(d + ".bn", std::make_unique<nets::BatchNorm2d>(init, cme));
     // Up: conv-transpose 4x4 s2 p1 from this level's features (inner: its own, else concat with the skip).
     const int uin = inner ? cme : 2 * cme;
     const int uout = outer ? out : cin;
-    L.up = &registerModule(u + ".conv", std::make_unique<ConvTranspose2d>(init, uin, uout, 4, 2, 1, outer));
-    if (!outer) L.up_bn = &registerModule(u + ".bn", std::make_unique<BatchNorm2d>(init, uout));
+    L.up = &registerModule(u + ".conv",
+                           std::make_unique<nets::ConvTranspose2d>(init, uin, uout, 4, 2, 1, outer));
+    if (!outer) L.up_bn = &registerModule(u + ".bn", std::make_unique<nets::BatchNorm2d>(init, uout));
   }
 }
 
@@ -70,7 +73,7 @@ Tensor SpecularUNet::forward(const Tensor& x) const {
 
 namespace {
 std::unique_ptr<SpecularUNet> makeUNet(std::uint64_t seed, int in, int out, const SpecularNetConfig& c) {
-  Initializer init(seed);
+  nets::Initializer init(seed);
   return std::make_unique<SpecularUNet>(init, in, out, c);
 }
 }  // namespace
@@ -155,4 +158,4 @@ SpecularLoss specularLoss(const SpecularNet::Output& out, const Tensor& gt_mask,
   return l;
 }
 
-}  // namespace endodepth::nets
+}  // namespace endodepth::specular

@@ -1,4 +1,4 @@
-#include "cli/run_log.h"
+#include "data/run_log.h"
 
 #include <fmt/format.h>
 
@@ -13,7 +13,7 @@
 
 namespace fs = std::filesystem;
 
-namespace endodepth::cli {
+namespace endodepth::data {
 
 Progress::Progress(std::int64_t total, std::int64_t start_step, double interval_s)
     : total_(total),
@@ -125,4 +125,4 @@ std::pair<std::vector<std::string>, std::vector<std::vector<double>>> CsvLog::re
   return {header, rows};
 }
 
-}  // namespace endodepth::cli
+}  // namespace endodepth::data

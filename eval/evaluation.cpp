@@ -1,4 +1,4 @@
-#include "cli/evaluation.h"
+#include "eval/evaluation.h"
 
 #include <fmt/format.h>
 
@@ -12,15 +12,15 @@
 #include <opencv2/calib3d.hpp>
 #include <tuple>
 
-#include "cli/cmd_despecular.h"
-#include "cli/run_log.h"
 #include "data/fs.h"
 #include "data/image_io.h"
 #include "data/io_depth.h"
+#include "data/run_log.h"
 #include "data/visualize.h"
 #include "runtime/error.h"
+#include "specular/stage.h"
 
-namespace endodepth::cli {
+namespace endodepth::eval {
 namespace fs = std::filesystem;
 
 namespace {
@@ -386,7 +386,7 @@ EvalResult evaluate(const data::Dataset& dataset, Predictor& predictor, const Ev
   r.predictor_config = predictor.configJson();
   r.dataset_kind = o.kind_label.empty() ? dataset.kind() : o.kind_label;
   r.dataset_root = o.dataset_root;
-  r.despecular = o.despecular != nullptr ? despecularMethodName(o.despecular->method()) : "none";
+  r.despecular = o.despecular != nullptr ? specular::despecularMethodName(o.despecular->method()) : "none";
   r.max_depth = o.max_depth;
   r.max_disp = o.max_disp;
   r.dataset_frames = dataset.size();
@@ -459,7 +459,8 @@ EvalResult evaluate(const data::Dataset& dataset, Predictor& predictor, const Ev
             fmt::format("frame {}/{}  {}  MAE {:.3f} mm  running MAE {:.3f} RMSE {:.3f} mm  EPE {:.3f} px"
                         "  {:.2f} s/frame  ETA {}",
                         k + 1, n, fr.name, fr.metrics.depth.mae(), r.all.depth.mae(), r.all.depth.rmse(),
-                        r.all.disp.epe(), per, Progress::formatDuration(per * static_cast<double>(n - k - 1)))
+                        r.all.disp.epe(), per,
+                        data::Progress::formatDuration(per * static_cast<double>(n - k - 1)))
                 .c_str());
         std::fflush(stderr);
       }
@@ -696,4 +697,4 @@ std::string formatTable(const std::vector<TableRow>& rows, const TableOptions& o
   return t;
 }
 
-}  // namespace endodepth::cli
+}  // namespace endodepth::eval

@@ -1,9 +1,9 @@
-// Evaluation of a stereo depth method on a dataset with ground truth (DESIGN.md section 8, the paper's Table 1):
+// Evaluation of a stereo depth method on a dataset with ground truth (docs/design.md, "Evaluation", the paper's Table 1):
 // depth MAE / RMSE in mm per sequence and over ALL, disparity EPE and 3-px error, occlusion IoU, written as
 // metrics.json, metrics.csv and frames.csv, with error maps and point clouds for a few frames. `endodepth eval`
 // (cli/cmd_eval.cpp) wraps it; `endodepth ablation` prints several results as the rows of one table.
 //
-//   auto model = loadSttrModel("w.safetensors");
+//   auto model = nets::loadSttrModel("w.safetensors");
 //   SttrPredictor sttr(std::move(model));                 // or SgbmPredictor sgbm(SgbmParams{});
 //   EvalOptions o;  o.max_depth = defaultMaxDepth("scared");  o.out = "runs/eval";
 //   EvalResult r = evaluate(*data::openDataset(root, "scared"), sttr, o);
@@ -23,14 +23,13 @@
 #include <string>
 #include <vector>
 
-#include "cli/sttr_step.h"
 #include "data/datasets.h"
+#include "eval/predict.h"
 #include "loss/metrics.h"
 #include "nets/sttr.h"
+#include "specular/stage.h"
 
-namespace endodepth::cli {
-
-class Despecularizer;
+namespace endodepth::eval {
 
 // One frame's prediction: CV_32FC1 maps of the image size.
 struct Prediction {
@@ -115,7 +114,7 @@ class SgbmPredictor final : public Predictor {
 // whole name (each keyframe folder is one sample); any other kind: the name's folder part (everything before the
 // last '/', e.g. Hamlyn "rectified01"), or `whole` when the name has no '/' (a folder dataset is one sequence).
 std::string sequenceOf(const std::string& kind, const std::string& sample_name, const std::string& whole);
-// DESIGN.md section 8: 150 mm for scared, 300 mm for hamlyn, 0 (none) otherwise.
+// docs/design.md, "Evaluation": 150 mm for scared, 300 mm for hamlyn, 0 (none) otherwise.
 float defaultMaxDepth(const std::string& kind);
 
 struct EvalOptions {
@@ -124,8 +123,9 @@ struct EvalOptions {
   std::string kind_label;      // the dataset kind for the outputs ("synthetic"); empty = dataset.kind()
   std::string whole_sequence;  // the sequence of samples whose names carry none; empty = kind_label
   std::string dataset_root;    // for metrics.json only
-  const Despecularizer* despecular = nullptr;  // applied to both views before predicting (nullptr = none)
-  std::filesystem::path out;                   // where frames/ goes; empty = no per-frame files
+  const specular::Despecularizer* despecular =
+      nullptr;                  // applied to both views before predicting (nullptr = none)
+  std::filesystem::path out;    // where frames/ goes; empty = no per-frame files
   int save_frames = 3;          // frames (evenly spread) with maps, error maps and PLYs under out/frames/
   float error_scale_mm = 0.0f;  // colour scale of the error PNGs; 0 = each frame's 98th percentile of |error|
   std::size_t stride = 1;       // evaluate frames 0, stride, 2 * stride, ...
@@ -212,4 +212,4 @@ std::string formatTable(const EvalResult& result,
 // A table's column header for a sequence name (the abbreviation rule above, without the common prefix).
 std::string sequenceHeader(const std::string& name);
 
-}  // namespace endodepth::cli
+}  // namespace endodepth::eval

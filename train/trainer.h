@@ -1,10 +1,10 @@
 // The STTR-light trainer behind `endodepth train` (and `ablation`, `demo`): a plain config in, a run folder and a
 // summary out. docs/training.md describes the recipe, the augmentations and the run folder.
 //
-//   cli::TrainConfig cfg;
+//   train::TrainConfig cfg;
 //   cfg.data = "synth"; cfg.out = "runs/a"; cfg.steps = 1000; cfg.crop_h = 256; cfg.crop_w = 512;
 //   cfg.loss.op_weight = 0.05f;
-//   const cli::TrainResult r = cli::runTraining(cfg);   // after applyDeviceFlags(...)
+//   const train::TrainResult r = train::runTraining(cfg);   // after applyDeviceFlags(...)
 //
 // The run folder holds ckpt_<step>.safetensors (the last `keep_last`; weights + AdamW state + step + RNG state,
 // written to a temporary file and renamed), best.safetensors (lowest validation MAE), final.safetensors (the
@@ -25,12 +25,13 @@
 #include <string>
 #include <utility>
 
-#include "cli/cmd_despecular.h"
-#include "cli/sttr_step.h"
 #include "data/datasets.h"
 #include "runtime/error.h"
+#include "specular/stage.h"
+#include "train/augment.h"
+#include "train/objective.h"
 
-namespace endodepth::cli {
+namespace endodepth::train {
 
 struct TrainConfig {
   // --- data
@@ -41,9 +42,9 @@ struct TrainConfig {
   double val_split = 0.0;          // fraction of `data` held out for validation (its last samples), [0, 0.9]
   int val_every = 0;               // validate every N steps (0: only at the end); needs a validation set
   int val_max_samples = 0;         // use at most N validation samples (0: all)
-  float max_depth = -1.0f;     // validation depth cap in mm (< 0: 150 for scared, 300 for hamlyn, else none)
-  int cache_samples = 64;      // keep up to N decoded (and despecularised) samples in memory
-  DespecularFlags despecular;  // applied to both views of every sample (train and validation)
+  float max_depth = -1.0f;  // validation depth cap in mm (< 0: 150 for scared, 300 for hamlyn, else none)
+  int cache_samples = 64;   // keep up to N decoded (and despecularised) samples in memory
+  specular::StageConfig despecular;  // applied to both views of every sample (train and validation)
 
   // --- model and run folder
   std::string model = "sttr-light";
@@ -131,30 +132,4 @@ class NonFiniteError : public Error {
 // NonFiniteError when a step's loss or gradient is not finite.
 TrainResult runTraining(const TrainConfig& config);
 
-// "HxW" -> (h, w); throws naming `flag`.
-std::pair<int, int> parseHxW(const std::string& text, const std::string& flag);
-
-// The trainer's random source: std::mt19937_64 with portable draws (no std:: distributions), serialisable.
-class TrainRng {
- public:
-  explicit TrainRng(std::uint64_t seed);
-  std::uint64_t next();
-  double uniform();                                           // [0, 1)
-  double uniform(double lo, double hi);                       // [lo, hi)
-  std::int64_t uniformInt(std::int64_t lo, std::int64_t hi);  // [lo, hi], inclusive
-  std::string state() const;
-  void setState(const std::string& state);  // throws Error on a malformed state
-
- private:
-  std::mt19937_64 gen_;
-};
-
-// The STTR training transform applied to one sample (exposed for tests): a random crop of at most
-// crop_h x crop_w (the intrinsics' principal point moves with it), then, when `augment`, the photometric and
-// right-only geometric jitter, then the official occlusion rule (disparity outside [0, width] dropped, left
-// pixels with x - d < 0 marked occluded, occluded pixels lose their GT disparity and depth). Returns false
-// (and leaves `out` unspecified) when the result has no valid GT pixel.
-bool augmentTrainSample(const data::Sample& in, int crop_h, int crop_w, bool augment, TrainRng& rng,
-                        data::Sample& out);
-
-}  // namespace endodepth::cli
+}  // namespace endodepth::train

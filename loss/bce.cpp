@@ -1,5 +1,5 @@
 // Binary cross-entropy and L1 terms: kernels/bce.cl; the means reuse runtime/ops.h's deterministic mean().
-#include "runtime/ops_bce.h"
+#include "loss/bce.h"
 
 #include <fmt/format.h>
 

@@ -8,13 +8,14 @@
 #include <string>
 #include <vector>
 
-#include "cli/sttr_step.h"
 #include "data/synth.h"
+#include "eval/predict.h"
 #include "runtime/autograd.h"
 #include "runtime/error.h"
 #include "runtime/ops_tensor.h"
+#include "train/objective.h"
 
-namespace endodepth::cli {
+namespace endodepth::train {
 namespace {
 
 data::Sample synthSample(int w, int h, std::size_t index) {
@@ -65,7 +66,7 @@ TEST(SttrStep, DepthFromDisparityUsesDoffsAndTheClamp) {
   cam.baseline_mm = 5;
   cam.doffs = 2;
   cv::Mat d = (cv::Mat_<float>(1, 4) << 8.0f, -2.0f, -1.995f, NAN);
-  const cv::Mat z = depthFromDisparity(d, cam);
+  const cv::Mat z = eval::depthFromDisparity(d, cam);
   EXPECT_FLOAT_EQ(z.at<float>(0, 0), 50.0f);  // 100 * 5 / (8 + 2)
   EXPECT_EQ(z.at<float>(0, 1), 0.0f);         // d + doffs = 0: no depth
   EXPECT_EQ(z.at<float>(0, 2), 0.0f);         // 0.005 <= the 0.01 clamp
@@ -190,11 +191,11 @@ TEST(SttrStep, AttentionBlockKernelsMatchTheGeneralPathThroughTheNetwork) {
 
 TEST(SttrStep, FrameMetricsOfTheGroundTruthAreZero) {
   const data::Sample s = synthSample(160, 128, 5);
-  const cv::Mat depth = depthFromDisparity(s.disparity_px, s.camera);
+  const cv::Mat depth = eval::depthFromDisparity(s.disparity_px, s.camera);
   cv::Mat occ(s.left.size(), CV_32FC1);
   for (int y = 0; y < occ.rows; ++y)
     for (int x = 0; x < occ.cols; ++x) occ.at<float>(y, x) = s.occlusion.at<std::uint8_t>(y, x) ? 1.0f : 0.0f;
-  const FrameMetrics f = frameMetrics(s.disparity_px, depth, occ, s);
+  const eval::FrameMetrics f = eval::frameMetrics(s.disparity_px, depth, occ, s);
   EXPECT_EQ(f.depth.count, cv::countNonZero(s.valid));
   EXPECT_LT(f.depth.mae(), 1e-4);  // float round trip of Z = fB / d
   EXPECT_EQ(f.disp.epe(), 0.0);
@@ -204,7 +205,8 @@ TEST(SttrStep, FrameMetricsOfTheGroundTruthAreZero) {
 
   // A 1 px offset: EPE 1 exactly; no occlusion prediction -> no IoU, occluded pixels still left out.
   const cv::Mat off = s.disparity_px + 1.0f;
-  const FrameMetrics g = frameMetrics(off, depthFromDisparity(off, s.camera), cv::Mat(), s, 100.0f);
+  const eval::FrameMetrics g =
+      eval::frameMetrics(off, eval::depthFromDisparity(off, s.camera), cv::Mat(), s, 100.0f);
   EXPECT_NEAR(g.disp.epe(), 1.0, 1e-6);
   EXPECT_FALSE(g.disp.has_occlusion);
   EXPECT_EQ(g.disp.count, f.disp.count);
@@ -231,7 +233,8 @@ TEST(SttrStep, FrameMetricsWithoutAMaskApplyTheOfficialOcclusionRule) {
     }
   }
   ASSERT_GT(border, 0);
-  const FrameMetrics f = frameMetrics(pred, depthFromDisparity(pred, s.camera), cv::Mat(), s);
+  const eval::FrameMetrics f =
+      eval::frameMetrics(pred, eval::depthFromDisparity(pred, s.camera), cv::Mat(), s);
   EXPECT_EQ(f.disp.count, valid - border);
   EXPECT_EQ(f.disp.epe(), 0.0);
   EXPECT_FALSE(f.disp.has_occlusion);
@@ -239,4 +242,4 @@ TEST(SttrStep, FrameMetricsWithoutAMaskApplyTheOfficialOcclusionRule) {
 }
 
 }  // namespace
-}  // namespace endodepth::cli
+}  // namespace endodepth::train

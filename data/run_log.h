@@ -9,7 +9,7 @@
 #include <utility>
 #include <vector>
 
-namespace endodepth::cli {
+namespace endodepth::data {
 
 // "step 120/1000  loss 0.1234  l1 0.0567  0.85 s/step  ETA 12m28s" on stderr, at most every `interval_s` seconds
 // (and always for the first and the last step). Rates count only steps done by this process.
@@ -44,4 +44,4 @@ class CsvLog {
   std::vector<std::string> columns_;
 };
 
-}  // namespace endodepth::cli
+}  // namespace endodepth::data

@@ -1,0 +1,7 @@
+# endodepth_train: the STTR-light objective (objective.cpp), the training loop with its sampler, augmentations,
+# validation and checkpoints (trainer.cpp), the specularity network's training loop (specular_trainer.cpp) and
+# whole training / inference steps for benchmarks (whole_step.h).
+add_library(endodepth_train STATIC augment.cpp objective.cpp sampler.cpp specular_trainer.cpp trainer.cpp)
+target_include_directories(endodepth_train PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(endodepth_train PUBLIC endodepth_eval endodepth_specular endodepth_nets endodepth_loss
+                      endodepth_data PRIVATE nlohmann_json::nlohmann_json endodepth_warnings)

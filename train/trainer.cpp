@@ -1,0 +1,679 @@
+#include "train/trainer.h"
+
+#include <fmt/core.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <numbers>
+#include <numeric>
+#include <opencv2/imgproc.hpp>
+#include <optional>
+#include <sstream>
+
+#include "data/plot.h"
+#include "data/run_log.h"
+#include "eval/predict.h"
+#include "nets/checkpoint.h"
+#include "nets/sttr.h"
+#include "runtime/autograd.h"
+#include "runtime/context.h"
+#include "runtime/ops.h"
+#include "runtime/optim.h"
+
+namespace fs = std::filesystem;
+
+namespace endodepth::train {
+
+void TrainConfig::validate() const {
+  if (model != "sttr-light")
+    throw Error(fmt::format("--model {}: unknown model (available: sttr-light)", model));
+  const auto kinds = data::datasetKinds();
+  if (dataset != "synthetic" && std::find(kinds.begin(), kinds.end(), dataset) == kinds.end()) {
+    throw Error(
+        fmt::format("--dataset {}: unknown kind (choose synthetic, scared, hamlyn, sceneflow, middlebury, "
+                    "folder or auto)",
+                    dataset));
+  }
+  if (data.empty()) throw Error("--data: no training dataset given");
+  if (!fs::is_directory(data)) throw Error(fmt::format("--data {}: no such folder", data.string()));
+  if (!val_data.empty() && !fs::is_directory(val_data)) {
+    throw Error(fmt::format("--val {}: no such folder", val_data.string()));
+  }
+  if (out.empty() && resume.empty()) throw Error("--out: no run folder given");
+  if (!init.empty() && !resume.empty()) {
+    throw Error("--init and --resume exclude each other (a resumed run continues from its checkpoint)");
+  }
+  if (!init.empty() && !fs::is_regular_file(init)) {
+    throw Error(fmt::format("--init {}: no such file", init.string()));
+  }
+  if (!resume.empty() && !fs::exists(resume)) {
+    throw Error(fmt::format("--resume {}: no such run folder or checkpoint", resume.string()));
+  }
+  if ((steps > 0) == (epochs > 0)) throw Error("give exactly one of --steps N or --epochs N (N > 0)");
+  if (steps < 0 || epochs < 0) throw Error("--steps / --epochs must be positive");
+  if (batch < 1) throw Error(fmt::format("--batch {}: must be >= 1", batch));
+  auto sideOk = [](int v) { return v == 0 || v >= nets::kSttrMinSize; };
+  if (!sideOk(crop_h) || !sideOk(crop_w)) {
+    throw Error(fmt::format("--crop {}x{}: STTR-light needs crops of at least {}x{} (0 = the whole image)",
+                            crop_h, crop_w, nets::kSttrMinSize, nets::kSttrMinSize));
+  }
+  auto positive = [](double v) { return std::isfinite(v) && v > 0; };
+  if (!positive(lr)) throw Error(fmt::format("--lr {}: must be finite and > 0", lr));
+  if (!std::isfinite(weight_decay) || weight_decay < 0) {
+    throw Error(fmt::format("--weight-decay {}: must be finite and >= 0", weight_decay));
+  }
+  if (!positive(clip)) throw Error(fmt::format("--clip {}: must be finite and > 0", clip));
+  if (!positive(lr_decay) || lr_decay > 1) {
+    throw Error(fmt::format("--lr-decay {}: must be in (0, 1] (1 = no decay)", lr_decay));
+  }
+  if (!std::isfinite(loss.op_weight) || loss.op_weight < 0) {
+    throw Error(fmt::format("--op-weight {}: must be finite and >= 0", loss.op_weight));
+  }
+  for (const auto& [name, v] : {std::pair{"--alpha1", loss.op.alpha1}, std::pair{"--alpha2", loss.op.alpha2},
+                                std::pair{"--beta", loss.op.beta}}) {
+    if (!std::isfinite(v) || v < 0) throw Error(fmt::format("{} {}: must be finite and >= 0", name, v));
+  }
+  if (!(val_split >= 0 && val_split <= 0.9)) {
+    throw Error(fmt::format("--val-split {}: must be in [0, 0.9]", val_split));
+  }
+  if (val_every < 0) throw Error(fmt::format("--val-every {}: must be >= 0", val_every));
+  if (val_every > 0 && val_data.empty() && val_split <= 0) {
+    throw Error("--val-every needs a validation set: --val DIR and/or --val-split F");
+  }
+  if (val_max_samples < 0) throw Error("--val-max: must be >= 0");
+  if (log_every < 1) throw Error(fmt::format("--log-every {}: must be >= 1", log_every));
+  if (checkpoint_every < 1) throw Error(fmt::format("--checkpoint-every {}: must be >= 1", checkpoint_every));
+  if (keep_last < 1) throw Error(fmt::format("--keep {}: must be >= 1", keep_last));
+  specular::parseDespecularMethod(despecular.method);
+  if (despecular.method == "net" && despecular.weights.empty()) {
+    throw Error("--despecular net needs --despecular-weights FILE (written by `endodepth despecular-train`)");
+  }
+}
+
+// --- augmentation ------------------------------------------------------------------------------------------------
+// --- the trainer -------------------------------------------------------------------------------------------------
+namespace {
+
+const std::vector<std::string> kColumns = {"step",   "epoch",   "lr",      "loss",     "rr",      "l1_raw",
+                                           "l1",     "occ_be",  "op",      "p2p",      "n2n",     "grad_norm",
+                                           "step_s", "skipped", "val_mae", "val_rmse", "val_epe", "val_bad3"};
+
+// Samples of a dataset by index, despecularised once and cached.
+class SampleSource {
+ public:
+  SampleSource(std::unique_ptr<data::Dataset> ds, const specular::Despecularizer* stage, int cache)
+      : ds_(std::move(ds)), stage_(stage), cache_(cache) {}
+  const data::Dataset& dataset() const { return *ds_; }
+  data::Sample load(std::size_t i) {
+    if (auto it = cached_.find(i); it != cached_.end()) return it->second;
+    data::Sample s = ds_->load(i);
+    if (stage_ != nullptr && stage_->enabled()) {
+      s.left = stage_->apply(s.left);
+      s.right = stage_->apply(s.right);
+    }
+    if (static_cast<int>(cached_.size()) < cache_) cached_.emplace(i, s);
+    return s;
+  }
+
+ private:
+  std::unique_ptr<data::Dataset> ds_;
+  const specular::Despecularizer* stage_;
+  int cache_;
+  std::map<std::size_t, data::Sample> cached_;
+};
+
+double finiteOr(const Tensor& t, double fallback) {
+  return t.defined() ? t.item() : fallback;
+}
+
+std::string describeConfig(const TrainConfig& c) {
+  nlohmann::json j;
+  auto g = [](double v) { return fmt::format("{:g}", v); };  // floats as text: exact comparison, short
+  j["dataset"] = c.dataset;
+  j["data"] = c.data.string();
+  j["val"] = c.val_data.string();
+  j["val_split"] = g(c.val_split);
+  j["crop"] = fmt::format("{}x{}", c.crop_h, c.crop_w);
+  j["batch"] = c.batch;
+  j["augment"] = c.augment;
+  j["lr"] = g(c.lr);
+  j["weight_decay"] = g(c.weight_decay);
+  j["clip"] = g(c.clip);
+  j["lr_decay"] = g(c.lr_decay);
+  j["loss"] = c.loss.sttrWeightsString();
+  j["op_weight"] = g(c.loss.op_weight);
+  j["alpha1"] = g(c.loss.op.alpha1);
+  j["alpha2"] = g(c.loss.op.alpha2);
+  j["beta"] = g(c.loss.op.beta);
+  j["despecular"] = c.despecular.method;
+  j["seed"] = c.seed;
+  return j.dump();
+}
+
+std::string valString(const ValResult& v) {
+  return fmt::format("{:.17g},{:.17g},{:.17g},{:.17g},{}", v.mae_mm, v.rmse_mm, v.epe_px, v.bad3, v.frames);
+}
+
+ValResult parseVal(const std::string& s) {
+  ValResult v;
+  double f = 0;
+  if (std::sscanf(s.c_str(), "%lf,%lf,%lf,%lf,%lf", &v.mae_mm, &v.rmse_mm, &v.epe_px, &v.bad3, &f) == 5) {
+    v.frames = static_cast<std::size_t>(f);
+  }
+  return v;
+}
+
+void removeStaleTemporaries(const fs::path& dir) {
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir, ec)) {
+    const std::string n = e.path().filename().string();
+    // writeSafetensors: "<file>.tmp.<pid>"; data::writeAtomic: ".<stem>.tmp-<pid>-<n><ext>"
+    if (n.find(".safetensors.tmp.") != std::string::npos ||
+        (n.rfind('.', 0) == 0 && n.find(".tmp-") != std::string::npos)) {
+      std::error_code rm;
+      fs::remove(e.path(), rm);
+    }
+  }
+}
+
+void writeCurves(const fs::path& log, const fs::path& png) {
+  const auto [header, rows] = data::CsvLog::read(log);
+  auto col = [&](const std::string& name) {
+    const auto it = std::find(header.begin(), header.end(), name);
+    return it == header.end() ? -1 : static_cast<int>(it - header.begin());
+  };
+  auto series = [&](const std::string& name) {
+    data::Series s;
+    s.name = name;
+    const int c = col(name);
+    if (c < 0) return s;
+    for (const auto& r : rows) {
+      if (static_cast<int>(r.size()) > c && std::isfinite(r[static_cast<std::size_t>(c)])) {
+        s.x.push_back(r[0]);
+        s.y.push_back(r[static_cast<std::size_t>(c)]);
+      }
+    }
+    return s;
+  };
+  data::Panel losses{"training losses", "loss", true, {}};
+  for (const char* n : {"loss", "rr", "l1_raw", "l1", "occ_be", "op"}) {
+    data::Series s = series(n);
+    if (!s.x.empty()) losses.series.push_back(std::move(s));
+  }
+  data::Panel depth{"validation depth error", "mm", false, {}};
+  for (const char* n : {"val_mae", "val_rmse"}) {
+    data::Series s = series(n);
+    if (!s.x.empty()) depth.series.push_back(std::move(s));
+  }
+  data::Panel epe{"validation disparity EPE", "px", false, {}};
+  if (data::Series s = series("val_epe"); !s.x.empty()) epe.series.push_back(std::move(s));
+  data::writeCurvesPng(png, {losses, depth, epe});
+}
+
+// Accumulates the pixel-weighted metrics of the frames with GT.
+std::size_t validateInto(const nets::SttrLight& model, SampleSource& src,
+                         const std::vector<std::size_t>& indices, float max_depth, DepthMetrics& dm,
+                         DisparityMetrics& pm) {
+  std::size_t frames = 0;
+  for (std::size_t i : indices) {
+    const data::Sample s = src.load(i);
+    if (!s.hasGt()) continue;
+    const eval::SttrPrediction p = eval::predictSttr(model, s.left, s.right, s.camera);
+    const eval::FrameMetrics f = eval::frameMetrics(p.disparity, p.depth, p.occlusion, s, max_depth);
+    dm.merge(f.depth);
+    pm.merge(f.disp);
+    ++frames;
+  }
+  return frames;
+}
+
+// One training run: the state that the loop below advances and that every checkpoint stores. Each method is one
+// named step of the loop in runTraining.
+class TrainingRun {
+ public:
+  explicit TrainingRun(const TrainConfig& config) : cfg_(config), say_{cfg_} {}
+
+  // --- setup
+  void openRunFolder();
+  void openData();
+  void buildModel();
+  void resumeIfAsked();
+  void announce();
+
+  bool done() const { return step_ >= total_; }
+
+  // --- one step
+  std::vector<data::Sample> nextBatch();
+  void forward(const std::vector<data::Sample>& samples);
+  void backward();
+  void clip();
+  void optimizerStep();
+  std::optional<ValResult> validateIfDue();
+  void log(const std::optional<ValResult>& val);
+  void checkpointIfDue(const std::optional<ValResult>& val);
+
+  TrainResult finish();
+
+ private:
+  struct Say {
+    const TrainConfig& cfg;
+    void operator()(const std::string& text) const {
+      if (cfg.quiet) return;
+      std::fputs(text.c_str(), stdout);
+      std::fflush(stdout);
+    }
+  };
+  [[noreturn]] void failNonFinite(const std::string& what, double value, double grad_norm);
+  ValResult validate();
+  void saveCheckpoint(const std::optional<ValResult>& val);
+
+  TrainConfig cfg_;
+  Say say_;
+  std::optional<fs::path> resume_ckpt_;
+  std::unique_ptr<nets::CheckpointKeeper> keeper_;
+  // data
+  std::unique_ptr<specular::Despecularizer> stage_;
+  std::unique_ptr<SampleSource> train_src_, val_ext_;
+  std::size_t n_train_ = 0;
+  std::vector<std::size_t> val_split_idx_, val_ext_idx_;
+  bool has_val_ = false;
+  float max_depth_ = 0;
+  // model and optimizer
+  std::unique_ptr<nets::SttrLight> model_;
+  AdamWOptions adam_;
+  std::unique_ptr<AdamW> opt_;
+  // what checkpoints store
+  TrainRng rng_{1};
+  std::unique_ptr<EpochOrder> order_;
+  nets::TrainState st_;
+  std::int64_t skipped_ = 0, best_step_ = -1;
+  ValResult best_val_;
+  // schedule
+  std::int64_t steps_per_epoch_ = 1, total_ = 0, start_ = 0, step_ = 0;
+  // the current step
+  std::chrono::steady_clock::time_point t0_;
+  std::string sample_names_;
+  double epoch_ = 0, loss_ = 0, grad_norm_ = 0, step_seconds_ = 0, seconds_ = 0;
+  float lr_ = 0;
+  std::optional<SttrObjective> obj_;
+  Tensor total_loss_, clip_coef_;
+  // output
+  std::unique_ptr<data::CsvLog> log_;
+  std::optional<data::Progress> progress_;
+  TrainResult res_;
+};
+
+void TrainingRun::openRunFolder() {
+  if (cfg_.dataset == "synthetic") cfg_.dataset = "folder";
+  if (!cfg_.resume.empty()) {
+    if (fs::is_directory(cfg_.resume)) {
+      resume_ckpt_ = nets::CheckpointKeeper(cfg_.resume, 1).latest();
+      if (!resume_ckpt_) {
+        throw Error(fmt::format("--resume {}: no checkpoint (ckpt_<step>.safetensors) in this folder",
+                                cfg_.resume.string()));
+      }
+    } else {
+      resume_ckpt_ = cfg_.resume;
+    }
+    if (cfg_.out.empty())
+      cfg_.out = resume_ckpt_->parent_path().empty() ? fs::path(".") : resume_ckpt_->parent_path();
+  }
+  std::error_code ec;
+  fs::create_directories(cfg_.out, ec);
+  if (ec)
+    throw Error(fmt::format("--out {}: cannot create the run folder: {}", cfg_.out.string(), ec.message()));
+  keeper_ = std::make_unique<nets::CheckpointKeeper>(cfg_.out, cfg_.keep_last);
+  if (!resume_ckpt_ && keeper_->latest()) {
+    throw Error(
+        fmt::format("--out {}: the folder already holds checkpoints of a run; continue it with --resume {} "
+                    "or choose another --out",
+                    cfg_.out.string(), cfg_.out.string()));
+  }
+  removeStaleTemporaries(cfg_.out);
+}
+
+void TrainingRun::openData() {
+  stage_ = std::make_unique<specular::Despecularizer>(cfg_.despecular);
+  train_src_ = std::make_unique<SampleSource>(
+      data::openDataset(cfg_.data, cfg_.dataset, cfg_.dataset_options), stage_.get(), cfg_.cache_samples);
+  const std::size_t n_all = train_src_->dataset().size();
+  std::size_t n_heldout = 0;
+  if (cfg_.val_split > 0) {
+    n_heldout = static_cast<std::size_t>(std::ceil(cfg_.val_split * static_cast<double>(n_all)));
+    if (n_heldout >= n_all) {
+      throw Error(fmt::format("--val-split {}: holds out all {} samples of --data {}", cfg_.val_split, n_all,
+                              cfg_.data.string()));
+    }
+  }
+  n_train_ = n_all - n_heldout;
+  if (!cfg_.val_data.empty()) {
+    val_ext_ =
+        std::make_unique<SampleSource>(data::openDataset(cfg_.val_data, cfg_.dataset, cfg_.dataset_options),
+                                       stage_.get(), cfg_.cache_samples);
+  }
+  // Validation frames: the held-out tail of --data, then --val.
+  for (std::size_t i = n_train_; i < n_all; ++i) val_split_idx_.push_back(i);
+  if (val_ext_) {
+    for (std::size_t i = 0; i < val_ext_->dataset().size(); ++i) val_ext_idx_.push_back(i);
+  }
+  if (cfg_.val_max_samples > 0) {
+    const auto cap = static_cast<std::size_t>(cfg_.val_max_samples);
+    if (val_split_idx_.size() > cap) val_split_idx_.resize(cap);
+    if (val_split_idx_.size() + val_ext_idx_.size() > cap) val_ext_idx_.resize(cap - val_split_idx_.size());
+  }
+  has_val_ = !val_split_idx_.empty() || !val_ext_idx_.empty();
+  max_depth_ = cfg_.max_depth;
+  if (max_depth_ < 0) {
+    const std::string kind = train_src_->dataset().kind();
+    max_depth_ = kind == "scared" ? 150.0f : kind == "hamlyn" ? 300.0f : 0.0f;
+  }
+  order_ = std::make_unique<EpochOrder>(n_train_);
+}
+
+void TrainingRun::buildModel() {
+  nets::Initializer init0(0);
+  model_ = std::make_unique<nets::SttrLight>(init0);
+  if (!cfg_.init.empty()) {
+    nets::loadSttrWeights(*model_, cfg_.init);
+  } else {
+    nets::initSttrWeights(*model_, cfg_.seed);
+  }
+  model_->train();
+  adam_ = AdamWOptions{cfg_.lr, 0.9f, 0.999f, 1e-8f, cfg_.weight_decay};
+  opt_ = std::make_unique<AdamW>(model_->parameters(), adam_);
+  rng_ = TrainRng(cfg_.seed);
+}
+
+void TrainingRun::resumeIfAsked() {
+  if (resume_ckpt_) {
+    st_ = nets::loadCheckpoint(*resume_ckpt_, *model_, *opt_);
+    const std::string where = resume_ckpt_->string();
+    if (st_.rng.empty()) throw Error(fmt::format("{}: the checkpoint has no RNG state (train.rng)", where));
+    rng_.setState(st_.rng);
+    std::size_t pos = 0;
+    try {
+      pos = st_.extra.count("pos") ? std::stoull(st_.extra.at("pos")) : 0;
+      skipped_ = st_.extra.count("skipped") ? std::stoll(st_.extra.at("skipped")) : 0;
+      best_step_ = st_.extra.count("best_step") ? std::stoll(st_.extra.at("best_step")) : -1;
+    } catch (const std::exception&) {
+      throw Error(fmt::format("{}: malformed trainer state (extra.pos / skipped / best_step)", where));
+    }
+    order_->restore(st_.extra.count("order") ? st_.extra.at("order") : "", pos, where);
+    if (st_.extra.count("best_val")) best_val_ = parseVal(st_.extra.at("best_val"));
+    if (const auto it = st_.extra.find("config"); it != st_.extra.end()) {
+      const auto before = nlohmann::json::parse(it->second, nullptr, false);
+      const auto now = nlohmann::json::parse(describeConfig(cfg_));
+      if (before.is_object()) {
+        for (const auto& [k, v] : now.items()) {
+          if (before.contains(k) && before[k] != v) {
+            say_(fmt::format(
+                "warning: --resume: {} was {} in the checkpoint and is {} now (the run will differ from an "
+                "uninterrupted one)\n",
+                k, before[k].dump(), v.dump()));
+          }
+        }
+      }
+    }
+    opt_->setOptions(adam_);  // the command line's settings (the checkpoint's unless changed on purpose)
+  }
+  steps_per_epoch_ = static_cast<std::int64_t>((n_train_ + static_cast<std::size_t>(cfg_.batch) - 1) /
+                                               static_cast<std::size_t>(cfg_.batch));
+  total_ = cfg_.steps > 0 ? cfg_.steps : static_cast<std::int64_t>(cfg_.epochs) * steps_per_epoch_;
+  start_ = step_ = st_.step;
+
+  res_.run_dir = cfg_.out;
+  res_.start_step = start_;
+  res_.total_steps = total_;
+  res_.log_csv = cfg_.out / "log.csv";
+  res_.curves_png = cfg_.out / "curves.png";
+  res_.final_weights = cfg_.out / "final.safetensors";
+  res_.best_val = best_val_;
+  res_.best_step = best_step_;
+  if (resume_ckpt_) res_.last_checkpoint = *resume_ckpt_;
+  if (fs::exists(cfg_.out / "best.safetensors")) res_.best_checkpoint = cfg_.out / "best.safetensors";
+}
+
+void TrainingRun::announce() {
+  auto& ctx = Context::global();
+  say_(fmt::format(
+      "train {} on [{}] {}: {} training samples from {} ({}), {} validation; crop {}x{} (HxW), batch {}, "
+      "steps {} -> {}, lr {:g}, weight decay {:g}, clip {:g}, lr decay {:g}/epoch, loss {}, OP weight "
+      "{:g} (alpha1 {:g}, alpha2 {:g}, beta {:g}), despecular {}, seed {}\n",
+      cfg_.model, ctx.device().id(), ctx.device().name, n_train_, cfg_.data.string(),
+      train_src_->dataset().kind(), val_split_idx_.size() + val_ext_idx_.size(), cfg_.crop_h, cfg_.crop_w,
+      cfg_.batch, start_, total_, cfg_.lr, cfg_.weight_decay, cfg_.clip, cfg_.lr_decay,
+      cfg_.loss.sttrWeightsString(), cfg_.loss.op_weight, cfg_.loss.op.alpha1, cfg_.loss.op.alpha2,
+      cfg_.loss.op.beta, cfg_.despecular.method, cfg_.seed));
+  if (n_train_ == 0) throw Error(fmt::format("--data {}: no training sample", cfg_.data.string()));
+  log_ = std::make_unique<data::CsvLog>(res_.log_csv, kColumns, resume_ckpt_ ? start_ : -1);
+  if (!cfg_.quiet) progress_.emplace(total_, start_, cfg_.progress_interval_s);
+}
+
+// The next samples of the epoch order that have GT in their crop, augmented.
+std::vector<data::Sample> TrainingRun::nextBatch() {
+  t0_ = std::chrono::steady_clock::now();
+  std::vector<data::Sample> samples;
+  std::int64_t consecutive_skips = 0;
+  sample_names_.clear();
+  while (static_cast<int>(samples.size()) < cfg_.batch) {
+    const data::Sample full = train_src_->load(order_->next(rng_));
+    data::Sample aug;
+    if (!full.hasGt() || !augmentTrainSample(full, cfg_.crop_h, cfg_.crop_w, cfg_.augment, rng_, aug)) {
+      ++skipped_;
+      if (++consecutive_skips > static_cast<std::int64_t>(n_train_) * 2) {
+        throw Error(
+            fmt::format("--data {}: {} samples in a row have no valid GT in their crop (last: {}); "
+                        "nothing to train on",
+                        cfg_.data.string(), consecutive_skips, full.name));
+      }
+      continue;
+    }
+    consecutive_skips = 0;
+    sample_names_ += (samples.empty() ? "" : ", ") + aug.name;
+    samples.push_back(std::move(aug));
+  }
+  return samples;
+}
+
+// The learning rate of this epoch, the objective, and its loss read back (a non-finite loss stops the run).
+void TrainingRun::forward(const std::vector<data::Sample>& samples) {
+  epoch_ = static_cast<double>(step_ / steps_per_epoch_);
+  lr_ = static_cast<float>(cfg_.lr * std::pow(cfg_.lr_decay, epoch_));
+  opt_->setLr(lr_);
+  obj_.emplace(sttrObjective(*model_, makeSttrBatch(samples), cfg_.loss, /*always_op=*/true));
+  total_loss_ = obj_->total;
+  if (cfg_.debug_nan_step == step_ + 1)
+    total_loss_ = scale(total_loss_, std::numeric_limits<float>::quiet_NaN());
+  loss_ = total_loss_.item();
+  if (!std::isfinite(loss_)) failNonFinite("loss", loss_, std::numeric_limits<double>::quiet_NaN());
+}
+
+void TrainingRun::backward() {
+  opt_->zeroGrad();
+  total_loss_.backward();
+}
+
+// Gradient-norm clipping (a non-finite norm stops the run before the optimizer step).
+void TrainingRun::clip() {
+  Tensor norm;
+  clip_coef_ = clipGradNorm(opt_->params(), cfg_.clip, &norm);
+  grad_norm_ = norm.item();
+  if (!std::isfinite(grad_norm_)) failNonFinite("gradient norm", grad_norm_, grad_norm_);
+}
+
+void TrainingRun::optimizerStep() {
+  opt_->step(clip_coef_);
+  ++step_;
+  step_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0_).count();
+  seconds_ += step_seconds_;
+  res_.last_loss = loss_;
+}
+
+// A non-finite loss or gradient norm: logged (loss, and the norm when known), reported, nothing stepped.
+void TrainingRun::failNonFinite(const std::string& what, double value, double grad_norm) {
+  clearTape();
+  const std::int64_t s = step_ + 1;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  log_->row({static_cast<double>(s), epoch_, lr_, loss_, nan, nan, nan, nan, nan, nan, nan, grad_norm});
+  writeCurves(res_.log_csv, res_.curves_png);
+  const std::string last =
+      keeper_->latest() ? keeper_->latest()->string() : std::string("none (no checkpoint was written yet)");
+  throw NonFiniteError(
+      fmt::format(
+          "step {}: non-finite {} ({}) on sample {} of {}; training stopped before the optimizer step, "
+          "the weights are untouched. Last good checkpoint: {}",
+          s, what, value, sample_names_, cfg_.data.string(), last),
+      s, sample_names_);
+}
+
+ValResult TrainingRun::validate() {
+  model_->eval();
+  DepthMetrics dm;
+  DisparityMetrics pm;
+  ValResult v;
+  v.frames = validateInto(*model_, *train_src_, val_split_idx_, max_depth_, dm, pm);
+  if (val_ext_) v.frames += validateInto(*model_, *val_ext_, val_ext_idx_, max_depth_, dm, pm);
+  model_->train();
+  if (dm.count == 0)
+    v.frames = 0;  // nothing evaluated (e.g. every GT beyond max_depth): not a "best" of 0 mm
+  if (v.frames > 0) {
+    v.mae_mm = dm.mae();
+    v.rmse_mm = dm.rmse();
+    v.epe_px = pm.epe();
+    v.bad3 = pm.badRate();
+  }
+  return v;
+}
+
+std::optional<ValResult> TrainingRun::validateIfDue() {
+  if (!has_val_ || !((cfg_.val_every > 0 && step_ % cfg_.val_every == 0) || step_ == total_))
+    return std::nullopt;
+  const ValResult val = validate();
+  res_.final_val = val;
+  say_(fmt::format("val step {}: MAE {:.3f} mm, RMSE {:.3f} mm, EPE {:.3f} px, >3px {:.2f}% ({} frames)\n",
+                   step_, val.mae_mm, val.rmse_mm, val.epe_px, 100 * val.bad3, val.frames));
+  return val;
+}
+
+// log.csv, the progress line and the caller's on_step.
+void TrainingRun::log(const std::optional<ValResult>& val) {
+  const SttrObjective& o = *obj_;
+  const double rr = o.sttr.rr.item(), l1r = o.sttr.l1_raw.item(), l1 = o.sttr.l1.item(),
+               occ = o.sttr.occ_be.item();
+  const double op = finiteOr(o.op, NAN), p2p = finiteOr(o.p2p, NAN), n2n = finiteOr(o.n2n, NAN);
+  if (step_ % cfg_.log_every == 0 || step_ == total_ || val) {
+    std::vector<double> row = {static_cast<double>(step_),
+                               epoch_,
+                               lr_,
+                               loss_,
+                               rr,
+                               l1r,
+                               l1,
+                               occ,
+                               op,
+                               p2p,
+                               n2n,
+                               grad_norm_,
+                               step_seconds_,
+                               static_cast<double>(skipped_)};
+    if (val) row.insert(row.end(), {val->mae_mm, val->rmse_mm, val->epe_px, val->bad3});
+    log_->row(row);
+  }
+  if (progress_) {
+    std::vector<std::pair<std::string, double>> shown = {{"loss", loss_}, {"rr", rr}, {"l1", l1}};
+    if (std::isfinite(op)) shown.emplace_back("op", op);
+    shown.emplace_back("lr", lr_);
+    if (skipped_ > 0) shown.emplace_back("skipped", static_cast<double>(skipped_));
+    progress_->update(step_, shown);
+  }
+  if (cfg_.on_step) {
+    cfg_.on_step({step_, total_, loss_, rr, l1r, l1, occ, op, p2p, n2n, grad_norm_, lr_, step_seconds_});
+  }
+  obj_.reset();
+  total_loss_ = Tensor();
+}
+
+void TrainingRun::saveCheckpoint(const std::optional<ValResult>& val) {
+  st_.step = step_;
+  st_.rng = rng_.state();
+  st_.extra["order"] = order_->orderString();
+  st_.extra["pos"] = std::to_string(order_->position());
+  st_.extra["skipped"] = std::to_string(skipped_);
+  st_.extra["config"] = describeConfig(cfg_);
+  std::optional<double> metric;
+  if (val && val->valid()) {
+    metric = val->mae_mm;
+    if (!st_.has_best || val->mae_mm < st_.best_metric) {
+      best_val_ = *val;
+      best_step_ = step_;
+      st_.extra["best_step"] = std::to_string(step_);
+      st_.extra["best_val"] = valString(*val);
+    }
+  }
+  res_.last_checkpoint = keeper_->save(*model_, *opt_, st_, metric);
+  if (best_step_ >= 0 && fs::exists(cfg_.out / "best.safetensors"))
+    res_.best_checkpoint = cfg_.out / "best.safetensors";
+}
+
+void TrainingRun::checkpointIfDue(const std::optional<ValResult>& val) {
+  if (step_ % cfg_.checkpoint_every == 0 || step_ == total_ || val) {
+    saveCheckpoint(val);
+    writeCurves(res_.log_csv, res_.curves_png);
+  }
+}
+
+TrainResult TrainingRun::finish() {
+  if (start_ >= total_) {
+    say_(fmt::format("the run is already at step {} of {}; nothing to train\n", start_, total_));
+  }
+  nets::saveSttrWeights(*model_, res_.final_weights,
+                        {{"step", std::to_string(step_)},
+                         {"seed", std::to_string(cfg_.seed)},
+                         {"config", describeConfig(cfg_)}});
+  if (!fs::exists(res_.curves_png)) writeCurves(res_.log_csv, res_.curves_png);
+  res_.final_step = step_;
+  res_.skipped = skipped_;
+  res_.best_val = best_val_;
+  res_.best_step = best_step_;
+  if (step_ > start_) res_.seconds_per_step = seconds_ / static_cast<double>(step_ - start_);
+  say_(fmt::format(
+      "train: step {} of {} ({} samples skipped for lack of GT){}; weights {}, last checkpoint {}{}\n", step_,
+      total_, skipped_,
+      std::isfinite(res_.seconds_per_step) ? fmt::format(", {:.2f} s/step", res_.seconds_per_step)
+                                           : std::string(),
+      res_.final_weights.string(), res_.last_checkpoint.string(),
+      best_step_ >= 0 ? fmt::format(", best {} (step {}, val MAE {:.3f} mm)", res_.best_checkpoint.string(),
+                                    best_step_, best_val_.mae_mm)
+                      : std::string()));
+  return res_;
+}
+
+}  // namespace
+
+TrainResult runTraining(const TrainConfig& config) {
+  config.validate();
+  TrainingRun run(config);
+  run.openRunFolder();
+  run.openData();
+  run.buildModel();
+  run.resumeIfAsked();
+  run.announce();
+  while (!run.done()) {
+    const std::vector<data::Sample> batch = run.nextBatch();
+    run.forward(batch);
+    run.backward();
+    run.clip();
+    run.optimizerStep();
+    const std::optional<ValResult> val = run.validateIfDue();
+    run.log(val);
+    run.checkpointIfDue(val);
+  }
+  return run.finish();
+}
+
+}  // namespace endodepth::train
