@@ -9,7 +9,8 @@
 
 Each comparison is a `Case`: a PyTorch callable (one forward or forward + backward, run `warmup` times, then timed
 `repeat` times, median reported) and the name of the endodepth_bench benchmark timing the same computation. The
-ratio printed is PyTorch's median time / ours (> 1: ours is faster). Whole STTR-light training and inference steps
+ratio printed is PyTorch's median time / ours (> 1: ours is faster). The PyTorch layers are the fixtures' own
+references, imported from tests/reference/torch_refs.py. Whole STTR-light training and inference steps
 (`sttr_cases()`, group `sttr`) compare tests/reference/gen_sttr.py's PyTorch model, each case in its own subprocess
 (its ru_maxrss is the case's peak resident memory), with `endodepth bench --what train-step|infer --size HxW`
 (`--endodepth`; its JSON gives our median and peak device bytes), `--sttr-repeat` timed steps after one warm-up each.
@@ -26,6 +27,9 @@ import time
 
 import torch
 import torch.nn.functional as F
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "reference"))
+from torch_refs import mha_official, op_loss, optimal_transport_official, pos_enc_official, pos_indexes  # noqa: E402
 
 
 class Case:
@@ -81,52 +85,24 @@ def conv_case(n, cin, h, w, cout, backward):
 
 
 # --- relative-position multi-head attention (the official STTR-light formulation, W x W gathered encodings) ------
-def pos_enc_official(w, num_pos_feats=128, temperature=10000):
-    x_embed = torch.linspace(w - 1, -w + 1, 2 * w - 1, dtype=torch.float32)
-    dim_t = torch.arange(num_pos_feats, dtype=torch.float32)
-    dim_t = temperature ** (2 * (dim_t // 2) / num_pos_feats)
-    pos_x = x_embed[:, None] / dim_t
-    return torch.stack((pos_x[:, 0::2].sin(), pos_x[:, 1::2].cos()), dim=2).flatten(1)
-
-
-def mha_official(query, pos_enc, pos_indexes, in_w, in_b, out_w, out_b, nhead):
-    """Self-attention of module/attention.py MultiheadAttentionRelative (sttr-light); query [W, B, C]."""
-    w, bsz, c = query.shape
-    hd = c // nhead
-    q, k, v = F.linear(query, in_w, in_b).chunk(3, dim=-1)
-    pe = torch.index_select(pos_enc, 0, pos_indexes).view(w, w, -1)
-    q_r, k_r = F.linear(pe, in_w[: 2 * c], in_b[: 2 * c]).chunk(2, dim=-1)
-    scaling = float(hd) ** -0.5
-    q = (q * scaling).contiguous().view(w, bsz, nhead, hd)
-    q_r = (q_r * scaling).contiguous().view(w, w, nhead, hd)
-    k = k.contiguous().view(w, bsz, nhead, hd)
-    v = v.contiguous().view(w, bsz, nhead, hd)
-    k_r = k_r.contiguous().view(w, w, nhead, hd)
-    attn = torch.einsum("wnec,vnec->newv", q, k)
-    attn = attn + torch.einsum("wnec,wvec->newv", q, k_r) + torch.einsum("vnec,wvec->newv", k, q_r)
-    attn = F.softmax(attn, dim=-1)
-    v_o = torch.bmm(attn.view(bsz * nhead, w, w), v.permute(1, 2, 0, 3).reshape(bsz * nhead, w, hd))
-    v_o = v_o.reshape(bsz, nhead, w, hd).permute(2, 0, 1, 3).reshape(w, bsz, c)
-    return F.linear(v_o, out_w, out_b)
-
-
+# (mha_official also returns the raw logits summed over the heads, as the official module computes them)
 def attention_case(bsz, w, c, backward, heads=4):
     def make():
         x = torch.randn(w, bsz, c, requires_grad=backward)
         p = [(torch.randn(*s) * 0.1).requires_grad_(backward) for s in ((3 * c, c), (3 * c,), (c, c), (c,))]
         pos = pos_enc_official(w, c)
-        idx = (torch.linspace(w - 1, 0, w).view(w, 1) + torch.linspace(0, w - 1, w).view(1, w)).view(-1).long()
+        idx = pos_indexes(w)
         g = torch.randn(w, bsz, c) * 1e-3
         if not backward:
             def fwd():
                 with torch.no_grad():
-                    mha_official(x, pos, idx, *p, heads)
+                    mha_official(x, x, x, pos, idx, None, *p, heads)
             return fwd
 
         def step():
             for t in [x] + p:
                 t.grad = None
-            mha_official(x, pos, idx, *p, heads).backward(g)
+            mha_official(x, x, x, pos, idx, None, *p, heads)[0].backward(g)
         return step
     what = "fwd+bwd" if backward else "fwd"
     name = f"BM_Attention/B:{bsz}/W:{w}/C:{c}/bwd:{int(backward)}/real_time"
@@ -134,20 +110,6 @@ def attention_case(bsz, w, c, backward, heads=4):
 
 
 # --- optimal transport (RegressionHead._optimal_transport, 10 iterations) ----------------------------------------
-def optimal_transport_official(attn, phi, iters):
-    bs, h, w, _ = attn.shape
-    marginal = torch.cat([torch.ones([w]), torch.tensor([w]).float()]) / (2 * w)
-    log_mu = marginal.log().to(attn.dtype).expand(bs, h, w + 1)
-    log_nu = marginal.log().to(attn.dtype).expand(bs, h, w + 1)
-    sim = torch.cat([attn, phi.expand(bs, h, w, 1)], -1)
-    sim = torch.cat([sim, phi.expand(bs, h, 1, w + 1)], -2)
-    u, v = torch.zeros_like(log_mu), torch.zeros_like(log_nu)
-    for _ in range(iters):
-        v = log_nu - torch.logsumexp(sim + u.unsqueeze(3), dim=2)
-        u = log_mu - torch.logsumexp(sim + v.unsqueeze(2), dim=3)
-    return (sim + u.unsqueeze(3) + v.unsqueeze(2) + torch.log(torch.tensor([2.0 * w]))).exp()
-
-
 def sinkhorn_case(h, w, backward):
     def make():
         a = (torch.randn(1, h, w, w) * 3).requires_grad_(backward)
@@ -180,43 +142,6 @@ STTR_OP_WEIGHT = 0.05
 STTR_SIZES = [(128, 256), (256, 512)]  # --sttr-sizes
 
 
-def op_loss_f32(pred, gt, K, alpha1=1.0, alpha2=1.0, beta=0.1):
-    """tests/reference/gen_oploss.py op_loss (DESIGN.md section 6) in the input dtype; pred, gt [B, H, W]."""
-    fx, fy, cx, cy = K
-    dt = pred.dtype
-
-    def backproject(d):
-        _, h, w = d.shape
-        x = torch.arange(w, dtype=dt).view(1, 1, w)
-        y = torch.arange(h, dtype=dt).view(1, h, 1)
-        return torch.stack([d * (x - cx) / fx, d * (y - cy) / fy, d], dim=1)
-
-    sx = torch.tensor([[-1.0, 0.0, 1.0], [-2.0, 0.0, 2.0], [-1.0, 0.0, 1.0]], dtype=dt) / 8.0
-    sy = sx.t().contiguous()
-
-    def normals(d):
-        p = backproject(d)
-        b, c, h, w = p.shape
-        x = p.reshape(b * c, 1, h, w)
-        gx = F.conv2d(x, sx.view(1, 1, 3, 3)).reshape(b, c, h - 2, w - 2)
-        gy = F.conv2d(x, sy.view(1, 1, 3, 3)).reshape(b, c, h - 2, w - 2)
-        n = torch.cross(gx, gy, dim=1)
-        return n / n.norm(dim=1, keepdim=True).clamp_min(1e-12)
-
-    valid = torch.isfinite(gt) & (gt > 0)
-    g = torch.where(valid, gt, torch.zeros_like(gt))
-    p2p = (backproject(pred) - backproject(g)).abs().sum(dim=1)[valid].mean()
-    nvalid = (F.conv2d(valid.to(dt).unsqueeze(1), torch.ones(1, 1, 3, 3, dtype=dt)) == 9).squeeze(1)
-    n_hat, n_gt = normals(pred), normals(g)
-    align = (1.0 - (n_hat * n_gt).sum(dim=1))[nvalid].mean()
-    ph = nvalid[:, :, :-1] & nvalid[:, :, 1:]
-    pv = nvalid[:, :-1, :] & nvalid[:, 1:, :]
-    sh = 1.0 - (n_hat[:, :, :, :-1] * n_hat[:, :, :, 1:]).sum(dim=1)
-    sv = 1.0 - (n_hat[:, :, :-1, :] * n_hat[:, :, 1:, :]).sum(dim=1)
-    smooth = (sh[ph].sum() + sv[pv].sum()) / (ph.sum() + pv.sum())
-    return alpha1 * p2p + alpha2 * (align + beta * smooth)
-
-
 def rss_bytes():
     """Current resident set size of this process (Linux /proc)."""
     with open("/proc/self/status") as f:
@@ -231,8 +156,7 @@ def sttr_worker(what, h, w, repeat, warmup, threads):
     import resource
     import numpy as np
     torch.set_num_threads(threads)
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "reference"))
-    import gen_sttr as R  # noqa: E402
+    import gen_sttr as R  # tests/reference (on sys.path above)
     train = what == "train-step"
     P = {k: torch.tensor(v, dtype=torch.float32, requires_grad=train) for k, v in R.sttr_init(1).items()}
     l8, r8, gt, occ, occ_r = R.procedural_pair(h, w, seed=3)
@@ -252,7 +176,7 @@ def sttr_worker(what, h, w, repeat, warmup, threads):
             out = R.sttr(P, left, right, occ_t)
             total = R.losses(out, gt_t, occ_t, occ_r_t)["aggregated"]
             depth = fx * baseline / out["disp"].clamp_min(1e-2)
-            total = total + STTR_OP_WEIGHT * op_loss_f32(depth, gt_depth, K)
+            total = total + STTR_OP_WEIGHT * op_loss(depth, gt_depth, K)["op"]
             total.backward()
             torch.nn.utils.clip_grad_norm_(params, 0.1)
             opt.step()

@@ -8,53 +8,20 @@ state_dict is under the key "state_dict") to a safetensors weight file that `end
 Floating tensors are written as F32 under their official names (a "module." prefix left by DataParallel is
 removed); the BatchNorm `num_batches_tracked` buffers are kept as I64 (endodepth ignores exactly those). The reverse
 direction writes {"state_dict": ...} with the same names, which the official model loads with strict=True (our
-weight files carry the num_batches_tracked buffers for that reason). Needs torch and numpy only.
+weight files carry the num_batches_tracked buffers for that reason). Needs torch and numpy only (the safetensors
+reader and writer is tools/st_io.py, next to this file).
 """
 import argparse
-import json
 import os
-import struct
 import sys
 
 import numpy as np
 import torch
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import st_io  # noqa: E402  (tools/st_io.py, the safetensors reader and writer)
+
 EXPECTED_PARAMETERS = 2333347
-_DT = {np.dtype("float32"): "F32", np.dtype("int64"): "I64"}
-_NP = {"F32": np.float32, "F64": np.float64, "I64": np.int64, "I32": np.int32, "U8": np.uint8}
-
-
-def write_safetensors(path, tensors, metadata):
-    header, blobs, off = {"__metadata__": metadata}, [], 0
-    for name in sorted(tensors):
-        a = np.array(tensors[name], order="C")  # (np.ascontiguousarray would turn a 0-d phi into [1])
-        b = a.astype(a.dtype.newbyteorder("<")).tobytes()
-        header[name] = {"dtype": _DT[a.dtype], "shape": list(a.shape), "data_offsets": [off, off + len(b)]}
-        blobs.append(b)
-        off += len(b)
-    h = json.dumps(header).encode()
-    h += b" " * ((8 - (8 + len(h)) % 8) % 8)
-    tmp = "%s.tmp.%d" % (path, os.getpid())
-    with open(tmp, "wb") as f:
-        f.write(struct.pack("<Q", len(h)))
-        f.write(h)
-        for b in blobs:
-            f.write(b)
-    os.replace(tmp, path)
-
-
-def read_safetensors(path):
-    with open(path, "rb") as f:
-        n = struct.unpack("<Q", f.read(8))[0]
-        header = json.loads(f.read(n))
-        data = f.read()
-    out = {}
-    for name, v in header.items():
-        if name == "__metadata__":
-            continue
-        b, e = v["data_offsets"]
-        out[name] = np.frombuffer(data[b:e], dtype=np.dtype(_NP[v["dtype"]]).newbyteorder("<")).reshape(v["shape"])
-    return out
 
 
 def to_safetensors(src, dst):
@@ -78,12 +45,12 @@ def to_safetensors(src, dst):
             sys.exit("%s: tensor %s has dtype %s (expected floating point)" % (src, name, t.dtype))
     if params != EXPECTED_PARAMETERS:
         print("warning: %d parameters, STTR-light has %d" % (params, EXPECTED_PARAMETERS), file=sys.stderr)
-    write_safetensors(dst, tensors, {"format": "pt", "model": "sttr-light", "source": os.path.basename(src)})
+    st_io.save(dst, tensors, {"format": "pt", "model": "sttr-light", "source": os.path.basename(src)})
     print("%s: %d tensors, %d parameters" % (dst, len(tensors), params))
 
 
 def to_pth(src, dst):
-    sd = {k: torch.from_numpy(np.array(v)) for k, v in read_safetensors(src).items()}
+    sd = {k: torch.from_numpy(np.array(v)) for k, v in st_io.load(src).items()}
     tmp = "%s.tmp.%d" % (dst, os.getpid())
     torch.save({"state_dict": sd}, tmp)
     os.replace(tmp, dst)

@@ -12,8 +12,8 @@ import sys
 import numpy as np
 import torch
 
-sys.path.insert(0, os.path.dirname(__file__))
-import st_io  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tools"))
+import st_io  # noqa: E402  (tools/st_io.py)
 
 torch.manual_seed(0)
 torch.set_default_dtype(torch.float32)
@@ -104,5 +104,5 @@ for s, (g0, g1) in enumerate(grads[:3]):
 
 dst = os.path.join(os.path.dirname(__file__), "data", "basic.safetensors")
 os.makedirs(os.path.dirname(dst), exist_ok=True)
-st_io.save(dst, out, {"generator": "tests/reference/gen_basic.py", "torch": torch.__version__})
+st_io.save(dst, out, {"generator": "tests/reference/gen_basic.py", "torch": torch.__version__}, atleast_1d=True)
 print(f"wrote {dst}: {len(out)} tensors")

@@ -16,8 +16,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-sys.path.insert(0, os.path.dirname(__file__))
-import st_io  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tools"))
+import st_io  # noqa: E402  (tools/st_io.py)
 
 torch.manual_seed(0)
 out = {}
@@ -43,6 +43,16 @@ def run(prefix, fn, inputs, grad_inputs=None):
     out[f"{prefix}.out"] = y.detach().float().numpy()
 
 
+def conv_fixtures(cases):
+    """One fixture per case (name, N, Cin, H, W, Cout, k, stride, pad, bias), drawn in order."""
+    for name, N, Cin, H, W, Cout, k, s, p, bias in cases:
+        inputs = {"x": f32(N, Cin, H, W), "w": f32(Cout, Cin, k, k, scale=0.3)}
+        if bias:
+            inputs["b"] = f32(Cout)
+        run(name, lambda x, w, b=None, s=s, p=p: F.conv2d(x, w, b, stride=s, padding=p), inputs)
+        out[f"{name}.geom"] = np.array([s, p], dtype=np.int64)
+
+
 # --- conv2d ----------------------------------------------------------------------------------------------------------
 conv_cases = [  # name, N, Cin, H, W, Cout, k, stride, pad, bias
     ("conv_k3s1p1", 2, 3, 9, 11, 5, 3, 1, 1, True),
@@ -52,12 +62,7 @@ conv_cases = [  # name, N, Cin, H, W, Cout, k, stride, pad, bias
     ("conv_k1s1p0", 2, 6, 7, 5, 3, 1, 1, 0, True),
     ("conv_k3s1p0", 1, 2, 6, 9, 3, 3, 1, 0, True),
 ]
-for name, N, Cin, H, W, Cout, k, s, p, bias in conv_cases:
-    inputs = {"x": f32(N, Cin, H, W), "w": f32(Cout, Cin, k, k, scale=0.3)}
-    if bias:
-        inputs["b"] = f32(Cout)
-    run(name, lambda x, w, b=None, s=s, p=p: F.conv2d(x, w, b, stride=s, padding=p), inputs)
-    out[f"{name}.geom"] = np.array([s, p], dtype=np.int64)
+conv_fixtures(conv_cases)
 
 # --- conv-transpose2d ------------------------------------------------------------------------------------------------
 # STTR tokenizer up-step: k3 s2 p0 -> 2n + 1, then centre crop to the skip's size (offset (size - target) // 2).
@@ -182,14 +187,9 @@ direct_cases = [  # name, N, Cin, H, W, Cout, k, stride, pad, bias
     ("conv_direct_p2", 2, 3, 5, 19, 4, 3, 1, 2, True),
     ("conv_direct_p0", 3, 5, 9, 70, 3, 3, 1, 0, True),
 ]
-for name, N, Cin, H, W, Cout, k, s, p, bias in direct_cases:
-    inputs = {"x": f32(N, Cin, H, W), "w": f32(Cout, Cin, k, k, scale=0.3)}
-    if bias:
-        inputs["b"] = f32(Cout)
-    run(name, lambda x, w, b=None, s=s, p=p: F.conv2d(x, w, b, stride=s, padding=p), inputs)
-    out[f"{name}.geom"] = np.array([s, p], dtype=np.int64)
+conv_fixtures(direct_cases)
 
 dst = os.path.join(os.path.dirname(__file__), "data", "cnn.safetensors")
 os.makedirs(os.path.dirname(dst), exist_ok=True)
-st_io.save(dst, out, {"generator": "tests/reference/gen_cnn.py", "torch": torch.__version__})
+st_io.save(dst, out, {"generator": "tests/reference/gen_cnn.py", "torch": torch.__version__}, atleast_1d=True)
 print(f"wrote {dst}: {len(out)} tensors, {os.path.getsize(dst)} bytes")

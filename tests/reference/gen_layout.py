@@ -8,8 +8,8 @@ import sys
 
 import torch
 
-sys.path.insert(0, os.path.dirname(__file__))
-import st_io  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tools"))
+import st_io  # noqa: E402  (tools/st_io.py)
 
 torch.manual_seed(3)
 out = {}
@@ -32,5 +32,5 @@ out.update({"gather.x": x, "gather.index": idx.float(), "gather.g": g, "gather.o
 
 dst = os.path.join(os.path.dirname(__file__), "data", "layout.safetensors")
 st_io.save(dst, {k: v.detach().numpy() for k, v in out.items()},
-           {"generator": "tests/reference/gen_layout.py", "torch": torch.__version__})
+           {"generator": "tests/reference/gen_layout.py", "torch": torch.__version__}, atleast_1d=True)
 print(f"wrote {dst}: {len(out)} tensors")

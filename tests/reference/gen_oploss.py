@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-"""Reference values for the OP loss (DESIGN.md section 6) and STTR's losses, from a straightforward PyTorch
-implementation written from the specification (float64 on float32 inputs).
+"""Reference values for the OP loss (docs/oploss.md) and STTR's losses, from a straightforward PyTorch
+implementation written from the specification (torch_refs.py: op_loss, sttr_losses; float64 on float32 inputs).
 
 Run from the repository root with a Python that has torch and numpy:
     /usr/bin/python3 tests/reference/gen_oploss.py
@@ -13,10 +13,10 @@ import sys
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
-sys.path.insert(0, os.path.dirname(__file__))
-import st_io  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tools"))
+import st_io  # noqa: E402  (tools/st_io.py)
+from torch_refs import op_loss, sttr_losses  # noqa: E402
 
 torch.manual_seed(4)
 rng = np.random.default_rng(4)
@@ -31,60 +31,6 @@ def put(prefix, **kw):
 
 
 # --- OP loss -------------------------------------------------------------------------------------------------------
-
-def backproject(d, K):
-    """d [B, H, W] -> P [B, 3, H, W] with P = d ((x - cx) / fx, (y - cy) / fy, 1)."""
-    fx, fy, cx, cy = K
-    _, H, W = d.shape
-    x = torch.arange(W, dtype=D).view(1, 1, W)
-    y = torch.arange(H, dtype=D).view(1, H, 1)
-    return torch.stack([d * (x - cx) / fx, d * (y - cy) / fy, d], dim=1)
-
-
-SX = torch.tensor([[-1.0, 0.0, 1.0], [-2.0, 0.0, 2.0], [-1.0, 0.0, 1.0]], dtype=D) / 8.0
-SY = SX.t().contiguous()
-
-
-def sobel_interior(P):
-    """Correlation of every plane with Sx and Sy: [B, C, H-2, W-2] at the interior pixels."""
-    B, C, H, W = P.shape
-    x = P.reshape(B * C, 1, H, W)
-    gx = F.conv2d(x, SX.view(1, 1, 3, 3)).reshape(B, C, H - 2, W - 2)
-    gy = F.conv2d(x, SY.view(1, 1, 3, 3)).reshape(B, C, H - 2, W - 2)
-    return gx, gy
-
-
-def normals(d, K):
-    gx, gy = sobel_interior(backproject(d, K))
-    c = torch.cross(gx, gy, dim=1)
-    return c / c.norm(dim=1, keepdim=True).clamp_min(1e-12)
-
-
-def op_loss(pred, gt, K, alpha1=1.0, alpha2=1.0, beta=0.1):
-    valid = torch.isfinite(gt) & (gt > 0)
-    g = torch.where(valid, gt, torch.zeros_like(gt))
-    # p2p
-    diff = (backproject(pred, K) - backproject(g, K)).abs().sum(dim=1)
-    nv_px = valid.sum()
-    p2p = diff[valid].sum() / nv_px if nv_px > 0 else pred.sum() * 0
-    # normal-valid: all 9 GT neighbours valid (interior only)
-    vf = valid.to(D).unsqueeze(1)
-    nvalid = (F.conv2d(vf, torch.ones(1, 1, 3, 3, dtype=D)) == 9).squeeze(1)  # [B, H-2, W-2]
-    n_hat, n_gt = normals(pred, K), normals(g, K)
-    align_all = 1.0 - (n_hat * n_gt).sum(dim=1)
-    n_norm = nvalid.sum()
-    align = align_all[nvalid].sum() / n_norm if n_norm > 0 else pred.sum() * 0
-    ph = nvalid[:, :, :-1] & nvalid[:, :, 1:]
-    pv = nvalid[:, :-1, :] & nvalid[:, 1:, :]
-    sh = 1.0 - (n_hat[:, :, :, :-1] * n_hat[:, :, :, 1:]).sum(dim=1)
-    sv = 1.0 - (n_hat[:, :, :-1, :] * n_hat[:, :, 1:, :]).sum(dim=1)
-    n_pairs = ph.sum() + pv.sum()
-    smooth = (sh[ph].sum() + sv[pv].sum()) / n_pairs if n_pairs > 0 else pred.sum() * 0
-    n2n = align + beta * smooth
-    op = alpha1 * p2p + alpha2 * n2n
-    return dict(op=op, p2p=p2p, n2n=n2n, align=align, smooth=smooth,
-                counts=torch.tensor([float(nv_px), float(n_norm), float(n_pairs)]))
-
 
 def smooth_field(B, H, W, lo, hi, terms=4):
     y = np.arange(H)[:, None]
@@ -129,52 +75,6 @@ op_case("op_c", 1, 48, 64, (60.0, 60.0, 31.5, 23.5), dict(alpha1=1.0, alpha2=1.0
 
 # --- STTR losses ---------------------------------------------------------------------------------------------------
 
-EPS = 1e-6
-
-
-def sample_1d(src, t):
-    """Linear sampling along the last axis, edge value outside (as torch_1d_sample of the official code)."""
-    n = src.shape[-1]
-    il = torch.floor(t).long().clamp(0, n - 1)
-    ir = torch.ceil(t).long().clamp(0, n - 1)
-    wr = t - il
-    wl = 1 - wr
-    return torch.gather(src, -1, il.unsqueeze(-1)).squeeze(-1) * wl + torch.gather(src, -1, ir.unsqueeze(-1)).squeeze(-1) * wr
-
-
-def sttr_losses(attn, disp_low, disp, occ, gt, occ_l, occ_r, s=4, max_disp=-1.0):
-    valid = torch.isfinite(gt) & (gt > 0)
-    if max_disp > 0:
-        valid &= gt < max_disp
-    keep = valid.flatten(1).any(1)  # samples without a valid pixel are skipped
-    attn, disp_low, disp, occ = attn[keep], disp_low[keep], disp[keep], occ[keep]
-    gt, occ_l, occ_r, valid = gt[keep], occ_l[keep], occ_r[keep], valid[keep]
-    g = torch.where(valid, gt, torch.zeros_like(gt))
-    w = disp_low.shape[-1]
-    # rr
-    pos = torch.arange(gt.shape[-1], dtype=D).view(1, 1, -1)
-    target = ((pos - g) / s)[:, ::s, ::s]
-    resp = sample_1d(attn[..., :-1, :-1], target)
-    v_lo = valid[:, ::s, ::s]
-    terms = [-torch.log(resp[v_lo] + EPS),
-             -torch.log(attn[..., :-1, -1][occ_l[:, ::s, ::s]] + EPS),
-             -torch.log(attn[..., -1, :-1][occ_r[:, ::s, ::s]] + EPS)]
-    rr_all = torch.cat(terms)
-
-    def mean(t):
-        return t.mean() if t.numel() > 0 else t.sum() * 0
-
-    rr = mean(rr_all)
-    l1_raw = mean(F.smooth_l1_loss(disp_low[v_lo], g[:, ::s, ::s][v_lo], reduction="none"))
-    l1 = mean(F.smooth_l1_loss(disp[valid], g[valid], reduction="none"))
-    be = torch.cat([-torch.log(occ[occ_l] + EPS), -torch.log(1.0 - occ[valid] + EPS)])
-    occ_be = mean(be)
-    assert w == attn.shape[-1] - 1
-    return dict(rr=rr, l1_raw=l1_raw, l1=l1, occ_be=occ_be, total=rr + l1_raw + l1 + occ_be,
-                counts=torch.tensor([float(rr_all.numel()), float(v_lo.sum()), float(valid.sum()),
-                                     float(be.numel())]))
-
-
 def sttr_case(name, N, H, W, max_disp=-1.0, empty_sample=None):
     s = 4
     h, w = (H + s - 1) // s, (W + s - 1) // s
@@ -196,7 +96,7 @@ def sttr_case(name, N, H, W, max_disp=-1.0, empty_sample=None):
     occ = torch.rand(N, H, W) * 0.98 + 0.01
     res = {}
     leaves = {}
-    for key in ("total", "rr", "l1_raw", "l1", "occ_be"):
+    for key in ("aggregated", "rr", "l1_raw", "l1", "occ_be"):
         leaves = {k: v.to(D).requires_grad_(True) for k, v in dict(attn=attn, disp_low=disp_low, disp=disp, occ=occ).items()}
         r = sttr_losses(leaves["attn"], leaves["disp_low"], leaves["disp"], leaves["occ"], gt.to(D), occ_l, occ_r, s,
                         max_disp)
@@ -206,8 +106,8 @@ def sttr_case(name, N, H, W, max_disp=-1.0, empty_sample=None):
     r = sttr_losses(attn.to(D), disp_low.to(D), disp.to(D), occ.to(D), gt.to(D), occ_l, occ_r, s, max_disp)
     put(name, attn=attn, disp_low=disp_low, disp=disp, occ=occ, gt=gt, occ_l=occ_l.float(), occ_r=occ_r.float(),
         max_disp=np.float32(max_disp), rr=r["rr"], l1_raw=r["l1_raw"], l1=r["l1"], occ_be=r["occ_be"],
-        total=r["total"], counts=r["counts"])
-    for k, v in res["total"].items():
+        total=r["aggregated"], counts=r["counts"])
+    for k, v in res["aggregated"].items():
         out[f"{name}.grad_total.{k}"] = v.numpy().astype(np.float32)
     for key in ("rr", "l1_raw", "l1", "occ_be"):
         for k, v in res[key].items():
@@ -219,5 +119,5 @@ sttr_case("sttr_b", 3, 9, 22, max_disp=8.0, empty_sample=1)
 
 dst = os.path.join(os.path.dirname(__file__), "data", "oploss.safetensors")
 os.makedirs(os.path.dirname(dst), exist_ok=True)
-st_io.save(dst, out, {"generator": "tests/reference/gen_oploss.py", "torch": torch.__version__})
+st_io.save(dst, out, {"generator": "tests/reference/gen_oploss.py", "torch": torch.__version__}, atleast_1d=True)
 print(f"wrote {dst}: {len(out)} tensors, {os.path.getsize(dst)} bytes")

@@ -14,8 +14,8 @@ import sys
 import torch
 import torch.nn.functional as F
 
-sys.path.insert(0, os.path.dirname(__file__))
-import st_io  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tools"))
+import st_io  # noqa: E402  (tools/st_io.py)
 
 torch.manual_seed(6)
 out = {}
@@ -58,5 +58,5 @@ run("abs_diff", lambda a, b: torch.abs(a - b), {"a": a, "b": b}, ["a", "b"])
 run("l1", lambda a, b: F.l1_loss(a, b), {"a": a, "b": b}, ["a", "b"])
 
 path = os.path.join(os.path.dirname(__file__), "data", "specular.safetensors")
-st_io.save(path, out, {"generator": "gen_specular.py", "torch": torch.__version__})
+st_io.save(path, out, {"generator": "gen_specular.py", "torch": torch.__version__}, atleast_1d=True)
 print("wrote", path, len(out), "tensors")

@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Reference values for the STTR-light model (nets/sttr.h): our own PyTorch re-implementation of the official model
-(mli0603/stereo-transformer, branch sttr-light), written from DESIGN.md section 5 and the official code's behaviour,
-as plain functions over a name -> tensor dict with the official state_dict names. It needs only torch and numpy (no
-torchvision, no official code).
+(mli0603/stereo-transformer, branch sttr-light), written from docs/sttr.md and the official code's behaviour, as
+plain functions over a name -> tensor dict with the official state_dict names; the layer-level pieces (relative
+attention, optimal transport, disparity regression, losses) are torch_refs.py's. It needs only torch and numpy (no
+torchvision, no official code). benchmarks/compare_pytorch.py imports this model for its whole-step timings.
 
 Run from the repository root (Debian: apt-get install python3-torch):
     /usr/bin/python3 tests/reference/gen_sttr.py                 # writes tests/reference/data/sttr.safetensors
@@ -28,8 +29,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-sys.path.insert(0, os.path.dirname(__file__))
-import st_io  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "tools"))
+import st_io  # noqa: E402  (tools/st_io.py)
+from torch_refs import (low_res_disp_official, mha_official, optimal_transport_official,  # noqa: E402
+                        pos_enc_official, pos_indexes, sttr_losses)
 
 MASK64 = (1 << 64) - 1
 C = 128
@@ -252,41 +255,10 @@ def tokenizer(P, feats):
     return out
 
 
-def pos_encoding(w, dtype):
-    x = torch.linspace(w - 1, -w + 1, 2 * w - 1, dtype=torch.float32)
-    dim_t = torch.arange(C, dtype=torch.float32)
-    dim_t = 10000 ** (2 * (dim_t // 2) / C)
-    px = x[:, None] / dim_t
-    return torch.stack((px[:, 0::2].sin(), px[:, 1::2].cos()), dim=2).flatten(1).to(dtype)
-
-
 def attention(P, pre, query, kv, pos, pos_idx, mask=None):
-    """Relative multi-head attention in the official W x W form: query, kv [W, B, C]; pos [2W-1, C]."""
-    w, b, _ = query.shape
-    Wi, bi = P[pre + ".in_proj_weight"], P[pre + ".in_proj_bias"]
-    hd = C // HEADS
-    if query is kv:
-        q, k, v = F.linear(query, Wi, bi).chunk(3, dim=-1)
-    else:
-        q = F.linear(query, Wi[:C], bi[:C])
-        k, v = F.linear(kv, Wi[C:], bi[C:]).chunk(2, dim=-1)
-    pe = torch.index_select(pos, 0, pos_idx).view(w, w, -1)
-    q_r, k_r = F.linear(pe, Wi[:2 * C], bi[:2 * C]).chunk(2, dim=-1)
-    s = float(hd) ** -0.5
-    q = (q * s).contiguous().view(w, b, HEADS, hd)
-    q_r = (q_r * s).contiguous().view(w, w, HEADS, hd)
-    k = k.contiguous().view(w, b, HEADS, hd)
-    v = v.contiguous().view(w, b, HEADS, hd)
-    k_r = k_r.contiguous().view(w, w, HEADS, hd)
-    attn = torch.einsum("wnec,vnec->newv", q, k) + torch.einsum("wnec,wvec->newv", q, k_r) + \
-        torch.einsum("vnec,wvec->newv", k, q_r)
-    if mask is not None:
-        attn = attn + mask[None, None]
-    raw = attn.sum(1)
-    a = F.softmax(attn, dim=-1)
-    o = torch.bmm(a.view(b * HEADS, w, w), v.permute(1, 2, 0, 3).reshape(b * HEADS, w, hd))
-    o = o.reshape(b, HEADS, w, hd).permute(2, 0, 1, 3).reshape(w, b, C)
-    return F.linear(o, P[pre + ".out_proj.weight"], P[pre + ".out_proj.bias"]), raw
+    """The relative multi-head attention of module `pre`: query, kv [W, B, C]; pos [2W-1, C] -> (out, raw)."""
+    return mha_official(query, kv, kv, pos, pos_idx, mask, P[pre + ".in_proj_weight"], P[pre + ".in_proj_bias"],
+                        P[pre + ".out_proj.weight"], P[pre + ".out_proj.bias"], HEADS)
 
 
 def ln(P, name, x):
@@ -297,7 +269,7 @@ def transformer(P, fl, fr, pos):
     n, c, h, w = fl.shape
     fl = fl.permute(1, 3, 2, 0).flatten(2).permute(1, 2, 0)  # [W, HN, C]
     fr = fr.permute(1, 3, 2, 0).flatten(2).permute(1, 2, 0)
-    idx = (torch.linspace(w - 1, 0, w).view(w, 1) + torch.linspace(0, w - 1, w).view(1, w)).view(-1).long()
+    idx = pos_indexes(w)
     pos_flip = torch.flip(pos, [0])
     feat = torch.cat([fl, fr], 1)
     hn = n * h
@@ -319,39 +291,6 @@ def transformer(P, fl, fr, pos):
     return raw.view(h, n, w, w).permute(1, 0, 2, 3)  # [N, H, W, W]
 
 
-def optimal_transport(P, attn, iters=10):
-    bs, h, w, _ = attn.shape
-    marginal = torch.cat([torch.ones([w]), torch.tensor([w]).float()]) / (2 * w)
-    log_mu = marginal.log().to(attn.dtype).expand(bs, h, w + 1)
-    log_nu = log_mu
-    phi = P["regression_head.phi"]
-    s = torch.cat([attn, phi.expand(bs, h, w, 1)], -1)
-    s = torch.cat([s, phi.expand(bs, h, 1, w + 1)], -2)
-    u, v = torch.zeros_like(log_mu), torch.zeros_like(log_nu)
-    for _ in range(iters):
-        v = log_nu - torch.logsumexp(s + u.unsqueeze(3), dim=2)
-        u = log_mu - torch.logsumexp(s + v.unsqueeze(2), dim=3)
-    return (s + u.unsqueeze(3) + v.unsqueeze(2) + torch.log(torch.tensor([2.0 * w])).to(attn.dtype)).exp()
-
-
-def low_res_disp(attn, occ_low):
-    w = attn.shape[-1]
-    pos = torch.linspace(0, w - 1, w, dtype=attn.dtype)
-    shift = (pos[:, None] - pos[None, :]).clamp(min=0)[None, None]
-    a = torch.argmax(attn, dim=-1)
-    rng = torch.stack([a - 1, a, a + 1], dim=-1)
-    pad = F.pad(attn, [1, 1], value=0.0)
-    wts = torch.gather(pad, -1, rng + 1)
-    norm = wts.sum(-1, keepdim=True)
-    if occ_low is None:
-        norm = torch.where(norm < 0.1, torch.ones_like(norm), norm)
-    else:
-        norm = torch.where(occ_low[..., None], torch.ones_like(norm), norm)
-    wts = wts / norm
-    pos_rw = torch.gather(F.pad(shift, [1, 1]).expand_as(pad), -1, rng + 1)
-    return (wts * pos_rw).sum(-1), norm.squeeze(-1)
-
-
 def cal(P, disp, occ, img):
     pre = "regression_head.cal"
     feat = conv(P, pre + ".in_conv", torch.cat([disp, img], 1), 1, 1)
@@ -368,11 +307,11 @@ def sttr(P, left, right, occ_mask=None):
     """Forward of the official model; occ_mask [N, H, W] bool (training) or None (inference rule)."""
     n, _, h, w = left.shape
     tokens = tokenizer(P, backbone(P, torch.cat([left, right], 0)))
-    pos = pos_encoding(math.ceil(w / 4), left.dtype)
+    pos = pos_enc_official(math.ceil(w / 4), C).to(left.dtype)
     raw = transformer(P, tokens[:n], tokens[n:], pos)
-    ot = optimal_transport(P, raw)
+    ot = optimal_transport_official(raw, P["regression_head.phi"])
     occ_low_mask = None if occ_mask is None else occ_mask[:, ::4, ::4]
-    d_low, norm = low_res_disp(ot[..., :-1, :-1], occ_low_mask)
+    d_low, norm = low_res_disp_official(ot[..., :-1, :-1], occ_low_mask)
     occ_low = 1.0 - norm
     d_attn = d_low * 4.0
     d_up = F.interpolate(d_attn[:, None], size=(h, w), mode="nearest")
@@ -383,28 +322,10 @@ def sttr(P, left, right, occ_mask=None):
             "attn_ot": ot}
 
 
-def sample_1d(src, pts):
-    il = torch.floor(pts).long().clamp(0, src.size(-1) - 1)
-    ir = torch.ceil(pts).long().clamp(0, src.size(-1) - 1)
-    wr = pts - il
-    return (torch.gather(src, -1, il) * (1 - wr) + torch.gather(src, -1, ir) * wr).squeeze(-1)
-
-
 def losses(out, disp, occ, occ_r):
-    """The official Criterion (weights 1): rr, l1_raw, l1, occ_be and aggregated."""
-    invalid = disp <= 0.0
-    ot = out["attn_ot"]
-    w = disp.shape[-1]
-    target = ((torch.linspace(0, w - 1, w, dtype=disp.dtype)[None] - disp)[:, ::4, ::4, None]) / 4.0
-    gt_resp = sample_1d(ot[..., :-1, :-1], target)
-    inv_low = invalid[:, ::4, ::4]
-    eps = 1e-6
-    rr = torch.cat([-torch.log(gt_resp + eps)[~inv_low], -torch.log(ot[..., :-1, -1][occ[:, ::4, ::4]] + eps),
-                    -torch.log(ot[..., -1, :-1][occ_r[:, ::4, ::4]] + eps)]).mean()
-    l1_raw = F.smooth_l1_loss(out["disp_low"][~inv_low], disp[:, ::4, ::4][~inv_low])
-    l1 = F.smooth_l1_loss(out["disp"][~invalid], disp[~invalid])
-    occ_be = torch.cat([-torch.log(out["occ"][occ] + eps), -torch.log(1.0 - out["occ"][~invalid] + eps)]).mean()
-    return {"rr": rr, "l1_raw": l1_raw, "l1": l1, "occ_be": occ_be, "aggregated": rr + l1_raw + l1 + occ_be}
+    """The official Criterion (weights 1) on the model's outputs: rr, l1_raw, l1, occ_be and aggregated."""
+    ls = sttr_losses(out["attn_ot"], out["disp_low"], out["disp"], out["occ"], disp, occ, occ_r)
+    return {k: ls[k] for k in ("rr", "l1_raw", "l1", "occ_be", "aggregated")}
 
 
 # --- data ------------------------------------------------------------------------------------------------------------
@@ -550,14 +471,14 @@ def main():
     worst.sort(reverse=True)
     print("largest float32 gradient errors:", worst[:5])
     st_io.save(args.out, out, {"seed": args.seed, "parameters": sum(v.size for v in P_np.values()),
-                               "batchnorms": len(bns)})
+                               "batchnorms": len(bns)}, atleast_1d=True)
     print("wrote", args.out, os.path.getsize(args.out), "bytes")
     if args.full:
         full = {"grad/" + k: v.astype(np.float32) for k, v in g64.items()}
         full.update({"grad32/" + k: v.astype(np.float32) for k, v in g32.items()})
         for k in ["disp", "occ", "disp_low", "occ_low"]:
             full["eval/" + k] = ev64[k][0].numpy().astype(np.float32)
-        st_io.save(args.full, full)
+        st_io.save(args.full, full, atleast_1d=True)
         print("wrote", args.full)
 
 
