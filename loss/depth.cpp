@@ -11,7 +11,7 @@
 
 namespace endodepth {
 
-using loss_detail::launch1d;
+using loss_detail::kLocal;
 
 void StereoRig::validate(const char* what) const {
   auto check = [&](const char* name, float v, bool positive) {
@@ -33,12 +33,13 @@ Tensor dispToDepth(const Tensor& disp, const StereoRig& rig) {
   const int n = detail::toInt(disp.numel(), op);
   const float fB = rig.fx * rig.baseline;
   Tensor Z = Tensor::empty(disp.shape());
-  launch1d("geometry.cl", "disp_to_depth_fwd", n, disp.buffer(), n, fB, rig.doffs, rig.disp_min, Z.buffer());
+  launch1d({"geometry.cl", "disp_to_depth_fwd"}, n, kLocal, disp.buffer(), n, fB, rig.doffs, rig.disp_min,
+           Z.buffer());
   if (needsGrad({disp})) {
     record(op, {disp}, {Z}, [disp, n, fB, rig](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(disp);
-      launch1d("geometry.cl", "disp_to_depth_bwd", n, g[0].buffer(), disp.buffer(), n, fB, rig.doffs,
-               rig.disp_min, s.beta, s.grad.buffer());
+      launch1d({"geometry.cl", "disp_to_depth_bwd"}, n, kLocal, g[0].buffer(), disp.buffer(), n, fB,
+               rig.doffs, rig.disp_min, s.beta, s.grad.buffer());
     });
   }
   return Z;
@@ -51,11 +52,11 @@ Tensor depthToDisp(const Tensor& depth, const StereoRig& rig) {
   const int n = detail::toInt(depth.numel(), op);
   const float fB = rig.fx * rig.baseline;
   Tensor D = Tensor::empty(depth.shape());
-  launch1d("geometry.cl", "depth_to_disp_fwd", n, depth.buffer(), n, fB, rig.doffs, D.buffer());
+  launch1d({"geometry.cl", "depth_to_disp_fwd"}, n, kLocal, depth.buffer(), n, fB, rig.doffs, D.buffer());
   if (needsGrad({depth})) {
     record(op, {depth}, {D}, [depth, n, fB](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(depth);
-      launch1d("geometry.cl", "depth_to_disp_bwd", n, g[0].buffer(), depth.buffer(), n, fB, s.beta,
+      launch1d({"geometry.cl", "depth_to_disp_bwd"}, n, kLocal, g[0].buffer(), depth.buffer(), n, fB, s.beta,
                s.grad.buffer());
     });
   }

@@ -13,7 +13,7 @@
 namespace endodepth {
 namespace {
 
-using loss_detail::launch1d;
+using loss_detail::kLocal;
 constexpr const char* kFile = "geometry.cl";
 
 void requireDefined(const Tensor& t, const char* op, const char* which) {
@@ -80,12 +80,13 @@ Tensor backproject(const Tensor& depth, const Intrinsics& K) {
   const DepthDims d = depthDims(depth, op);
   Tensor P = Tensor::empty({d.B, 3, d.H, d.W});
   const std::int64_t n = static_cast<std::int64_t>(d.B) * d.H * d.W;
-  launch1d(kFile, "backproject_fwd", n, depth.buffer(), d.B, d.H, d.W, K.fx, K.fy, K.cx, K.cy, P.buffer());
+  launch1d({kFile, "backproject_fwd"}, n, kLocal, depth.buffer(), d.B, d.H, d.W, K.fx, K.fy, K.cx, K.cy,
+           P.buffer());
   if (needsGrad({depth})) {
     record(op, {depth}, {P}, [depth, d, K, n](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(depth);
-      launch1d(kFile, "backproject_bwd", n, g[0].buffer(), d.B, d.H, d.W, K.fx, K.fy, K.cx, K.cy, s.beta,
-               s.grad.buffer());
+      launch1d({kFile, "backproject_bwd"}, n, kLocal, g[0].buffer(), d.B, d.H, d.W, K.fx, K.fy, K.cx, K.cy,
+               s.beta, s.grad.buffer());
     });
   }
   return P;
@@ -97,7 +98,7 @@ SobelGradients sobel(const Tensor& x) {
   planeDims(x, op, BC, H, W);
   Tensor gx = Tensor::empty(x.shape()), gy = Tensor::empty(x.shape());
   const std::int64_t n = static_cast<std::int64_t>(BC) * H * W;
-  launch1d(kFile, "sobel_fwd", n, x.buffer(), BC, H, W, gx.buffer(), gy.buffer());
+  launch1d({kFile, "sobel_fwd"}, n, kLocal, x.buffer(), BC, H, W, gx.buffer(), gy.buffer());
   if (needsGrad({x})) {
     record(op, {x}, {gx, gy}, [x, BC, H, W, n](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(x);
@@ -107,7 +108,7 @@ SobelGradients sobel(const Tensor& x) {
         if (!zx.defined()) zx = z;
         if (!zy.defined()) zy = z;
       }
-      launch1d(kFile, "sobel_bwd", n, zx.buffer(), zy.buffer(), BC, H, W, s.beta, s.grad.buffer());
+      launch1d({kFile, "sobel_bwd"}, n, kLocal, zx.buffer(), zy.buffer(), BC, H, W, s.beta, s.grad.buffer());
     });
   }
   return {gx, gy};
@@ -124,7 +125,7 @@ Tensor normalsFromGradients(const Tensor& gx, const Tensor& gy) {
   const int HW = detail::toInt(gx.size(2) * gx.size(3), op);
   Tensor N = Tensor::empty(gx.shape());
   const std::int64_t n = static_cast<std::int64_t>(B) * HW;
-  launch1d(kFile, "normal_fwd", n, gx.buffer(), gy.buffer(), B, HW, N.buffer());
+  launch1d({kFile, "normal_fwd"}, n, kLocal, gx.buffer(), gy.buffer(), B, HW, N.buffer());
   if (needsGrad({gx, gy})) {
     record(op, {gx, gy}, {N}, [gx, gy, B, HW, n](const std::vector<Tensor>& g) {
       GradSlot sx, sy;
@@ -134,8 +135,8 @@ Tensor normalsFromGradients(const Tensor& gx, const Tensor& gy) {
       // An input that needs no gradient still needs a buffer argument; the kernel does not touch it.
       const cl::Buffer& bx = wx ? sx.grad.buffer() : gx.buffer();
       const cl::Buffer& by = wy ? sy.grad.buffer() : gy.buffer();
-      launch1d(kFile, "normal_bwd", n, g[0].buffer(), gx.buffer(), gy.buffer(), B, HW, wx, sx.beta, bx, wy,
-               sy.beta, by);
+      launch1d({kFile, "normal_bwd"}, n, kLocal, g[0].buffer(), gx.buffer(), gy.buffer(), B, HW, wx, sx.beta,
+               bx, wy, sy.beta, by);
     });
   }
   return N;

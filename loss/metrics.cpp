@@ -11,7 +11,7 @@
 namespace endodepth {
 namespace {
 
-using loss_detail::launch1d;
+using loss_detail::kLocal;
 
 std::int64_t asCount(float v) {
   return static_cast<std::int64_t>(std::llround(v));
@@ -59,7 +59,7 @@ DepthMetrics depthMetrics(const Tensor& pred, const Tensor& gt, float max_depth)
   requireSame(pred, gt, op, "pred", "gt");
   const int n = detail::toInt(pred.numel() * 4, op) / 4;
   Tensor rows = Tensor::empty({4, std::max(n, 1)});
-  launch1d("loss.cl", "metrics_depth", n, pred.buffer(), gt.buffer(), n, max_depth, rows.buffer());
+  launch1d({"loss.cl", "metrics_depth"}, n, kLocal, pred.buffer(), gt.buffer(), n, max_depth, rows.buffer());
   const std::vector<float> s = loss_detail::rowSums(rows, 4, n).toHost();
   DepthMetrics m;
   m.count = asCount(s[0]);
@@ -85,8 +85,8 @@ DisparityMetrics disparityMetrics(const Tensor& pred, const Tensor& gt, const Te
   Tensor rows = Tensor::empty({8, std::max(n, 1)});
   const Tensor& op_buf = has_occ ? occ_pred : pred;
   const Tensor& om_buf = has_occ ? occ_mask : pred;
-  launch1d("loss.cl", "metrics_disp", n, pred.buffer(), gt.buffer(), op_buf.buffer(), om_buf.buffer(), n,
-           max_disp, threshold, has_occ ? 1 : 0, rows.buffer());
+  launch1d({"loss.cl", "metrics_disp"}, n, kLocal, pred.buffer(), gt.buffer(), op_buf.buffer(),
+           om_buf.buffer(), n, max_disp, threshold, has_occ ? 1 : 0, rows.buffer());
   const std::vector<float> s = loss_detail::rowSums(rows, 8, n).toHost();
   DisparityMetrics m;
   m.count = asCount(s[0]);

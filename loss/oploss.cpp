@@ -15,7 +15,6 @@
 namespace endodepth {
 namespace {
 
-using loss_detail::launchSingle;
 constexpr const char* kFile = "oploss.cl";
 constexpr int kOut = 12;             // OP_OUT: output columns per work-item
 constexpr int kRows = 64;            // rows per work-item of op_counts / op_fused (any value >= 1)
@@ -37,11 +36,10 @@ Tiling tiling(const DepthDims& d) {
 template <typename... Args>
 void launchStrips(const char* name, const DepthDims& d, const Tiling& t, const Args&... args) {
   auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kFile, name);
-  ctx.launch(name, k,
-             cl::NDRange(roundUp(static_cast<std::size_t>(t.strips), kLocalX),
-                         static_cast<std::size_t>(t.chunks), static_cast<std::size_t>(d.B)),
-             cl::NDRange(kLocalX, 1, 1), args...);
+  ctx.run({kFile, name},
+          cl::NDRange(roundUp(static_cast<std::size_t>(t.strips), kLocalX),
+                      static_cast<std::size_t>(t.chunks), static_cast<std::size_t>(d.B)),
+          cl::NDRange(kLocalX, 1, 1), args...);
 }
 
 // A scalar tensor holding 1 (the upstream gradient of the gradient op_fused writes in the forward).
@@ -94,20 +92,17 @@ OPLoss opLoss(const Tensor& pred, const Tensor& gt, const Intrinsics& K, const O
     lsum = loss_detail::rowSums(partials, 3, t.nwi);
   }
   OPLoss out{Tensor::empty({}), Tensor::empty({}), Tensor::empty({}), Tensor::empty({5})};
-  launchSingle(kFile, "op_finalize", csum.buffer(), lsum.buffer(), o.alpha1, o.alpha2, o.beta,
-               out.op.buffer(), out.p2p.buffer(), out.n2n.buffer(), out.stats.buffer());
+  launch1d({kFile, "op_finalize"}, 1, 1, csum.buffer(), lsum.buffer(), o.alpha1, o.alpha2, o.beta,
+           out.op.buffer(), out.p2p.buffer(), out.n2n.buffer(), out.stats.buffer());
   if (grad) {
     record(op, {pred}, {out.op, out.p2p, out.n2n},
            [pred, gt, F, csum, t, N, fused](const std::vector<Tensor>& g) {
              GradSlot s = gradSlot(pred);
              if (N == 0) return;
              if (g[0].defined() && !g[1].defined() && !g[2].defined()) {
-               auto& ctx = Context::global();
-               cl::Kernel k = ctx.kernel(kFile, "op_bwd_scale");
                const auto n16 = static_cast<std::size_t>((N + kLanes - 1) / kLanes);
-               ctx.launch("op_bwd_scale", k, cl::NDRange(roundUp(n16, loss_detail::kLocal)),
-                          cl::NDRange(loss_detail::kLocal), F.buffer(), g[0].buffer(), N, s.beta,
-                          s.grad.buffer());
+               launch1d({kFile, "op_bwd_scale"}, n16, loss_detail::kLocal, F.buffer(), g[0].buffer(), N,
+                        s.beta, s.grad.buffer());
                return;
              }
              // p2p or n2n has its own upstream gradient: run the fused pass again with these weights,

@@ -11,8 +11,7 @@
 namespace endodepth {
 namespace {
 
-using loss_detail::launch1d;
-using loss_detail::launchSingle;
+using loss_detail::kLocal;
 constexpr const char* kFile = "loss.cl";
 constexpr int kRows = 8;  // STTR_ROWS
 
@@ -49,19 +48,19 @@ SttrLosses sttrLosses(const SttrLossInputs& in, const SttrLossOptions& o) {
 
   // Per-sample valid counts (samples without a valid pixel are skipped).
   Tensor ind = Tensor::empty({std::max(n, 1)});
-  launch1d(kFile, "sttr_valid", n, in.gt_disp.buffer(), n, o.max_disp, ind.buffer());
+  launch1d({kFile, "sttr_valid"}, n, kLocal, in.gt_disp.buffer(), n, o.max_disp, ind.buffer());
   Tensor counts = loss_detail::rowSums(ind, B, HW);
 
   Tensor terms = Tensor::empty({kRows, std::max(n, 1)});
-  launch1d(kFile, "sttr_terms", n, in.attn.buffer(), in.disp_low.buffer(), in.disp.buffer(), in.occ.buffer(),
-           in.gt_disp.buffer(), occ_l.buffer(), occ_r.buffer(), counts.buffer(), B, H, W, h, w, s, o.max_disp,
-           terms.buffer());
+  launch1d({kFile, "sttr_terms"}, n, kLocal, in.attn.buffer(), in.disp_low.buffer(), in.disp.buffer(),
+           in.occ.buffer(), in.gt_disp.buffer(), occ_l.buffer(), occ_r.buffer(), counts.buffer(), B, H, W, h,
+           w, s, o.max_disp, terms.buffer());
   Tensor sums = loss_detail::rowSums(terms, kRows, n);
   SttrLosses out{Tensor::empty({}), Tensor::empty({}), Tensor::empty({}),
                  Tensor::empty({}), Tensor::empty({}), Tensor::empty({4})};
-  launchSingle(kFile, "sttr_finalize", sums.buffer(), o.w_rr, o.w_l1_raw, o.w_l1, o.w_occ_be, out.rr.buffer(),
-               out.l1_raw.buffer(), out.l1.buffer(), out.occ_be.buffer(), out.total.buffer(),
-               out.counts.buffer());
+  launch1d({kFile, "sttr_finalize"}, 1, 1, sums.buffer(), o.w_rr, o.w_l1_raw, o.w_l1, o.w_occ_be,
+           out.rr.buffer(), out.l1_raw.buffer(), out.l1.buffer(), out.occ_be.buffer(), out.total.buffer(),
+           out.counts.buffer());
 
   if (needsGrad({in.attn, in.disp_low, in.disp, in.occ})) {
     const Tensor stats = out.counts;
@@ -71,18 +70,18 @@ SttrLosses sttrLosses(const SttrLossInputs& in, const SttrLossOptions& o) {
              const Tensor& zero = loss_detail::zeroScalar();
              auto gr = [&](int k) -> const Tensor& { return g[k].defined() ? g[k] : zero; };
              Tensor wts = Tensor::empty({4});
-             launchSingle(kFile, "sttr_bwd_weights", gr(0).buffer(), gr(1).buffer(), gr(2).buffer(),
-                          gr(3).buffer(), gr(4).buffer(), stats.buffer(), o.w_rr, o.w_l1_raw, o.w_l1,
-                          o.w_occ_be, wts.buffer());
+             launch1d({kFile, "sttr_bwd_weights"}, 1, 1, gr(0).buffer(), gr(1).buffer(), gr(2).buffer(),
+                      gr(3).buffer(), gr(4).buffer(), stats.buffer(), o.w_rr, o.w_l1_raw, o.w_l1, o.w_occ_be,
+                      wts.buffer());
              if (inp.attn.requiresGrad()) {
                GradSlot sl = gradSlot(inp.attn);
-               launch1d(kFile, "sttr_bwd_attn", inp.attn.numel(), inp.attn.buffer(), inp.gt_disp.buffer(),
-                        occ_l.buffer(), occ_r.buffer(), counts.buffer(), wts.buffer(), B, H, W, h, w, s,
-                        o.max_disp, sl.beta, sl.grad.buffer());
+               launch1d({kFile, "sttr_bwd_attn"}, inp.attn.numel(), kLocal, inp.attn.buffer(),
+                        inp.gt_disp.buffer(), occ_l.buffer(), occ_r.buffer(), counts.buffer(), wts.buffer(),
+                        B, H, W, h, w, s, o.max_disp, sl.beta, sl.grad.buffer());
              }
              if (inp.disp_low.requiresGrad()) {
                GradSlot sl = gradSlot(inp.disp_low);
-               launch1d(kFile, "sttr_bwd_disp_low", inp.disp_low.numel(), inp.disp_low.buffer(),
+               launch1d({kFile, "sttr_bwd_disp_low"}, inp.disp_low.numel(), kLocal, inp.disp_low.buffer(),
                         inp.gt_disp.buffer(), counts.buffer(), wts.buffer(), B, H, W, h, w, s, o.max_disp,
                         sl.beta, sl.grad.buffer());
              }
@@ -93,9 +92,9 @@ SttrLosses sttrLosses(const SttrLossInputs& in, const SttrLossOptions& o) {
                if (wo) so = gradSlot(inp.occ);
                const cl::Buffer& bd = wd ? sd.grad.buffer() : inp.disp.buffer();
                const cl::Buffer& bo = wo ? so.grad.buffer() : inp.occ.buffer();
-               launch1d(kFile, "sttr_bwd_full", n, inp.disp.buffer(), inp.occ.buffer(), inp.gt_disp.buffer(),
-                        occ_l.buffer(), counts.buffer(), wts.buffer(), B, HW, o.max_disp, wd, sd.beta, bd, wo,
-                        so.beta, bo);
+               launch1d({kFile, "sttr_bwd_full"}, n, kLocal, inp.disp.buffer(), inp.occ.buffer(),
+                        inp.gt_disp.buffer(), occ_l.buffer(), counts.buffer(), wts.buffer(), B, HW,
+                        o.max_disp, wd, sd.beta, bd, wo, so.beta, bo);
              }
            });
   }

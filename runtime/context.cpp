@@ -57,15 +57,15 @@ std::string Context::buildOptions(const std::string& extra) const {
   return opts;
 }
 
-Context::Program& Context::program(const std::string& file, const std::string& options,
-                                   const std::string& kernel_for_error) {
+Context::Program& Context::program(std::string_view file, std::string_view options,
+                                   std::string_view kernel_for_error) {
   const auto key = std::make_pair(file, options);
   auto it = programs_.find(key);
   if (it != programs_.end()) return it->second;
 
-  const auto path = findKernelFile(file);
+  const auto path = findKernelFile(std::string(file));
   const KernelSource src = loadKernelSource(path);
-  const std::string opts = buildOptions(options);
+  const std::string opts = buildOptions(std::string(options));
   cl::Program prog(context_, src.text);
   ++program_builds_;
   try {
@@ -79,25 +79,31 @@ Context::Program& Context::program(const std::string& file, const std::string& o
     }
     if (e.err() != CL_BUILD_PROGRAM_FAILURE)
       log = fmt::format("{} ({})\n{}", clErrorName(e.err()), e.what(), log);
-    throw BuildError(path.string(), kernel_for_error, device_.name, opts, log);
+    throw BuildError(path.string(), std::string(kernel_for_error), device_.name, opts, log);
   }
   Program p;
   p.program = std::move(prog);
   p.file = path.string();
-  return programs_.emplace(key, std::move(p)).first->second;
+  return programs_.emplace(std::make_pair(std::string(file), std::string(options)), std::move(p))
+      .first->second;
 }
 
-cl::Kernel Context::kernel(const std::string& file, const std::string& name, const std::string& options) {
-  Program& p = program(file, options, name);
+cl::Kernel& Context::cachedKernel(const KernelId& id) {
+  Program& p = program(id.file, id.options, id.name);
+  const std::string_view name = id.name;
   auto it = p.kernels.find(name);
   if (it != p.kernels.end()) return it->second;
   try {
-    cl::Kernel k(p.program, name.c_str());
-    return p.kernels.emplace(name, k).first->second;
+    cl::Kernel k(p.program, id.name);
+    return p.kernels.emplace(std::string(name), k).first->second;
   } catch (const cl::Error& e) {
     throw Error(fmt::format("kernel '{}' not found in '{}' on device '{}' ({})", name, p.file, device_.name,
                             clErrorName(e.err())));
   }
+}
+
+cl::Kernel Context::kernel(const std::string& file, const std::string& name, const std::string& options) {
+  return cachedKernel(KernelId{file.c_str(), name.c_str(), options});
 }
 
 void Context::enqueue(const char* name, cl::Kernel& kernel, const cl::NDRange& global,
@@ -113,6 +119,7 @@ void Context::enqueue(const char* name, cl::Kernel& kernel, const cl::NDRange& g
         : global.dimensions() == 2 ? cl::NDRange(dims[0], dims[1])
                                    : cl::NDRange(dims[0], dims[1], dims[2]);
   }
+  if (profiler_.counting()) profiler_.count(name);
   try {
     if (profiler_.enabled()) {
       cl::Event ev;

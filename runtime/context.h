@@ -7,10 +7,12 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <string>
+#include <string_view>
 #include <utility>
 
 #include "runtime/buffer_pool.h"
@@ -21,6 +23,14 @@
 #include "runtime/profiler.h"
 
 namespace endodepth {
+
+// One kernel, named once: kernels/<file>:<name> built with `options` (-D parameters; empty for most kernels).
+// The name is also the kernel's label in the profiler and in launch errors.
+struct KernelId {
+  const char* file;
+  const char* name;
+  std::string_view options = {};
+};
 
 struct ContextOptions {
   std::string device_spec;  // see device.h; empty = ENDODEPTH_DEVICE or default
@@ -54,10 +64,11 @@ class Context {
   // the file, the kernel, the device and carrying the whole log.
   cl::Kernel kernel(const std::string& file, const std::string& name, const std::string& options = "");
 
-  // Queues `kernel` with `args` over `global` (rounded up to multiples of `local`). No synchronisation.
+  // Queues kernel `id` with `args` over `global` (rounded up to multiples of `local`; an empty range queues
+  // nothing), building its program on first use. No synchronisation. The lookup of a built kernel allocates
+  // nothing.
   template <typename... Args>
-  void launch(const char* name, cl::Kernel& kernel, cl::NDRange global, cl::NDRange local,
-              const Args&... args);
+  void run(const KernelId& id, cl::NDRange global, cl::NDRange local, const Args&... args);
 
   void finish() { queue_.finish(); }
 
@@ -71,9 +82,19 @@ class Context {
   struct Program {
     cl::Program program;
     std::string file;
-    std::map<std::string, cl::Kernel> kernels;
+    std::map<std::string, cl::Kernel, std::less<>> kernels;
   };
-  Program& program(const std::string& file, const std::string& options, const std::string& kernel_for_error);
+  // (file, options) -> program, found from string views without building a key.
+  struct ProgramKeyLess {
+    using is_transparent = void;
+    template <typename A, typename B>
+    bool operator()(const A& a, const B& b) const {
+      return std::pair<std::string_view, std::string_view>(a.first, a.second) <
+             std::pair<std::string_view, std::string_view>(b.first, b.second);
+    }
+  };
+  Program& program(std::string_view file, std::string_view options, std::string_view kernel_for_error);
+  cl::Kernel& cachedKernel(const KernelId& id);
   void enqueue(const char* name, cl::Kernel& kernel, const cl::NDRange& global, const cl::NDRange& local);
 
   DeviceInfo device_;
@@ -83,7 +104,7 @@ class Context {
   Profiler profiler_;
   std::string cl_std_;
   GemmConfig gemm_config_;
-  std::map<std::pair<std::string, std::string>, Program> programs_;
+  std::map<std::pair<std::string, std::string>, Program, ProgramKeyLess> programs_;
   int program_builds_ = 0;
 };
 
@@ -100,16 +121,24 @@ inline std::size_t roundUp(std::size_t n, std::size_t m) {
 }
 
 template <typename... Args>
-void Context::launch(const char* name, cl::Kernel& kernel, cl::NDRange global, cl::NDRange local,
-                     const Args&... args) {
+void Context::run(const KernelId& id, cl::NDRange global, cl::NDRange local, const Args&... args) {
+  cl::Kernel& kernel = cachedKernel(id);
   cl_uint index = 0;
   try {
     (detail::setArg(kernel, index++, args), ...);
   } catch (const cl::Error& e) {
-    throw ClError(std::string("setting argument ") + std::to_string(index - 1) + " of kernel " + name,
+    throw ClError(std::string("setting argument ") + std::to_string(index - 1) + " of kernel " + id.name,
                   e.err());
   }
-  enqueue(name, kernel, global, local);
+  enqueue(id.name, kernel, global, local);
+}
+
+// The 1-D launch of every op family: kernel `id` on the global context over n work-items (rounded up to a
+// multiple of `local`), work-groups of `local` (each family keeps one fixed size: PoCL compiles once per local
+// size). n == 0 queues nothing.
+template <typename... Args>
+void launch1d(const KernelId& id, std::int64_t n, std::size_t local, const Args&... args) {
+  Context::global().run(id, cl::NDRange(static_cast<std::size_t>(n)), cl::NDRange(local), args...);
 }
 
 }  // namespace endodepth

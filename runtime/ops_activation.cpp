@@ -14,14 +14,13 @@ Tensor unary(const char* op, const char* fwd, const char* bwd, const Tensor& x, 
   cnn::requireDefined(op, x, "x");
   const int n = cnn::toInt(x.numel(), op);
   Tensor y = Tensor::empty(x.shape());
-  cnn::launch(kFile, fwd, cl::NDRange(cnn::sz(n)), x.buffer(), y.buffer(), n);
+  launch1d({kFile, fwd}, n, cnn::kLocal, x.buffer(), y.buffer(), n);
   if (needsGrad({x})) {
     // The output is held through a detached handle (same storage) so the node does not own itself.
     const Tensor saved = from_output ? y.detach() : x;
     record(op, {x}, {y}, [x, saved, bwd, n](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(x);
-      cnn::launch(kFile, bwd, cl::NDRange(cnn::sz(n)), g[0].buffer(), saved.buffer(), s.beta, s.grad.buffer(),
-                  n);
+      launch1d({kFile, bwd}, n, cnn::kLocal, g[0].buffer(), saved.buffer(), s.beta, s.grad.buffer(), n);
     });
   }
   return y;
@@ -33,7 +32,7 @@ Tensor leakyRelu(const Tensor& x, float slope) {
   cnn::requireDefined("leakyRelu", x, "x");
   const int n = cnn::toInt(x.numel(), "leakyRelu");
   Tensor y = Tensor::empty(x.shape());
-  cnn::launch(kFile, "leaky_relu_fwd", cl::NDRange(cnn::sz(n)), x.buffer(), slope, y.buffer(), n);
+  launch1d({kFile, "leaky_relu_fwd"}, n, cnn::kLocal, x.buffer(), slope, y.buffer(), n);
   if (needsGrad({x})) {
     // With slope >= 0 (and not NaN), y = x > 0 ? x : slope * x is > 0 exactly where x > 0, so the backward
     // reads the output (same mask, same gradient bits) and not x's contents (see relu); a negative or NaN slope
@@ -42,8 +41,8 @@ Tensor leakyRelu(const Tensor& x, float slope) {
     const Tensor saved = from_output ? y.detach() : x;
     record("leakyRelu", {x}, {y}, [x, saved, slope, n](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(x);
-      cnn::launch(kFile, "leaky_relu_bwd", cl::NDRange(cnn::sz(n)), g[0].buffer(), saved.buffer(), slope,
-                  s.beta, s.grad.buffer(), n);
+      launch1d({kFile, "leaky_relu_bwd"}, n, cnn::kLocal, g[0].buffer(), saved.buffer(), slope, s.beta,
+               s.grad.buffer(), n);
     });
   }
   return y;

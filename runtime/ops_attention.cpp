@@ -34,14 +34,6 @@ constexpr const char* kFile = "attention.cl";
 constexpr std::size_t kLocal = 64;
 constexpr std::size_t kTile = 16;  // TR_TILE in attention.cl
 
-template <typename... Args>
-void launch1d(const char* name, std::int64_t n, const Args&... args) {
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kFile, name);
-  ctx.launch(name, k, cl::NDRange(roundUp(static_cast<std::size_t>(n), kLocal)), cl::NDRange(kLocal),
-             args...);
-}
-
 // Whether the 16-row block kernels run for this width: W % 16 == 0, unless ENDODEPTH_ATTN_BLOCKS=0 forces the
 // general kernels (read on every call, so a test can compare the two paths through a whole network).
 bool useBlocks(int W) {
@@ -54,14 +46,6 @@ bool useBlocks(int W) {
 // groups are small; one fixed size, so that PoCL compiles each kernel once (1 to 64 measured within noise of
 // each other on PoCL's CPU device at B E = 512, W = 128, i.e. 4096 work-items).
 constexpr std::size_t kFusedLocal = 8;
-
-template <typename... Args>
-void launchFused(const char* name, std::int64_t n, const Args&... args) {
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kFile, name);
-  ctx.launch(name, k, cl::NDRange(roundUp(static_cast<std::size_t>(n), kFusedLocal)),
-             cl::NDRange(kFusedLocal), args...);
-}
 
 GemmOperand view(const Tensor& t, int offset, int batch_stride, int row_stride, int col_stride) {
   return GemmOperand{&t.buffer(), offset, batch_stride, row_stride, col_stride};
@@ -88,11 +72,9 @@ Tensor relativePositionEncoding(int W, int num_feats, float temperature) {
   }
   const int rows = 2 * W - 1;
   Tensor out = Tensor::empty({rows, num_feats});
-  auto& ctx = Context::global();
   // Correctly rounded division, so offset / dim_t rounds as PyTorch's does.
-  cl::Kernel k = ctx.kernel(kFile, "pos_enc_sine", "-cl-fp32-correctly-rounded-divide-sqrt");
-  ctx.launch("pos_enc_sine", k, cl::NDRange(roundUp(static_cast<std::size_t>(rows) * num_feats, kLocal)),
-             cl::NDRange(kLocal), out.buffer(), W, num_feats, temperature);
+  launch1d({kFile, "pos_enc_sine", "-cl-fp32-correctly-rounded-divide-sqrt"},
+           static_cast<std::int64_t>(rows) * num_feats, kLocal, out.buffer(), W, num_feats, temperature);
   return out;
 }
 
@@ -145,7 +127,8 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
     gemmBias(1, P, C2, C, 1.0f, GemmOperand::rowMajor(pos.buffer(), P, C),
              GemmOperand::rowMajor(Win.buffer(), C2, C, true), bin.buffer(), 0, outView(PT, 0, 0, C2));
     PR = Tensor::empty({P, C2});
-    launch1d("reverse_rows", static_cast<std::int64_t>(P) * C2, PT.buffer(), PR.buffer(), P, C2);
+    launch1d({kFile, "reverse_rows"}, static_cast<std::int64_t>(P) * C2, kLocal, PT.buffer(), PR.buffer(), P,
+             C2);
   }
   const Tensor Xq = o.flip_pos ? PT : PR;  // read for q . k_r
   const Tensor Xk = o.flip_pos ? PR : PT;  // read for k . q_r
@@ -164,10 +147,10 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
     // view starting at column i, which the GEMM reads in place (consecutive entries overlap) instead of packing
     // 2W - 1 rows per entry.
     const Tensor XqT = Tensor::empty({C2, P}), XkT = Tensor::empty({C2, P});
-    launch1d("transpose_rows", static_cast<std::int64_t>(P) * C2, PT.buffer(), XqT.buffer(), P, C2,
-             o.flip_pos ? 0 : 1);
-    launch1d("transpose_rows", static_cast<std::int64_t>(P) * C2, PT.buffer(), XkT.buffer(), P, C2,
-             o.flip_pos ? 1 : 0);
+    launch1d({kFile, "transpose_rows"}, static_cast<std::int64_t>(P) * C2, kLocal, PT.buffer(), XqT.buffer(),
+             P, C2, o.flip_pos ? 0 : 1);
+    launch1d({kFile, "transpose_rows"}, static_cast<std::int64_t>(P) * C2, kLocal, PT.buffer(), XkT.buffer(),
+             P, C2, o.flip_pos ? 1 : 0);
     for (int e = 0; e < E; ++e) {
       gemm(W, B, W, D, 1.0f, view(QKV, e * D, C3, W * C3, 1), view(XqT, (C + e * D) * P, 1, P, 1), 0.0f,
            outView(QKR, e * WW, W, E * WW));
@@ -181,16 +164,18 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
     const cl::Buffer& kqr = has_pos ? KQR.buffer() : A.buffer();
     const bool fused = useBlocks(W);  // attn_combine_softmax: 16 x 16 blocks
     if (fused) {
-      launchFused("attn_combine_softmax", static_cast<std::int64_t>(B) * E * (W / 16), A.buffer(), qkr, kqr,
-                  has_pos ? 1 : 0, B * E, W, scale, o.causal ? 1 : 0, o.want_raw ? 0 : 1);
+      launch1d({kFile, "attn_combine_softmax"}, static_cast<std::int64_t>(B) * E * (W / 16), kFusedLocal,
+               A.buffer(), qkr, kqr, has_pos ? 1 : 0, B * E, W, scale, o.causal ? 1 : 0, o.want_raw ? 0 : 1);
     } else {
-      launch1d("attn_logits_combine", static_cast<std::int64_t>(B) * E * WW, A.buffer(), qkr, kqr,
-               has_pos ? 1 : 0, B * E, W, scale, o.causal ? 1 : 0);
+      launch1d({kFile, "attn_logits_combine"}, static_cast<std::int64_t>(B) * E * WW, kLocal, A.buffer(), qkr,
+               kqr, has_pos ? 1 : 0, B * E, W, scale, o.causal ? 1 : 0);
     }
     if (o.want_raw)
-      launch1d("attn_raw_sum", static_cast<std::int64_t>(B) * WW, A.buffer(), raw.buffer(), B, E, W);
+      launch1d({kFile, "attn_raw_sum"}, static_cast<std::int64_t>(B) * WW, kLocal, A.buffer(), raw.buffer(),
+               B, E, W);
     if (!fused || o.want_raw)  // in place
-      launch1d("attn_softmax", static_cast<std::int64_t>(B) * E * W, A.buffer(), B * E * W, W);
+      launch1d({kFile, "attn_softmax"}, static_cast<std::int64_t>(B) * E * W, kLocal, A.buffer(), B * E * W,
+               W);
   }
   QKR = Tensor();
   KQR = Tensor();
@@ -252,7 +237,8 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
                  outView(dQKV, C2 + e * D, W * C3, C3));
           }
         } else {
-          launch1d("fill_block", static_cast<std::int64_t>(R) * C, dQKV.buffer(), R, C, C3, C2, 0.0f);
+          launch1d({kFile, "fill_block"}, static_cast<std::int64_t>(R) * C, kLocal, dQKV.buffer(), R, C, C3,
+                   C2, 0.0f);
         }
         const cl::Buffer& dAb = has_go ? dA.buffer() : A.buffer();
         const cl::Buffer& grb = has_gr ? gRaw.buffer() : A.buffer();
@@ -261,12 +247,13 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
             RG = has_go ? dA : Tensor::empty({B, E, W, W});
             GT = Tensor::empty({B, E, W, W});
           }
-          launchFused("attn_softmax_bwd_block", static_cast<std::int64_t>(B) * E * (W / 16), A.buffer(), dAb,
-                      has_go ? 1 : 0, grb, has_gr ? 1 : 0, G.buffer(), has_pos ? RG.buffer() : G.buffer(),
-                      has_pos ? GT.buffer() : G.buffer(), has_pos ? 1 : 0, B * E, E, W, scale);
+          launch1d({kFile, "attn_softmax_bwd_block"}, static_cast<std::int64_t>(B) * E * (W / 16),
+                   kFusedLocal, A.buffer(), dAb, has_go ? 1 : 0, grb, has_gr ? 1 : 0, G.buffer(),
+                   has_pos ? RG.buffer() : G.buffer(), has_pos ? GT.buffer() : G.buffer(), has_pos ? 1 : 0,
+                   B * E, E, W, scale);
         } else {
-          launch1d("attn_softmax_bwd", static_cast<std::int64_t>(B) * E * W, A.buffer(), dAb, has_go ? 1 : 0,
-                   grb, has_gr ? 1 : 0, G.buffer(), B * E * W, E, W, scale);
+          launch1d({kFile, "attn_softmax_bwd"}, static_cast<std::int64_t>(B) * E * W, kLocal, A.buffer(), dAb,
+                   has_go ? 1 : 0, grb, has_gr ? 1 : 0, G.buffer(), B * E * W, E, W, scale);
         }
       }
       for (int e = 0; e < E; ++e) {  // dq = G k, dk = G^T q
@@ -280,13 +267,12 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
         if (!blocked) {
           RG = Tensor::empty({B, E, W, W});
           GT = Tensor::empty({B, E, W, W});
-          launch1d("attn_reverse_last", static_cast<std::int64_t>(B) * E * WW, G.buffer(), RG.buffer(), B * E,
-                   W);
+          launch1d({kFile, "attn_reverse_last"}, static_cast<std::int64_t>(B) * E * WW, kLocal, G.buffer(),
+                   RG.buffer(), B * E, W);
           auto& ctx = Context::global();
-          cl::Kernel k = ctx.kernel(kFile, "attn_transpose_reverse");
-          ctx.launch("attn_transpose_reverse", k,
-                     cl::NDRange(roundUp(W, kTile), roundUp(W, kTile), static_cast<std::size_t>(B) * E),
-                     cl::NDRange(kTile, kTile, 1), G.buffer(), GT.buffer(), W);
+          ctx.run({kFile, "attn_transpose_reverse"},
+                  cl::NDRange(roundUp(W, kTile), roundUp(W, kTile), static_cast<std::size_t>(B) * E),
+                  cl::NDRange(kTile, kTile, 1), G.buffer(), GT.buffer(), W);
         }
         for (int e = 0; e < E; ++e) {  // the banded products' gradients to q and k
           gemm(W, B, D, W, 1.0f, view(RG, e * WW, W, E * WW, 1), view(Xq, C + e * D, C2, C2, 1), 1.0f,
@@ -300,12 +286,12 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
           for (int e = 0; e < E; ++e) {
             gemm(W, W, D, B, 1.0f, view(RG, e * WW, W, 1, E * WW), view(QKV, e * D, C3, W * C3, 1), 0.0f,
                  outView(band, 0, W * D, D));
-            launch1d("attn_band_reduce", static_cast<std::int64_t>(P) * D, band.buffer(), dPT.buffer(), W, D,
-                     C2, C + e * D, o.flip_pos ? 0 : 1);
+            launch1d({kFile, "attn_band_reduce"}, static_cast<std::int64_t>(P) * D, kLocal, band.buffer(),
+                     dPT.buffer(), W, D, C2, C + e * D, o.flip_pos ? 0 : 1);
             gemm(W, W, D, B, 1.0f, view(GT, e * WW, W, 1, E * WW), view(QKV, C + e * D, C3, W * C3, 1), 0.0f,
                  outView(band, 0, W * D, D));
-            launch1d("attn_band_reduce", static_cast<std::int64_t>(P) * D, band.buffer(), dPT.buffer(), W, D,
-                     C2, e * D, o.flip_pos ? 1 : 0);
+            launch1d({kFile, "attn_band_reduce"}, static_cast<std::int64_t>(P) * D, kLocal, band.buffer(),
+                     dPT.buffer(), W, D, C2, e * D, o.flip_pos ? 1 : 0);
           }
         }
       }

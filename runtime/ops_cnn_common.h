@@ -1,6 +1,6 @@
 // Internal helpers of the CNN op families (ops_conv, ops_norm, ops_pool, ops_resize, ops_activation,
-// ops_tensor): operand checks that name the op, and fixed-local-size launches (PoCL recompiles per local
-// size).
+// ops_tensor): operand checks that name the op, and the fixed local sizes of their launches (PoCL recompiles per
+// local size).
 #pragma once
 
 #include <fmt/format.h>
@@ -41,15 +41,11 @@ inline std::size_t sz(std::int64_t v) {
   return static_cast<std::size_t>(v);
 }
 
-// Launches kernels/<file>:<name> over `global` with local (64), (64, 1) or (64, 1, 1).
+// Launches kernels/<file>:<name> over the 1-D `global` with local size kLocal. Kept for runtime/ops_bce.cpp
+// (moving to loss/bce.cpp); everything else calls launch1d (runtime/context.h) directly.
 template <typename... Args>
 void launch(const char* file, const char* name, cl::NDRange global, const Args&... args) {
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(file, name);
-  const cl::NDRange local = global.dimensions() == 1   ? cl::NDRange(kLocal)
-                            : global.dimensions() == 2 ? cl::NDRange(kLocal, 1)
-                                                       : cl::NDRange(kLocal, 1, 1);
-  ctx.launch(name, k, global, local, args...);
+  launch1d({file, name}, static_cast<std::int64_t>(global[0]), kLocal, args...);
 }
 
 // A row-segment kernel (cnn_common.h): `rows` rows of `len` elements, each work-item taking kSeg consecutive
@@ -59,17 +55,13 @@ void launchRows(const char* file, const char* name, std::int64_t rows, std::int6
                 const Args&... args) {
   const std::int64_t items = rows * ((len + kSeg - 1) / kSeg);
   toInt(items, name);
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(file, name);
-  ctx.launch(name, k, cl::NDRange(sz(items)), cl::NDRange(kLocal), args..., toInt(rows, name));
+  launch1d({file, name}, items, kLocal, args..., toInt(rows, name));
 }
 
 // One work-group of kReduceLocal work-items per channel (channels groups).
 template <typename... Args>
 void launchPerChannel(const char* file, const char* name, int channels, const Args&... args) {
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(file, name);
-  ctx.launch(name, k, cl::NDRange(sz(channels) * kReduceLocal), cl::NDRange(kReduceLocal), args...);
+  launch1d({file, name}, std::int64_t{channels} * kReduceLocal, kReduceLocal, args...);
 }
 
 }  // namespace endodepth::cnn

@@ -56,9 +56,9 @@ PackedB im2colPanels(const Tensor& x, const Geo& g) {
   cnn::toInt(std::int64_t{g.N} * pb.Nt * pb.Kp * pb.nr, "im2col_panel");
   if (pb.Kp != g.K() || g.P() % pb.nr != 0) fillInto(pb.panels, 0.0f);  // padding rows / pixels
   const std::int64_t items = std::int64_t{g.N} * g.Ho * ((g.Wo + cnn::kSeg - 1) / cnn::kSeg) * g.K();
-  cnn::launch(kFile, "im2col_panel", cl::NDRange(roundUp(cnn::sz(items), cnn::kLocal)), x.buffer(), g.C, g.H,
-              g.W, g.kh, g.kw, g.sh, g.sw, g.ph, g.pw, g.Ho, g.Wo, pb.Kp, pb.Nt, pb.nr, pb.panels.buffer(),
-              cnn::toInt(items, "im2col_panel"));
+  launch1d({kFile, "im2col_panel"}, items, cnn::kLocal, x.buffer(), g.C, g.H, g.W, g.kh, g.kw, g.sh, g.sw,
+           g.ph, g.pw, g.Ho, g.Wo, pb.Kp, pb.Nt, pb.nr, pb.panels.buffer(),
+           cnn::toInt(items, "im2col_panel"));
   return pb;
 }
 
@@ -76,11 +76,10 @@ void channelSum(const Tensor& g, int N, int C, int HW, float beta, const Tensor&
   const std::int64_t items = std::int64_t{N} * C * chunks;
   const Tensor partials = Tensor::empty({C, std::max(N * chunks, 1)});
   if (items > 0) {
-    cnn::launch(kFile, "channel_sum_partial", cl::NDRange(roundUp(cnn::sz(items), cnn::kLocal)), g.buffer(),
-                N, C, HW, chunks, partials.buffer());
+    launch1d({kFile, "channel_sum_partial"}, items, cnn::kLocal, g.buffer(), N, C, HW, chunks,
+             partials.buffer());
   }
-  cnn::launch(kFile, "channel_sum_final", cl::NDRange(roundUp(cnn::sz(C), cnn::kLocal)), partials.buffer(), C,
-              N * chunks, beta, db.buffer());
+  launch1d({kFile, "channel_sum_final"}, C, cnn::kLocal, partials.buffer(), C, N * chunks, beta, db.buffer());
 }
 
 // --- direct path (kernels/conv_direct.cl) ---------------------------------------------------------------------
@@ -114,10 +113,8 @@ Plane padPlane(const ConvConfig& cc, const Tensor& t, int N, int C, int H, int W
   Plane p{Tensor::empty({N, C, Hp, Wp}), Hp, Wp};
   const std::int64_t items = std::int64_t{N} * C * Hp;
   cnn::toInt(items * Wp, "conv2d (padded copy)");
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kDirectFile, "conv_pad", cc.buildOptions());
-  ctx.launch("conv_pad", k, cl::NDRange(roundUp(cnn::sz(items), cnn::kLocal)), cl::NDRange(cnn::kLocal),
-             t.buffer(), H, W, py, px, Hp, Wp, p.t.buffer(), cnn::toInt(items, "conv2d"));
+  launch1d({kDirectFile, "conv_pad", cc.buildOptions()}, items, cnn::kLocal, t.buffer(), H, W, py, px, Hp, Wp,
+           p.t.buffer(), cnn::toInt(items, "conv2d"));
   return p;
 }
 
@@ -127,10 +124,8 @@ Tensor packWeights(const ConvConfig& cc, const Tensor& w, int Co, int Ci, int kh
   const int Cot = (Co + cc.co - 1) / cc.co;
   const int items = Cot * Ci * kh * kw * cc.co;
   Tensor wp = Tensor::empty({items});
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kDirectFile, "conv_pack_w", cc.buildOptions());
-  ctx.launch("conv_pack_w", k, cl::NDRange(roundUp(cnn::sz(items), cnn::kLocal)), cl::NDRange(cnn::kLocal),
-             w.buffer(), Co, Ci, kh, kw, flip ? 1 : 0, wp.buffer(), items);
+  launch1d({kDirectFile, "conv_pack_w", cc.buildOptions()}, items, cnn::kLocal, w.buffer(), Co, Ci, kh, kw,
+           flip ? 1 : 0, wp.buffer(), items);
   return wp;
 }
 
@@ -138,11 +133,11 @@ Tensor packWeights(const ConvConfig& cc, const Tensor& w, int Co, int Ci, int kh
 void directForward(const ConvConfig& cc, const Plane& xp, int N, int C, const Tensor& wp, int Co, int kh,
                    const cl::Buffer& out, int Ho, int Wo, float beta, const Tensor& bias) {
   auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kDirectFile, "conv_direct_fwd", cc.buildOptions());
   const bool has_bias = bias.defined();
-  ctx.launch("conv_direct_fwd", k, cl::NDRange(cnn::sz((Wo + cc.px - 1) / cc.px), cnn::sz(Ho), cnn::sz(N)),
-             cl::NDRange(1, 1, 1), xp.t.buffer(), C, xp.Hp, xp.Wp, wp.buffer(), Co, kh, out, Ho, Wo, beta,
-             has_bias ? bias.buffer() : wp.buffer(), has_bias ? 1 : 0);
+  ctx.run({kDirectFile, "conv_direct_fwd", cc.buildOptions()},
+          cl::NDRange(cnn::sz((Wo + cc.px - 1) / cc.px), cnn::sz(Ho), cnn::sz(N)), cl::NDRange(1, 1, 1),
+          xp.t.buffer(), C, xp.Hp, xp.Wp, wp.buffer(), Co, kh, out, Ho, Wo, beta,
+          has_bias ? bias.buffer() : wp.buffer(), has_bias ? 1 : 0);
 }
 
 // dw [Co, Ci, kh, 3] = beta dw + sum_n sum_p G(o, p) x(i, p + tap): the input padded channel-last
@@ -155,27 +150,24 @@ void directWeightGrad(const ConvConfig& cc, const Tensor& x, const Tensor& G, co
   const int Hp = g.H + 2 * g.ph, Wq = g.W + 2 * g.pw, Cp = (g.C + 15) / 16 * 16;
   cnn::toInt(std::int64_t{g.N} * Hp * Wq * Cp, "conv2d (channel-last copy)");
   const Tensor xt = Tensor::empty({g.N, Hp, Wq, Cp});
-  cl::Kernel t = ctx.kernel(kDirectFile, "conv_pad_cl", opts);
-  ctx.launch("conv_pad_cl", t, cl::NDRange(cnn::sz((Wq + 15) / 16), cnn::sz(Cp / 16), cnn::sz(g.N * Hp)),
-             cl::NDRange(1, 1, 1), x.buffer(), g.C, g.H, g.W, g.ph, g.pw, Hp, Wq, Cp, xt.buffer());
+  ctx.run({kDirectFile, "conv_pad_cl", opts},
+          cl::NDRange(cnn::sz((Wq + 15) / 16), cnn::sz(Cp / 16), cnn::sz(g.N * Hp)), cl::NDRange(1, 1, 1),
+          x.buffer(), g.C, g.H, g.W, g.ph, g.pw, Hp, Wq, Cp, xt.buffer());
   const int RB = (g.Ho + cc.dw_rows - 1) / cc.dw_rows;
   const int Cot = (Co + cc.co - 1) / cc.co;
   const int count = Co * g.C * g.kh * g.kw;
   const Tensor part = Tensor::empty({g.N * RB, count});
-  cl::Kernel k = ctx.kernel(kDirectFile, "conv_direct_dw", opts);
-  ctx.launch("conv_direct_dw", k, cl::NDRange(cnn::sz(Cp / 16 * g.kh), cnn::sz(Cot), cnn::sz(g.N * RB)),
-             cl::NDRange(1, 1, 1), xt.buffer(), g.C, Cp, Hp, Wq, G.buffer(), Co, g.Ho, g.Wo, g.kh, RB,
-             part.buffer());
-  cl::Kernel r = ctx.kernel(kDirectFile, "conv_dw_reduce", opts);
-  ctx.launch("conv_dw_reduce", r, cl::NDRange(roundUp(cnn::sz(count), cnn::kLocal)), cl::NDRange(cnn::kLocal),
-             part.buffer(), g.N * RB, count, beta, dw.buffer());
+  ctx.run({kDirectFile, "conv_direct_dw", opts},
+          cl::NDRange(cnn::sz(Cp / 16 * g.kh), cnn::sz(Cot), cnn::sz(g.N * RB)), cl::NDRange(1, 1, 1),
+          xt.buffer(), g.C, Cp, Hp, Wq, G.buffer(), Co, g.Ho, g.Wo, g.kh, RB, part.buffer());
+  launch1d({kDirectFile, "conv_dw_reduce", opts}, count, cnn::kLocal, part.buffer(), g.N * RB, count, beta,
+           dw.buffer());
 }
 
 // The fused ReLU of conv2dRelu: y = max(y, 0) in place (y is the op's own fresh output).
 void reluInPlace(const Tensor& y) {
   const int n = cnn::toInt(y.numel(), "conv2dRelu");
-  cnn::launch("elementwise.cl", "relu_fwd", cl::NDRange(roundUp(cnn::sz(n), cnn::kLocal)), y.buffer(),
-              y.buffer(), n);
+  launch1d({"elementwise.cl", "relu_fwd"}, n, cnn::kLocal, y.buffer(), y.buffer(), n);
 }
 
 // The gradient reaching the convolution: G itself, or with the fused ReLU (y_saved defined: the ReLU's output) the
@@ -184,8 +176,8 @@ Tensor reluMaskedGrad(const Tensor& G, const Tensor& y_saved) {
   if (!y_saved.defined()) return G;
   const Tensor masked = Tensor::empty(G.shape());
   const int n = cnn::toInt(G.numel(), "conv2dRelu");
-  cnn::launch("elementwise.cl", "relu_bwd", cl::NDRange(roundUp(cnn::sz(n), cnn::kLocal)), G.buffer(),
-              y_saved.buffer(), 0.0f, masked.buffer(), n);
+  launch1d({"elementwise.cl", "relu_bwd"}, n, cnn::kLocal, G.buffer(), y_saved.buffer(), 0.0f,
+           masked.buffer(), n);
   return masked;
 }
 
@@ -315,8 +307,8 @@ Tensor conv2dImpl(const Tensor& x, const Tensor& w, const Tensor& bias, const Co
               // [K, P] dcol written and read back by col2im.
               const Tensor wf = Tensor::empty({g.C, Cout, g.kh, g.kw});
               const int nw = Cout * K;
-              cnn::launch(kFile, "conv_weight_flip", cl::NDRange(roundUp(cnn::sz(nw), cnn::kLocal)),
-                          w.buffer(), Cout, g.C, g.kh, g.kw, wf.buffer(), nw);
+              launch1d({kFile, "conv_weight_flip"}, nw, cnn::kLocal, w.buffer(), Cout, g.C, g.kh, g.kw,
+                       wf.buffer(), nw);
               Geo gg = g;
               gg.C = Cout;
               gg.H = g.Ho;

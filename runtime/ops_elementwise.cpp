@@ -25,12 +25,6 @@ void requireSameShape(const char* op, const Tensor& a, const Tensor& b) {
   }
 }
 
-void launch1d(const char* name, std::int64_t n, auto&&... args) {
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kFile, name);
-  ctx.launch(name, k, cl::NDRange(static_cast<std::size_t>(n)), cl::NDRange(kLocal), args...);
-}
-
 }  // namespace
 
 namespace detail {
@@ -44,20 +38,20 @@ int toInt(std::int64_t v, const char* op) {
 void fillInto(const Tensor& y, float value) {
   requireDefined("fill", y, "y");
   const int n = detail::toInt(y.numel(), "fill");
-  launch1d("fill", n, y.buffer(), n, value);
+  launch1d({kFile, "fill"}, n, kLocal, y.buffer(), n, value);
 }
 
 void axpbyInto(float alpha, const Tensor& x, float beta, const Tensor& y) {
   requireSameShape("axpby", x, y);
   const int n = detail::toInt(x.numel(), "axpby");
-  launch1d("axpby", n, alpha, x.buffer(), beta, y.buffer(), n);
+  launch1d({kFile, "axpby"}, n, kLocal, alpha, x.buffer(), beta, y.buffer(), n);
 }
 
 Tensor add(const Tensor& a, const Tensor& b) {
   requireSameShape("add", a, b);
   const int n = detail::toInt(a.numel(), "add");
   Tensor y = Tensor::empty(a.shape());
-  launch1d("add_fwd", n, a.buffer(), b.buffer(), y.buffer(), n);
+  launch1d({kFile, "add_fwd"}, n, kLocal, a.buffer(), b.buffer(), y.buffer(), n);
   if (needsGrad({a, b})) {
     record("add", {a, b}, {y}, [a, b](const std::vector<Tensor>& g) {
       for (const Tensor& in : {a, b}) {
@@ -74,7 +68,7 @@ Tensor addRelu(const Tensor& a, const Tensor& b) {
   requireSameShape("addRelu", a, b);
   const int n = detail::toInt(a.numel(), "addRelu");
   Tensor y = Tensor::empty(a.shape());
-  launch1d("add_relu_fwd", n, a.buffer(), b.buffer(), y.buffer(), n);
+  launch1d({kFile, "add_relu_fwd"}, n, kLocal, a.buffer(), b.buffer(), y.buffer(), n);
   if (needsGrad({a, b})) {
     // As relu(add(a, b)): relu's mask from the output (see relu), accumulated straight into each input's gradient
     // (what add's backward would add, in the same single rounding).
@@ -83,7 +77,7 @@ Tensor addRelu(const Tensor& a, const Tensor& b) {
       for (const Tensor& in : {a, b}) {
         if (!in.requiresGrad()) continue;
         GradSlot s = gradSlot(in);
-        launch1d("relu_bwd", n, g[0].buffer(), y_saved.buffer(), s.beta, s.grad.buffer(), n);
+        launch1d({kFile, "relu_bwd"}, n, kLocal, g[0].buffer(), y_saved.buffer(), s.beta, s.grad.buffer(), n);
       }
     });
   }
@@ -94,16 +88,16 @@ Tensor mul(const Tensor& a, const Tensor& b) {
   requireSameShape("mul", a, b);
   const int n = detail::toInt(a.numel(), "mul");
   Tensor y = Tensor::empty(a.shape());
-  launch1d("mul_fwd", n, a.buffer(), b.buffer(), y.buffer(), n);
+  launch1d({kFile, "mul_fwd"}, n, kLocal, a.buffer(), b.buffer(), y.buffer(), n);
   if (needsGrad({a, b})) {
     record("mul", {a, b}, {y}, [a, b, n](const std::vector<Tensor>& g) {
       if (a.requiresGrad()) {
         GradSlot s = gradSlot(a);
-        launch1d("mul_bwd", n, g[0].buffer(), b.buffer(), s.beta, s.grad.buffer(), n);
+        launch1d({kFile, "mul_bwd"}, n, kLocal, g[0].buffer(), b.buffer(), s.beta, s.grad.buffer(), n);
       }
       if (b.requiresGrad()) {
         GradSlot s = gradSlot(b);
-        launch1d("mul_bwd", n, g[0].buffer(), a.buffer(), s.beta, s.grad.buffer(), n);
+        launch1d({kFile, "mul_bwd"}, n, kLocal, g[0].buffer(), a.buffer(), s.beta, s.grad.buffer(), n);
       }
     });
   }
@@ -114,7 +108,7 @@ Tensor scale(const Tensor& x, float s) {
   requireDefined("scale", x, "x");
   const int n = detail::toInt(x.numel(), "scale");
   Tensor y = Tensor::empty(x.shape());
-  launch1d("scale_fwd", n, x.buffer(), s, y.buffer(), n);
+  launch1d({kFile, "scale_fwd"}, n, kLocal, x.buffer(), s, y.buffer(), n);
   if (needsGrad({x})) {
     record("scale", {x}, {y}, [x, s](const std::vector<Tensor>& g) {
       GradSlot slot = gradSlot(x);
@@ -128,7 +122,7 @@ Tensor relu(const Tensor& x) {
   requireDefined("relu", x, "x");
   const int n = detail::toInt(x.numel(), "relu");
   Tensor y = Tensor::empty(x.shape());
-  launch1d("relu_fwd", n, x.buffer(), y.buffer(), n);
+  launch1d({kFile, "relu_fwd"}, n, kLocal, x.buffer(), y.buffer(), n);
   if (needsGrad({x})) {
     // The backward reads the output, not the input: y = fmax(x, 0) is > 0 exactly where x > 0 (NaN maps to 0,
     // -0 to +-0), so the mask and hence the gradient are the same bits, and x's contents are not needed after
@@ -140,7 +134,7 @@ Tensor relu(const Tensor& x) {
     const Tensor y_saved = y.detach();
     record("relu", {x}, {y}, [x, y_saved, n](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(x);
-      launch1d("relu_bwd", n, g[0].buffer(), y_saved.buffer(), s.beta, s.grad.buffer(), n);
+      launch1d({kFile, "relu_bwd"}, n, kLocal, g[0].buffer(), y_saved.buffer(), s.beta, s.grad.buffer(), n);
     });
   }
   return y;

@@ -40,9 +40,8 @@ constexpr std::size_t kTile = 8;  // 8x8 work-groups for the naive kernel
 void launchNaive(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b,
                  float beta, const cl::Buffer& c, int c_offset, int c_batch_stride, int ldc) {
   auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kFile, "gemm_naive");
-  ctx.launch(
-      "gemm_naive", k,
+  ctx.run(
+      {kFile, gemm_kernel::kNaive},
       cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M), static_cast<std::size_t>(batch)),
       cl::NDRange(kTile, kTile, 1), M, N, K, alpha, *a.buf, a.offset, a.batch_stride, a.row_stride,
       a.col_stride, *b.buf, b.offset, b.batch_stride, b.row_stride, b.col_stride, beta, c, c_offset,
@@ -67,12 +66,11 @@ Tensor packA(const GemmConfig& cfg, int batch, int M, int K, const GemmOperand& 
   const int Mt = (M + cfg.mr - 1) / cfg.mr, Kp = paddedK(cfg, K);
   Tensor ap = Tensor::empty({batch, Mt * cfg.mr, Kp});
   const bool a_along_k = std::abs(a.col_stride) <= std::abs(a.row_stride);
-  cl::Kernel pa = ctx.kernel(kPackedFile, "gemm_pack_a", cfg.buildOptions());
-  ctx.launch("gemm_pack_a", pa,
-             a_along_k ? cl::NDRange(runs(Kp), sz(Mt * cfg.mr), sz(batch))
-                       : cl::NDRange(runs(Mt * cfg.mr), sz(Kp), sz(batch)),
-             cl::NDRange(8, 8, 1), M, K, Kp, *a.buf, a.offset, a.batch_stride, a.row_stride, a.col_stride,
-             ap.buffer(), Mt, a_along_k ? 1 : 0);
+  ctx.run({kPackedFile, gemm_kernel::kPackA, cfg.buildOptions()},
+          a_along_k ? cl::NDRange(runs(Kp), sz(Mt * cfg.mr), sz(batch))
+                    : cl::NDRange(runs(Mt * cfg.mr), sz(Kp), sz(batch)),
+          cl::NDRange(8, 8, 1), M, K, Kp, *a.buf, a.offset, a.batch_stride, a.row_stride, a.col_stride,
+          ap.buffer(), Mt, a_along_k ? 1 : 0);
   return ap;
 }
 
@@ -81,21 +79,11 @@ void packBInto(const GemmConfig& cfg, int batch, int N, int K, const GemmOperand
   auto& ctx = Context::global();
   const int Nt = (N + cfg.nr - 1) / cfg.nr, Kp = paddedK(cfg, K);
   const bool b_along_k = std::abs(b.row_stride) < std::abs(b.col_stride);
-  cl::Kernel pb = ctx.kernel(kPackedFile, "gemm_pack_b", cfg.buildOptions());
-  ctx.launch("gemm_pack_b", pb,
-             b_along_k ? cl::NDRange(runs(Kp), sz(Nt * cfg.nr), sz(batch))
-                       : cl::NDRange(runs(Nt * cfg.nr), sz(Kp), sz(batch)),
-             cl::NDRange(8, 8, 1), N, K, Kp, *b.buf, b.offset, b.batch_stride, b.row_stride, b.col_stride,
-             bp.buffer(), Nt, b_along_k ? 1 : 0);
-}
-
-// Depth of the k-chunks of a deep "packed" product: a chunk of a B panel (32 columns) is 128 KiB, so the tiles
-// that share it (mt fastest) find it in L2 instead of streaming the whole panel from memory once per tile row.
-constexpr int kChunkK = 1024;
-
-// The depth of one launch of a product: a deep "packed" product runs as k-chunks when split (see launchTiles).
-int chunkDepth(bool split, int K) {
-  return split && K > 2 * kChunkK ? kChunkK : K;
+  ctx.run({kPackedFile, gemm_kernel::kPackB, cfg.buildOptions()},
+          b_along_k ? cl::NDRange(runs(Kp), sz(Nt * cfg.nr), sz(batch))
+                    : cl::NDRange(runs(Nt * cfg.nr), sz(Kp), sz(batch)),
+          cl::NDRange(8, 8, 1), N, K, Kp, *b.buf, b.offset, b.batch_stride, b.row_stride, b.col_stride,
+          bp.buffer(), Nt, b_along_k ? 1 : 0);
 }
 
 // The tiles of C from packed A (batch entries from a_entry on) and packed B (from b_entry on). split: C may
@@ -112,18 +100,16 @@ void launchTiles(const GemmConfig& cfg, int batch, int M, int N, int K, float al
   if (cfg.variant == "local") {
     if (bias != nullptr)
       throw Error("gemm: the local-memory variant has no bias epilogue (gemmBias fills first)");
-    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_local", opts);
-    ctx.launch("gemm_local", t, cl::NDRange(sz(Nt * 16), sz(Mt * 16), sz(batch)), cl::NDRange(16, 16, 1), M,
-               N, Kp, alpha, ap.buffer(), oap, bp.buffer(), obp, beta, c, c_offset, c_batch_stride, ldc, Mt,
-               Nt);
+    ctx.run({kPackedFile, gemm_kernel::kLocal, opts}, cl::NDRange(sz(Nt * 16), sz(Mt * 16), sz(batch)),
+            cl::NDRange(16, 16, 1), M, N, Kp, alpha, ap.buffer(), oap, bp.buffer(), obp, beta, c, c_offset,
+            c_batch_stride, ldc, Mt, Nt);
   } else {
-    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_tile", opts);
-    const int chunk = chunkDepth(split, K);
+    const int chunk = gemmChunkDepth(split, K);
     for (int k0 = 0; k0 < K; k0 += chunk) {
-      ctx.launch("gemm_tile", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N,
-                 std::min(chunk, K - k0), K, alpha, ap.buffer(), oap + k0 * cfg.mr, bp.buffer(),
-                 obp + k0 * cfg.nr, k0 == 0 ? beta : 1.0f, bias != nullptr ? *bias : c, bias_offset,
-                 bias != nullptr && k0 == 0 ? 1 : 0, c, c_offset, c_batch_stride, ldc, Mt, Nt);
+      ctx.run({kPackedFile, gemm_kernel::kTile, opts}, cl::NDRange(sz(Mt), sz(Nt), sz(batch)),
+              cl::NDRange(1, 1, 1), M, N, std::min(chunk, K - k0), K, alpha, ap.buffer(), oap + k0 * cfg.mr,
+              bp.buffer(), obp + k0 * cfg.nr, k0 == 0 ? beta : 1.0f, bias != nullptr ? *bias : c, bias_offset,
+              bias != nullptr && k0 == 0 ? 1 : 0, c, c_offset, c_batch_stride, ldc, Mt, Nt);
     }
   }
 }
@@ -133,30 +119,11 @@ void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float a
                   const GemmOperand& b, float beta, const cl::Buffer& c, int c_offset, int c_batch_stride,
                   int ldc, bool split, const cl::Buffer* bias = nullptr, int bias_offset = 0) {
   auto& ctx = Context::global();
-  const bool local = cfg.variant == "local";
   const std::string opts = cfg.buildOptions();
   const int Mt = (M + cfg.mr - 1) / cfg.mr;
   const int Nt = (N + cfg.nr - 1) / cfg.nr;
   const int Kp = paddedK(cfg, K);
-  // A row-major B (unit column stride, N a multiple of nr) is read in place instead of packed (a) for thin products
-  // when the tuning entry asks for it (M <= direct_b_max_m: no packing pass, but strided rows of B, slower on PoCL
-  // for the conv shape, see docs/performance.md), and (b) when consecutive batch entries overlap (a banded operand,
-  // entry t starting inside entry t - 1: the attention's relative-position tables), where
-  // packing would copy the shared rows once per entry.
-  const bool b_in_place_ok =
-      !local && b.col_stride == 1 && b.row_stride > 0 && b.batch_stride >= 0 && N % cfg.nr == 0;
-  const bool b_overlaps =
-      batch > 1 && b.batch_stride > 0 && b.batch_stride < static_cast<std::int64_t>(K) * b.row_stride;
-  const bool direct_b = b_in_place_ok && (M <= cfg.direct_b_max_m || b_overlaps);
-  // A product whose A panels would be read by at most direct_a_max_nt column tiles reads A in place
-  // (gemm_tile_direct_a): packing would copy A once for every one or two reads of it.
-  // Up to twice that many when A's rows are near each other (|row stride| <= kNearRows floats): measured on PoCL,
-  // in place pays for those, while rows far apart (a per-sequence view of the banded products, 192 KiB) are
-  // faster packed.
-  constexpr int kNearRows = 4096;
-  const bool near_rows = std::abs(a.row_stride) <= kNearRows;
-  const bool direct_a =
-      !local && (Nt <= cfg.direct_a_max_nt || (near_rows && Nt <= 2 * std::int64_t{cfg.direct_a_max_nt}));
+  const auto [direct_a, direct_b] = packedPlan(cfg, batch, M, N, K, a, b);
   if (direct_a) {
     Tensor bp;
     int ob = b.offset, sbb = b.batch_stride, snt = cfg.nr, bs = b.row_stride;
@@ -169,24 +136,22 @@ void launchPacked(const GemmConfig& cfg, int batch, int M, int N, int K, float a
       bs = cfg.nr;
     }
     const cl::Buffer& bbuf = direct_b ? *b.buf : bp.buffer();
-    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_tile_direct_a", opts);
-    const int chunk = chunkDepth(split, K);
+    const int chunk = gemmChunkDepth(split, K);
     for (int k0 = 0; k0 < K; k0 += chunk) {
-      ctx.launch("gemm_tile_direct_a", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N,
-                 std::min(chunk, K - k0), alpha, *a.buf, a.offset + k0 * a.col_stride, a.batch_stride,
-                 a.row_stride, a.col_stride, bbuf, ob + k0 * bs, sbb, snt, bs, k0 == 0 ? beta : 1.0f,
-                 bias != nullptr ? *bias : c, bias_offset, bias != nullptr && k0 == 0 ? 1 : 0, c, c_offset,
-                 c_batch_stride, ldc, Mt, Nt);
+      ctx.run({kPackedFile, gemm_kernel::kTileDirectA, opts}, cl::NDRange(sz(Mt), sz(Nt), sz(batch)),
+              cl::NDRange(1, 1, 1), M, N, std::min(chunk, K - k0), alpha, *a.buf,
+              a.offset + k0 * a.col_stride, a.batch_stride, a.row_stride, a.col_stride, bbuf, ob + k0 * bs,
+              sbb, snt, bs, k0 == 0 ? beta : 1.0f, bias != nullptr ? *bias : c, bias_offset,
+              bias != nullptr && k0 == 0 ? 1 : 0, c, c_offset, c_batch_stride, ldc, Mt, Nt);
     }
     return;
   }
   const Tensor ap = packA(cfg, batch, M, K, a);
   if (direct_b) {
-    cl::Kernel t = ctx.kernel(kPackedFile, "gemm_tile_direct_b", opts);
-    ctx.launch("gemm_tile_direct_b", t, cl::NDRange(sz(Mt), sz(Nt), sz(batch)), cl::NDRange(1, 1, 1), M, N, K,
-               alpha, ap.buffer(), *b.buf, b.offset, b.batch_stride, b.row_stride, beta,
-               bias != nullptr ? *bias : c, bias_offset, bias != nullptr ? 1 : 0, c, c_offset, c_batch_stride,
-               ldc, Mt, Nt);
+    ctx.run({kPackedFile, gemm_kernel::kTileDirectB, opts}, cl::NDRange(sz(Mt), sz(Nt), sz(batch)),
+            cl::NDRange(1, 1, 1), M, N, K, alpha, ap.buffer(), *b.buf, b.offset, b.batch_stride, b.row_stride,
+            beta, bias != nullptr ? *bias : c, bias_offset, bias != nullptr ? 1 : 0, c, c_offset,
+            c_batch_stride, ldc, Mt, Nt);
     return;
   }
   const Tensor bp = Tensor::empty({batch, Nt * cfg.nr, Kp});
@@ -208,15 +173,49 @@ void launchProduct(int batch, int M, int N, int K, float alpha, const GemmOperan
 
 }  // namespace
 
+PackedPlan packedPlan(const GemmConfig& cfg, int batch, int M, int N, int K, const GemmOperand& a,
+                      const GemmOperand& b) {
+  const bool local = cfg.variant == "local";
+  const int Nt = (N + cfg.nr - 1) / cfg.nr;
+  // A row-major B (unit column stride, N a multiple of nr) is read in place instead of packed (a) for thin products
+  // when the tuning entry asks for it (M <= direct_b_max_m: no packing pass, but strided rows of B, slower on PoCL
+  // for the conv shape, see docs/performance.md), and (b) when consecutive batch entries overlap (a banded operand,
+  // entry t starting inside entry t - 1: the attention's relative-position tables), where
+  // packing would copy the shared rows once per entry.
+  const bool b_in_place_ok =
+      !local && b.col_stride == 1 && b.row_stride > 0 && b.batch_stride >= 0 && N % cfg.nr == 0;
+  const bool b_overlaps =
+      batch > 1 && b.batch_stride > 0 && b.batch_stride < static_cast<std::int64_t>(K) * b.row_stride;
+  PackedPlan plan;
+  plan.direct_b = b_in_place_ok && (M <= cfg.direct_b_max_m || b_overlaps);
+  // A product whose A panels would be read by at most direct_a_max_nt column tiles reads A in place
+  // (gemm_tile_direct_a): packing would copy A once for every one or two reads of it.
+  // Up to twice that many when A's rows are near each other (|row stride| <= kNearRows floats): measured on PoCL,
+  // in place pays for those, while rows far apart (a per-sequence view of the banded products, 192 KiB) are
+  // faster packed.
+  constexpr int kNearRows = 4096;
+  const bool near_rows = std::abs(a.row_stride) <= kNearRows;
+  plan.direct_a =
+      !local && (Nt <= cfg.direct_a_max_nt || (near_rows && Nt <= 2 * std::int64_t{cfg.direct_a_max_nt}));
+  return plan;
+}
+
+// Depth of the k-chunks of a deep "packed" product: a chunk of a B panel (32 columns) is 128 KiB, so the tiles
+// that share it (mt fastest) find it in L2 instead of streaming the whole panel from memory once per tile row.
+constexpr int kChunkK = 1024;
+
+int gemmChunkDepth(bool split, int K) {
+  return split && K > 2 * kChunkK ? kChunkK : K;
+}
+
 void gemm(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b, float beta,
           const GemmOutput& c) {
   if (M <= 0 || N <= 0 || batch <= 0) return;
   auto& ctx = Context::global();
   if (K == 0) {  // an empty sum: C = beta * C
-    cl::Kernel k = ctx.kernel(kFile, "scale_matrix");
     for (int i = 0; i < (c.batch_stride != 0 ? batch : 1); ++i) {
-      ctx.launch("scale_matrix", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
-                 cl::NDRange(kTile, kTile), M, N, beta, *c.buf, c.offset + i * c.batch_stride, c.ldc);
+      ctx.run({kFile, "scale_matrix"}, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
+              cl::NDRange(kTile, kTile), M, N, beta, *c.buf, c.offset + i * c.batch_stride, c.ldc);
     }
     return;
   }
@@ -233,9 +232,8 @@ void gemm(int batch, int M, int N, int K, float alpha, const GemmOperand& a, con
     bi.offset += i * b.batch_stride;
     launchProduct(1, M, N, K, alpha, ai, bi, i == 0 ? 0.0f : 1.0f, sum.buffer(), 0, 0, N, true);
   }
-  cl::Kernel k = ctx.kernel(kFile, "add_matrix");
-  ctx.launch("add_matrix", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
-             cl::NDRange(kTile, kTile), M, N, sum.buffer(), beta, *c.buf, c.offset, c.ldc);
+  ctx.run({kFile, "add_matrix"}, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
+          cl::NDRange(kTile, kTile), M, N, sum.buffer(), beta, *c.buf, c.offset, c.ldc);
 }
 
 void gemmBias(int batch, int M, int N, int K, float alpha, const GemmOperand& a, const GemmOperand& b,
@@ -252,11 +250,10 @@ void gemmBias(int batch, int M, int N, int K, float alpha, const GemmOperand& a,
     return;
   }
   // The other variants: C filled with the bias, then the product accumulated into it (the same values).
-  cl::Kernel k = ctx.kernel(kFile, "bias_fill_matrix");
   for (int i = 0; i < batch; ++i) {
-    ctx.launch("bias_fill_matrix", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
-               cl::NDRange(kTile, kTile), M, N, bias, bias_offset, *c.buf, c.offset + i * c.batch_stride,
-               c.ldc);
+    ctx.run({kFile, "bias_fill_matrix"},
+            cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)), cl::NDRange(kTile, kTile),
+            M, N, bias, bias_offset, *c.buf, c.offset + i * c.batch_stride, c.ldc);
   }
   gemm(batch, M, N, K, alpha, a, b, 1.0f, c);
 }
@@ -300,9 +297,8 @@ void gemmPackedB(int batch, int M, float alpha, const GemmOperand& a, const Pack
     launchTiles(cfg, 1, M, N, K, alpha, ap, i, b.panels, i, i == 0 ? 0.0f : 1.0f, sum.buffer(), 0, 0, N,
                 true);
   }
-  cl::Kernel k = ctx.kernel(kFile, "add_matrix");
-  ctx.launch("add_matrix", k, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
-             cl::NDRange(kTile, kTile), M, N, sum.buffer(), beta, *c.buf, c.offset, c.ldc);
+  ctx.run({kFile, "add_matrix"}, cl::NDRange(static_cast<std::size_t>(N), static_cast<std::size_t>(M)),
+          cl::NDRange(kTile, kTile), M, N, sum.buffer(), beta, *c.buf, c.offset, c.ldc);
 }
 
 Tensor matmul(const Tensor& a, const Tensor& b, bool ta, bool tb) {

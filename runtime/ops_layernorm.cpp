@@ -15,10 +15,6 @@ namespace {
 constexpr const char* kFile = "layernorm.cl";
 constexpr std::size_t kLocal = 64;
 
-cl::NDRange range(std::int64_t n) {
-  return cl::NDRange(roundUp(static_cast<std::size_t>(n), kLocal));
-}
-
 }  // namespace
 
 Tensor layerNorm(const Tensor& x, const Tensor& gamma, const Tensor& beta, float eps) {
@@ -31,27 +27,23 @@ Tensor layerNorm(const Tensor& x, const Tensor& gamma, const Tensor& beta, float
   }
   if (cols == 0) throw Error("layerNorm: the normalised dimension is empty");
   const int rows = detail::toInt(x.numel() / cols, "layerNorm");
-  auto& ctx = Context::global();
   Tensor y = Tensor::empty(x.shape());
   Tensor mean = Tensor::empty({rows});
   Tensor rstd = Tensor::empty({rows});
   // Rows of a multiple of 16 features run as float16 vectors along the row (layernorm_fwd16, _bwd_dx16).
   const bool v16 = cols % 16 == 0;
   const char* fname = v16 ? "layernorm_fwd16" : "layernorm_fwd";
-  cl::Kernel k = ctx.kernel(kFile, fname);
-  ctx.launch(fname, k, range(rows), cl::NDRange(kLocal), x.buffer(), gamma.buffer(), beta.buffer(),
-             y.buffer(), mean.buffer(), rstd.buffer(), rows, cols, eps);
+  launch1d({kFile, fname}, rows, kLocal, x.buffer(), gamma.buffer(), beta.buffer(), y.buffer(), mean.buffer(),
+           rstd.buffer(), rows, cols, eps);
   if (needsGrad({x, gamma, beta})) {
     record("layerNorm", {x, gamma, beta}, {y},
            [x, gamma, beta, mean, rstd, rows, cols, v16](const std::vector<Tensor>& g) {
-             auto& c = Context::global();
              const Tensor& gy = g[0];
              if (x.requiresGrad()) {
                GradSlot s = gradSlot(x);
                const char* dname = v16 ? "layernorm_bwd_dx16" : "layernorm_bwd_dx";
-               cl::Kernel kb = c.kernel(kFile, dname);
-               c.launch(dname, kb, range(rows), cl::NDRange(kLocal), gy.buffer(), x.buffer(), gamma.buffer(),
-                        mean.buffer(), rstd.buffer(), s.beta, s.grad.buffer(), rows, cols);
+               launch1d({kFile, dname}, rows, kLocal, gy.buffer(), x.buffer(), gamma.buffer(), mean.buffer(),
+                        rstd.buffer(), s.beta, s.grad.buffer(), rows, cols);
              }
              if (gamma.requiresGrad() || beta.requiresGrad()) {
                const int parts = detail::columnSumParts(rows);
@@ -59,16 +51,14 @@ Tensor layerNorm(const Tensor& x, const Tensor& gamma, const Tensor& beta, float
                const Tensor pb = Tensor::empty({parts, cols});
                // the same sums, 16 columns per work-item when they divide
                const char* pname = v16 ? "layernorm_bwd_params_partial16" : "layernorm_bwd_params_partial";
-               cl::Kernel kp = c.kernel(kFile, pname);
-               c.launch(pname, kp, range(static_cast<std::int64_t>(parts) * (v16 ? cols / 16 : cols)),
-                        cl::NDRange(kLocal), gy.buffer(), x.buffer(), mean.buffer(), rstd.buffer(), rows,
-                        cols, pg.buffer(), pb.buffer(), parts);
-               cl::Kernel kf = c.kernel(kFile, "colsum_final");
+               launch1d({kFile, pname}, static_cast<std::int64_t>(parts) * (v16 ? cols / 16 : cols), kLocal,
+                        gy.buffer(), x.buffer(), mean.buffer(), rstd.buffer(), rows, cols, pg.buffer(),
+                        pb.buffer(), parts);
                for (const auto& [param, part] : {std::pair{gamma, pg}, std::pair{beta, pb}}) {
                  if (!param.requiresGrad()) continue;
                  GradSlot s = gradSlot(param);
-                 c.launch("colsum_final", kf, range(cols), cl::NDRange(kLocal), part.buffer(), cols, parts,
-                          s.beta, s.grad.buffer(), 0);
+                 launch1d({kFile, "colsum_final"}, cols, kLocal, part.buffer(), cols, parts, s.beta,
+                          s.grad.buffer(), 0);
                }
              }
            });

@@ -37,10 +37,8 @@ void permuteInto(const Tensor& x, const std::array<std::int64_t, 4>& xshape, con
     os[i] = detail::toInt(xstride[dims[i]], "permute");
   }
   const int n = detail::toInt(x.numel(), "permute");
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kFile, "permute4");
-  ctx.launch("permute4", k, cl::NDRange(static_cast<std::size_t>(n)), cl::NDRange(kLocal), x.buffer(),
-             out.buffer(), n, od[1], od[2], od[3], os[0], os[1], os[2], os[3], beta);
+  launch1d({kFile, "permute4"}, n, kLocal, x.buffer(), out.buffer(), n, od[1], od[2], od[3], os[0], os[1],
+           os[2], os[3], beta);
 }
 
 }  // namespace
@@ -140,18 +138,14 @@ Tensor gatherLastAxis(const Tensor& x, const Tensor& index) {
   const int R = detail::toInt(N == 0 ? 0 : x.numel() / N, "gatherLastAxis");
   const int rows = detail::toInt(M == 0 ? 0 : index.numel() / M, "gatherLastAxis");
   Tensor y = Tensor::empty(index.shape());
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kFile, "gather_last_fwd");
-  ctx.launch("gather_last_fwd", k, cl::NDRange(static_cast<std::size_t>(rows) * M), cl::NDRange(kLocal),
-             x.buffer(), index.buffer(), y.buffer(), rows, N, M);
+  launch1d({kFile, "gather_last_fwd"}, static_cast<std::int64_t>(rows) * M, kLocal, x.buffer(),
+           index.buffer(), y.buffer(), rows, N, M);
   if (needsGrad({x})) {
     record("gatherLastAxis", {x, index}, {y}, [x, index, R, N, M](const std::vector<Tensor>& g) {
       if (!x.requiresGrad()) return;
       GradSlot slot = gradSlot(x);
-      auto& c = Context::global();
-      cl::Kernel kb = c.kernel(kFile, "gather_last_bwd");
-      c.launch("gather_last_bwd", kb, cl::NDRange(static_cast<std::size_t>(R) * N), cl::NDRange(kLocal),
-               g[0].buffer(), index.buffer(), slot.grad.buffer(), R, N, M, slot.beta);
+      launch1d({kFile, "gather_last_bwd"}, static_cast<std::int64_t>(R) * N, kLocal, g[0].buffer(),
+               index.buffer(), slot.grad.buffer(), R, N, M, slot.beta);
     });
   }
   return y;

@@ -28,27 +28,19 @@ int columnSumParts(int rows) {
 void columnSumInto(const cl::Buffer& x, int xoff, int rows, int cols, int ldx, float beta,
                    const cl::Buffer& out, int ooff) {
   if (cols <= 0) return;
-  auto& ctx = Context::global();
   const int parts = columnSumParts(rows);
   const Tensor partials = Tensor::empty({parts, cols});
   // 16 columns per work-item when they divide (colsum_partial16: the same sums, vector loads).
   const bool v16 = cols % 16 == 0;
   const char* name = v16 ? "colsum_partial16" : "colsum_partial";
-  cl::Kernel k1 = ctx.kernel(kFile, name);
-  ctx.launch(name, k1,
-             cl::NDRange(roundUp(static_cast<std::size_t>(parts) * (v16 ? cols / 16 : cols), kLocal)),
-             cl::NDRange(kLocal), x, xoff, rows, cols, ldx, partials.buffer(), parts);
-  cl::Kernel k2 = ctx.kernel(kFile, "colsum_final");
-  ctx.launch("colsum_final", k2, cl::NDRange(roundUp(static_cast<std::size_t>(cols), kLocal)),
-             cl::NDRange(kLocal), partials.buffer(), cols, parts, beta, out, ooff);
+  launch1d({kFile, name}, static_cast<std::int64_t>(parts) * (v16 ? cols / 16 : cols), kLocal, x, xoff, rows,
+           cols, ldx, partials.buffer(), parts);
+  launch1d({kFile, "colsum_final"}, cols, kLocal, partials.buffer(), cols, parts, beta, out, ooff);
 }
 
 void biasFillRows(const cl::Buffer& b, int boff, const cl::Buffer& y, int cols, int n, int yoff) {
   if (n <= 0) return;
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kFile, "bias_fill_rows");
-  ctx.launch("bias_fill_rows", k, cl::NDRange(roundUp(static_cast<std::size_t>(n), kLocal)),
-             cl::NDRange(kLocal), b, boff, y, yoff, cols, n);
+  launch1d({kFile, "bias_fill_rows"}, n, kLocal, b, boff, y, yoff, cols, n);
 }
 
 }  // namespace detail

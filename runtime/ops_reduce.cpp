@@ -16,23 +16,16 @@ constexpr std::size_t kLocal = 64;
 // out = scale * sum(x) as a scalar tensor.
 Tensor reduceSum(const char* op, const Tensor& x, bool mean_of) {
   if (!x.defined()) throw Error(fmt::format("{}: operand is undefined", op));
-  auto& ctx = Context::global();
   const int n = detail::toInt(x.numel(), op);
   const float s = mean_of ? (n > 0 ? 1.0f / static_cast<float>(n) : 0.0f) : 1.0f;
   Tensor partials = Tensor::empty({kPartials});
   Tensor y = Tensor::empty({});
-  cl::Kernel k1 = ctx.kernel(kFile, "sum_partial");
-  ctx.launch("sum_partial", k1, cl::NDRange(kPartials), cl::NDRange(kLocal), x.buffer(), n, partials.buffer(),
-             0);
-  cl::Kernel k2 = ctx.kernel(kFile, "sum_final");
-  ctx.launch("sum_final", k2, cl::NDRange(1), cl::NDRange(1), partials.buffer(), kPartials, s, y.buffer());
+  launch1d({kFile, "sum_partial"}, kPartials, kLocal, x.buffer(), n, partials.buffer(), 0);
+  launch1d({kFile, "sum_final"}, 1, 1, partials.buffer(), kPartials, s, y.buffer());
   if (needsGrad({x})) {
     record(op, {x}, {y}, [x, n, s](const std::vector<Tensor>& g) {
-      auto& c = Context::global();
       GradSlot slot = gradSlot(x);
-      cl::Kernel kb = c.kernel(kFile, "sum_bwd");
-      c.launch("sum_bwd", kb, cl::NDRange(static_cast<std::size_t>(n)), cl::NDRange(kLocal), g[0].buffer(), s,
-               slot.beta, slot.grad.buffer(), n);
+      launch1d({kFile, "sum_bwd"}, n, kLocal, g[0].buffer(), s, slot.beta, slot.grad.buffer(), n);
     });
   }
   return y;
@@ -50,7 +43,6 @@ Tensor mean(const Tensor& x) {
 }
 
 Tensor sumOfSquares(const std::vector<Tensor>& xs) {
-  auto& ctx = Context::global();
   const int count = detail::toInt(static_cast<std::int64_t>(xs.size()) * kPartials, "sumOfSquares");
   Tensor y = Tensor::empty({});
   if (xs.empty()) {
@@ -58,15 +50,13 @@ Tensor sumOfSquares(const std::vector<Tensor>& xs) {
     return y;
   }
   Tensor partials = Tensor::empty({count});
-  cl::Kernel k1 = ctx.kernel(kFile, "sumsq_partial");
   for (std::size_t i = 0; i < xs.size(); ++i) {
     if (!xs[i].defined()) throw Error(fmt::format("sumOfSquares: tensor {} is undefined", i));
     const int n = detail::toInt(xs[i].numel(), "sumOfSquares");
-    ctx.launch("sumsq_partial", k1, cl::NDRange(kPartials), cl::NDRange(kLocal), xs[i].buffer(), n,
-               partials.buffer(), static_cast<int>(i) * kPartials);
+    launch1d({kFile, "sumsq_partial"}, kPartials, kLocal, xs[i].buffer(), n, partials.buffer(),
+             static_cast<int>(i) * kPartials);
   }
-  cl::Kernel k2 = ctx.kernel(kFile, "sum_final");
-  ctx.launch("sum_final", k2, cl::NDRange(1), cl::NDRange(1), partials.buffer(), count, 1.0f, y.buffer());
+  launch1d({kFile, "sum_final"}, 1, 1, partials.buffer(), count, 1.0f, y.buffer());
   return y;
 }
 

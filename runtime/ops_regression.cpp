@@ -14,10 +14,6 @@ namespace {
 constexpr const char* kFile = "regression.cl";
 constexpr std::size_t kLocal = 64;
 
-cl::NDRange range(std::int64_t n) {
-  return cl::NDRange(roundUp(static_cast<std::size_t>(n), kLocal));
-}
-
 }  // namespace
 
 DisparityRegression disparityRegression(const Tensor& plan, const Tensor& occ_mask, float scale,
@@ -40,22 +36,18 @@ DisparityRegression disparityRegression(const Tensor& plan, const Tensor& occ_ma
     throw Error(fmt::format("{}: occ_mask must be {} for plan {}, got {}", op, shapeString(out_shape),
                             plan.shapeStr(), occ_mask.shapeStr()));
   }
-  auto& ctx = Context::global();
   Tensor disp = Tensor::empty(out_shape);
   Tensor occ = Tensor::empty(out_shape);
-  cl::Kernel k = ctx.kernel(kFile, "disp_regress_fwd");
-  ctx.launch("disp_regress_fwd", k, range(static_cast<std::int64_t>(S) * W), cl::NDRange(kLocal),
-             plan.buffer(), has_mask ? occ_mask.buffer() : plan.buffer(), has_mask ? 1 : 0, disp.buffer(),
-             occ.buffer(), S, W, rows, ld, scale);
+  launch1d({kFile, "disp_regress_fwd"}, static_cast<std::int64_t>(S) * W, kLocal, plan.buffer(),
+           has_mask ? occ_mask.buffer() : plan.buffer(), has_mask ? 1 : 0, disp.buffer(), occ.buffer(), S, W,
+           rows, ld, scale);
   if (needsGrad({plan})) {
     record(op, {plan}, {disp, occ},
            [plan, occ_mask, has_mask, S, W, rows, ld, scale](const std::vector<Tensor>& g) {
-             auto& c = Context::global();
              GradSlot s = gradSlot(plan);
              const bool gd = g[0].defined(), go = g[1].defined();
-             cl::Kernel kb = c.kernel(kFile, "disp_regress_bwd");
-             c.launch("disp_regress_bwd", kb, range(static_cast<std::int64_t>(S) * rows), cl::NDRange(kLocal),
-                      plan.buffer(), has_mask ? occ_mask.buffer() : plan.buffer(), has_mask ? 1 : 0,
+             launch1d({kFile, "disp_regress_bwd"}, static_cast<std::int64_t>(S) * rows, kLocal, plan.buffer(),
+                      has_mask ? occ_mask.buffer() : plan.buffer(), has_mask ? 1 : 0,
                       gd ? g[0].buffer() : plan.buffer(), gd ? 1 : 0, go ? g[1].buffer() : plan.buffer(),
                       go ? 1 : 0, s.beta, s.grad.buffer(), S, W, rows, ld, scale);
            });

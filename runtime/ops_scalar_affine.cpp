@@ -23,20 +23,14 @@ Tensor scalarAffine(const char* op, const Tensor& x, const Tensor& m, const Tens
         fmt::format("{}: m and s must have one element, got {} and {}", op, m.shapeStr(), s.shapeStr()));
   }
   const int n = detail::toInt(x.numel(), op);
-  auto& ctx = Context::global();
   Tensor y = Tensor::empty(x.shape());
-  const cl::NDRange global(roundUp(static_cast<std::size_t>(n), kLocal));
-  cl::Kernel k = ctx.kernel(kFile, "scalar_affine_fwd");
-  ctx.launch("scalar_affine_fwd", k, global, cl::NDRange(kLocal), x.buffer(), m.buffer(), s.buffer(),
-             y.buffer(), n, mode);
+  launch1d({kFile, "scalar_affine_fwd"}, n, kLocal, x.buffer(), m.buffer(), s.buffer(), y.buffer(), n, mode);
   if (needsGrad({x, m, s})) {
-    record(op, {x, m, s}, {y}, [x, m, s, y, n, mode, global](const std::vector<Tensor>& g) {
+    record(op, {x, m, s}, {y}, [x, m, s, y, n, mode](const std::vector<Tensor>& g) {
       if (!g[0].defined()) return;
-      auto& c = Context::global();
       if (x.requiresGrad()) {
         GradSlot gs = gradSlot(x);
-        cl::Kernel kb = c.kernel(kFile, "scalar_affine_bwd_x");
-        c.launch("scalar_affine_bwd_x", kb, global, cl::NDRange(kLocal), g[0].buffer(), s.buffer(), gs.beta,
+        launch1d({kFile, "scalar_affine_bwd_x"}, n, kLocal, g[0].buffer(), s.buffer(), gs.beta,
                  gs.grad.buffer(), n, mode);
       }
       if (!m.requiresGrad() && !s.requiresGrad()) return;
@@ -45,9 +39,8 @@ Tensor scalarAffine(const char* op, const Tensor& x, const Tensor& m, const Tens
       const Tensor sq = sum(mul(g[0], mode == 0 ? y : x));
       GradSlot gm = m.requiresGrad() ? gradSlot(m) : GradSlot{sg, -1.0f};
       GradSlot gsd = s.requiresGrad() ? gradSlot(s) : GradSlot{sq, -1.0f};
-      cl::Kernel ks = c.kernel(kFile, "scalar_affine_bwd_scalars");
-      c.launch("scalar_affine_bwd_scalars", ks, cl::NDRange(1), cl::NDRange(1), sg.buffer(), sq.buffer(),
-               s.buffer(), gm.beta, gm.grad.buffer(), gsd.beta, gsd.grad.buffer(), mode);
+      launch1d({kFile, "scalar_affine_bwd_scalars"}, 1, 1, sg.buffer(), sq.buffer(), s.buffer(), gm.beta,
+               gm.grad.buffer(), gsd.beta, gsd.grad.buffer(), mode);
     });
   }
   return y;

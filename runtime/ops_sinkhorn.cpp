@@ -50,7 +50,6 @@ Tensor optimalTransport(const Tensor& attn, const Tensor& phi, int iters) {
   out_shape[out_shape.size() - 1] = n;
   out_shape[out_shape.size() - 2] = n;
   detail::toInt(static_cast<std::int64_t>(S) * n * n, "optimalTransport");
-  auto& ctx = Context::global();
   Tensor out = Tensor::empty(out_shape);
   Tensor U = Tensor::empty({S, iters + 1, n});
   Tensor V = Tensor::empty({S, iters + 1, n});
@@ -58,19 +57,16 @@ Tensor optimalTransport(const Tensor& attn, const Tensor& phi, int iters) {
   const std::size_t nS = static_cast<std::size_t>(S);
   Tensor ST;
   if (rows) {
-    cl::Kernel k = ctx.kernel(kFile, "sinkhorn_fwd_rows");
-    ctx.launch("sinkhorn_fwd_rows", k, cl::NDRange(nS), cl::NDRange(1), attn.buffer(), phi.buffer(),
-               out.buffer(), U.buffer(), V.buffer(), W, iters, S);
+    launch1d({kFile, "sinkhorn_fwd_rows"}, nS, 1, attn.buffer(), phi.buffer(), out.buffer(), U.buffer(),
+             V.buffer(), W, iters, S);
   } else {
     ST = Tensor::empty({S, n, n});
-    cl::Kernel k = ctx.kernel(kFile, "sinkhorn_fwd");
-    ctx.launch("sinkhorn_fwd", k, cl::NDRange(kGroup * nS), cl::NDRange(kGroup), attn.buffer(), phi.buffer(),
-               out.buffer(), U.buffer(), V.buffer(), ST.buffer(), W, iters);
+    launch1d({kFile, "sinkhorn_fwd"}, kGroup * nS, kGroup, attn.buffer(), phi.buffer(), out.buffer(),
+             U.buffer(), V.buffer(), ST.buffer(), W, iters);
   }
   if (needsGrad({attn, phi})) {
     record("optimalTransport", {attn, phi}, {out},
            [attn, phi, out, U, V, ST, S, W, n, iters, rows, nS](const std::vector<Tensor>& g) {
-             auto& c = Context::global();
              const Tensor DC = Tensor::empty({S, n, n});
              const Tensor DU = Tensor::empty({S, n});
              const Tensor DV = Tensor::empty({S, n});
@@ -78,23 +74,19 @@ Tensor optimalTransport(const Tensor& attn, const Tensor& phi, int iters) {
              const bool da = attn.requiresGrad();
              GradSlot sa = da ? gradSlot(attn) : GradSlot{DC, 0.0f};
              if (rows) {
-               cl::Kernel kb = c.kernel(kFile, "sinkhorn_bwd_rows");
-               c.launch("sinkhorn_bwd_rows", kb, cl::NDRange(nS), cl::NDRange(1), attn.buffer(), phi.buffer(),
-                        out.buffer(), g[0].buffer(), U.buffer(), V.buffer(), DC.buffer(), DU.buffer(),
-                        DV.buffer(), W, iters, S, da ? 1 : 0, sa.beta, sa.grad.buffer(), part.buffer());
+               launch1d({kFile, "sinkhorn_bwd_rows"}, nS, 1, attn.buffer(), phi.buffer(), out.buffer(),
+                        g[0].buffer(), U.buffer(), V.buffer(), DC.buffer(), DU.buffer(), DV.buffer(), W,
+                        iters, S, da ? 1 : 0, sa.beta, sa.grad.buffer(), part.buffer());
              } else {
                const Tensor DR = Tensor::empty({S, n, n});
-               cl::Kernel kb = c.kernel(kFile, "sinkhorn_bwd");
-               c.launch("sinkhorn_bwd", kb, cl::NDRange(kGroup * nS), cl::NDRange(kGroup), attn.buffer(),
-                        phi.buffer(), out.buffer(), g[0].buffer(), U.buffer(), V.buffer(), ST.buffer(),
-                        DC.buffer(), DR.buffer(), DU.buffer(), DV.buffer(), W, iters, da ? 1 : 0, sa.beta,
+               launch1d({kFile, "sinkhorn_bwd"}, kGroup * nS, kGroup, attn.buffer(), phi.buffer(),
+                        out.buffer(), g[0].buffer(), U.buffer(), V.buffer(), ST.buffer(), DC.buffer(),
+                        DR.buffer(), DU.buffer(), DV.buffer(), W, iters, da ? 1 : 0, sa.beta,
                         sa.grad.buffer(), part.buffer());
              }
              if (phi.requiresGrad()) {
                GradSlot sp = gradSlot(phi);
-               cl::Kernel kf = c.kernel(kFile, "sinkhorn_phi_final");
-               c.launch("sinkhorn_phi_final", kf, cl::NDRange(1), cl::NDRange(1), part.buffer(), S, sp.beta,
-                        sp.grad.buffer());
+               launch1d({kFile, "sinkhorn_phi_final"}, 1, 1, part.buffer(), S, sp.beta, sp.grad.buffer());
              }
            });
   }

@@ -14,10 +14,6 @@ namespace {
 constexpr const char* kFile = "softmax.cl";
 constexpr std::size_t kLocal = 64;
 
-cl::NDRange range(std::int64_t n) {
-  return cl::NDRange(roundUp(static_cast<std::size_t>(n), kLocal));
-}
-
 }  // namespace
 
 Tensor softmax(const Tensor& x, const Tensor& mask) {
@@ -37,19 +33,14 @@ Tensor softmax(const Tensor& x, const Tensor& mask) {
     }
     mask_rows = detail::toInt(mask.numel() / std::max(n, 1), "softmax");
   }
-  auto& ctx = Context::global();
   Tensor y = Tensor::empty(x.shape());
-  cl::Kernel k = ctx.kernel(kFile, "softmax_fwd");
-  ctx.launch("softmax_fwd", k, range(rows), cl::NDRange(kLocal), x.buffer(),
-             mask.defined() ? mask.buffer() : x.buffer(), mask.defined() ? 1 : 0, std::max(mask_rows, 1),
-             y.buffer(), rows, n);
+  launch1d({kFile, "softmax_fwd"}, rows, kLocal, x.buffer(), mask.defined() ? mask.buffer() : x.buffer(),
+           mask.defined() ? 1 : 0, std::max(mask_rows, 1), y.buffer(), rows, n);
   if (needsGrad({x})) {
     record("softmax", {x}, {y}, [x, y, rows, n](const std::vector<Tensor>& g) {
-      auto& c = Context::global();
       GradSlot s = gradSlot(x);
-      cl::Kernel kb = c.kernel(kFile, "softmax_bwd");
-      c.launch("softmax_bwd", kb, range(rows), cl::NDRange(kLocal), y.buffer(), g[0].buffer(), s.beta,
-               s.grad.buffer(), rows, n);
+      launch1d({kFile, "softmax_bwd"}, rows, kLocal, y.buffer(), g[0].buffer(), s.beta, s.grad.buffer(), rows,
+               n);
     });
   }
   return y;
@@ -69,17 +60,13 @@ Tensor logsumexp(const Tensor& x, int axis) {
   const int o = detail::toInt(outer, "logsumexp"), in = detail::toInt(inner, "logsumexp");
   Shape out_shape = x.shape();
   out_shape.erase(out_shape.begin() + ax);
-  auto& ctx = Context::global();
   Tensor y = Tensor::empty(out_shape);
-  cl::Kernel k = ctx.kernel(kFile, "logsumexp_fwd");
-  ctx.launch("logsumexp_fwd", k, range(outer * inner), cl::NDRange(kLocal), x.buffer(), y.buffer(), o, n, in);
+  launch1d({kFile, "logsumexp_fwd"}, outer * inner, kLocal, x.buffer(), y.buffer(), o, n, in);
   if (needsGrad({x})) {
     record("logsumexp", {x}, {y}, [x, y, o, n, in](const std::vector<Tensor>& g) {
-      auto& c = Context::global();
       GradSlot s = gradSlot(x);
-      cl::Kernel kb = c.kernel(kFile, "logsumexp_bwd");
-      c.launch("logsumexp_bwd", kb, range(static_cast<std::int64_t>(o) * n * in), cl::NDRange(kLocal),
-               x.buffer(), y.buffer(), g[0].buffer(), s.beta, s.grad.buffer(), o, n, in);
+      launch1d({kFile, "logsumexp_bwd"}, static_cast<std::int64_t>(o) * n * in, kLocal, x.buffer(),
+               y.buffer(), g[0].buffer(), s.beta, s.grad.buffer(), o, n, in);
     });
   }
   return y;

@@ -15,37 +15,24 @@ constexpr const char* kFile = "stats.cl";
 constexpr int kPartials = 256;  // must equal STATS_PARTIALS in stats.cl
 constexpr std::size_t kLocal = 64;
 
-cl::NDRange range(std::int64_t n) {
-  return cl::NDRange(roundUp(static_cast<std::size_t>(n), kLocal));
-}
-
 }  // namespace
 
 Tensor stddev(const Tensor& x) {
   if (!x.defined()) throw Error("stddev: x is undefined");
   const int n = detail::toInt(x.numel(), "stddev");
   if (n < 2) throw Error(fmt::format("stddev: needs at least 2 elements, x is {}", x.shapeStr()));
-  auto& ctx = Context::global();
   const Tensor partials = Tensor::empty({kPartials});
   Tensor m = Tensor::empty({});
   Tensor sd = Tensor::empty({});
-  cl::Kernel k1 = ctx.kernel(kFile, "stats_sum_partial");
-  ctx.launch("stats_sum_partial", k1, range(kPartials), cl::NDRange(kLocal), x.buffer(), n,
-             partials.buffer());
-  cl::Kernel k2 = ctx.kernel(kFile, "stats_mean_final");
-  ctx.launch("stats_mean_final", k2, cl::NDRange(1), cl::NDRange(1), partials.buffer(), n, m.buffer());
-  cl::Kernel k3 = ctx.kernel(kFile, "stats_sqdev_partial");
-  ctx.launch("stats_sqdev_partial", k3, range(kPartials), cl::NDRange(kLocal), x.buffer(), n, m.buffer(),
-             partials.buffer());
-  cl::Kernel k4 = ctx.kernel(kFile, "stats_std_final");
-  ctx.launch("stats_std_final", k4, cl::NDRange(1), cl::NDRange(1), partials.buffer(), n, sd.buffer());
+  launch1d({kFile, "stats_sum_partial"}, kPartials, kLocal, x.buffer(), n, partials.buffer());
+  launch1d({kFile, "stats_mean_final"}, 1, 1, partials.buffer(), n, m.buffer());
+  launch1d({kFile, "stats_sqdev_partial"}, kPartials, kLocal, x.buffer(), n, m.buffer(), partials.buffer());
+  launch1d({kFile, "stats_std_final"}, 1, 1, partials.buffer(), n, sd.buffer());
   if (needsGrad({x})) {
     record("stddev", {x}, {sd}, [x, m, sd, n](const std::vector<Tensor>& g) {
-      auto& c = Context::global();
       GradSlot s = gradSlot(x);
-      cl::Kernel kb = c.kernel(kFile, "stats_std_bwd");
-      c.launch("stats_std_bwd", kb, range(n), cl::NDRange(kLocal), x.buffer(), m.buffer(), sd.buffer(),
-               g[0].buffer(), s.beta, s.grad.buffer(), n);
+      launch1d({kFile, "stats_std_bwd"}, n, kLocal, x.buffer(), m.buffer(), sd.buffer(), g[0].buffer(),
+               s.beta, s.grad.buffer(), n);
     });
   }
   return sd;
@@ -58,23 +45,17 @@ Tensor maskedMean(const Tensor& x, const Tensor& mask) {
         fmt::format("maskedMean: x {} and mask {} have different shapes", x.shapeStr(), mask.shapeStr()));
   }
   const int n = detail::toInt(x.numel(), "maskedMean");
-  auto& ctx = Context::global();
   const Tensor partials = Tensor::empty({2 * kPartials});
   Tensor y = Tensor::empty({});
   Tensor count = Tensor::empty({});
-  cl::Kernel k1 = ctx.kernel(kFile, "stats_masked_partial");
-  ctx.launch("stats_masked_partial", k1, range(kPartials), cl::NDRange(kLocal), x.buffer(), mask.buffer(), n,
-             partials.buffer());
-  cl::Kernel k2 = ctx.kernel(kFile, "stats_masked_final");
-  ctx.launch("stats_masked_final", k2, cl::NDRange(1), cl::NDRange(1), partials.buffer(), y.buffer(),
-             count.buffer());
+  launch1d({kFile, "stats_masked_partial"}, kPartials, kLocal, x.buffer(), mask.buffer(), n,
+           partials.buffer());
+  launch1d({kFile, "stats_masked_final"}, 1, 1, partials.buffer(), y.buffer(), count.buffer());
   if (needsGrad({x})) {
     record("maskedMean", {x}, {y}, [x, mask, count, n](const std::vector<Tensor>& g) {
-      auto& c = Context::global();
       GradSlot s = gradSlot(x);
-      cl::Kernel kb = c.kernel(kFile, "stats_masked_bwd");
-      c.launch("stats_masked_bwd", kb, range(n), cl::NDRange(kLocal), mask.buffer(), count.buffer(),
-               g[0].buffer(), s.beta, s.grad.buffer(), n);
+      launch1d({kFile, "stats_masked_bwd"}, n, kLocal, mask.buffer(), count.buffer(), g[0].buffer(), s.beta,
+               s.grad.buffer(), n);
     });
   }
   return y;

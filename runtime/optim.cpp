@@ -35,8 +35,6 @@ AdamW::AdamW(std::vector<Tensor> params, AdamWOptions options)
 
 void AdamW::step(const Tensor& grad_scale) {
   NoGradGuard guard;
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kFile, "adamw_step");
   const Tensor& gs = grad_scale.defined() ? grad_scale : one_;
   for (std::size_t i = 0; i < params_.size(); ++i) {
     const Tensor& p = params_[i];
@@ -53,9 +51,9 @@ void AdamW::step(const Tensor& grad_scale) {
     const float sqrt_bc2 =
         static_cast<float>(std::sqrt(1.0 - std::pow(static_cast<double>(options_.beta2), t)));
     const int n = detail::toInt(p.numel(), "AdamW");
-    ctx.launch("adamw_step", k, cl::NDRange(static_cast<std::size_t>(n)), cl::NDRange(kLocal), p.buffer(),
-               g.buffer(), st.m.buffer(), st.v.buffer(), n, options_.lr, options_.beta1, options_.beta2,
-               options_.eps, options_.weight_decay, bc1, sqrt_bc2, gs.buffer());
+    launch1d({kFile, "adamw_step"}, n, kLocal, p.buffer(), g.buffer(), st.m.buffer(), st.v.buffer(), n,
+             options_.lr, options_.beta1, options_.beta2, options_.eps, options_.weight_decay, bc1, sqrt_bc2,
+             gs.buffer());
   }
 }
 
@@ -73,10 +71,7 @@ Tensor clipGradNorm(const std::vector<Tensor>& params, float max_norm, Tensor* n
   Tensor sq = sumOfSquares(grads);
   Tensor scale = Tensor::empty({});
   Tensor total = Tensor::empty({});
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel(kFile, "clip_coef");
-  ctx.launch("clip_coef", k, cl::NDRange(1), cl::NDRange(1), sq.buffer(), max_norm, scale.buffer(),
-             total.buffer());
+  launch1d({kFile, "clip_coef"}, 1, 1, sq.buffer(), max_norm, scale.buffer(), total.buffer());
   if (norm != nullptr) *norm = total;
   return scale;
 }

@@ -50,6 +50,7 @@ std::string Profiler::report() {
 void Profiler::reset() {
   pending_.clear();
   totals_.clear();
+  counts_.clear();
 }
 
 }  // namespace endodepth

@@ -2,6 +2,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <string>
 #include <vector>
@@ -29,12 +30,21 @@ class Profiler {
   std::vector<KernelTiming> timings();
   // A table: kernel, calls, total ms, mean us, share of the total.
   std::string report();
+  // Drops the timings and the counts.
   void reset();
+
+  // Launches per kernel name while counting is on: no events, so any queue (tests that check which kernels ran).
+  bool counting() const { return counting_; }
+  void setCounting(bool on) { counting_ = on; }
+  void count(const char* name) { ++counts_[name]; }
+  const std::map<std::string, std::uint64_t, std::less<>>& counts() const { return counts_; }
 
  private:
   bool enabled_ = false;
   std::vector<std::pair<std::string, cl::Event>> pending_;
   std::map<std::string, KernelTiming> totals_;
+  bool counting_ = false;
+  std::map<std::string, std::uint64_t, std::less<>> counts_;
 };
 
 }  // namespace endodepth

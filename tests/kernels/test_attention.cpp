@@ -194,12 +194,7 @@ INSTANTIATE_TEST_SUITE_P(
 
 // --- the logits / softmax kernels directly, on crafted inputs ---------------------------------------------------
 
-template <typename... Args>
-void launchKernel(const char* name, cl::NDRange global, cl::NDRange local, const Args&... args) {
-  auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel("attention.cl", name);
-  ctx.launch(name, k, global, local, args...);
-}
+constexpr const char* kFile = "attention.cl";
 
 std::vector<float> randomFloats(std::size_t n, double lo, double hi, std::uint32_t seed) {
   const Vec v = randomValues(n, lo, hi, seed);
@@ -247,20 +242,19 @@ TEST(AttentionKernels, CombineSoftmaxMatchesDouble) {
         const Tensor QKR = Tensor::fromHost(qkr, sh), KQR = Tensor::fromHost(kqr, sh);
         // general path
         const Tensor Lg = Tensor::fromHost(qk, sh);
-        launchKernel("attn_logits_combine", cl::NDRange(roundUp(n, 64)), cl::NDRange(64), Lg.buffer(),
-                     QKR.buffer(), KQR.buffer(), has_rel, BE, W, scale, causal);
+        launch1d({kFile, "attn_logits_combine"}, n, 64, Lg.buffer(), QKR.buffer(), KQR.buffer(), has_rel, BE,
+                 W, scale, causal);
         const std::vector<float> logits = Lg.toHost();
         EXPECT_TRUE(testing::allClose(logits, ref_logit, 1e-6, 1e-6, what + " general logits"));
-        launchKernel("attn_softmax", cl::NDRange(roundUp(static_cast<std::size_t>(BE) * W, 64)),
-                     cl::NDRange(64), Lg.buffer(), BE * W, W);
+        launch1d({kFile, "attn_softmax"}, static_cast<std::int64_t>(BE) * W, 64, Lg.buffer(), BE * W, W);
         EXPECT_TRUE(testing::allClose(Lg.toHost(), ref_prob, 1e-6, 1e-7, what + " general probabilities"));
         if (W % 16 != 0) continue;
         // fused: logits only (the want_raw path), then with the softmax
         const std::size_t items = roundUp(static_cast<std::size_t>(BE) * (W / 16), 8);
         for (const int softmax : {0, 1}) {
           const Tensor Lf = Tensor::fromHost(qk, sh);
-          launchKernel("attn_combine_softmax", cl::NDRange(items), cl::NDRange(8), Lf.buffer(), QKR.buffer(),
-                       KQR.buffer(), has_rel, BE, W, scale, causal, softmax);
+          launch1d({kFile, "attn_combine_softmax"}, items, 8, Lf.buffer(), QKR.buffer(), KQR.buffer(),
+                   has_rel, BE, W, scale, causal, softmax);
           if (softmax) {
             EXPECT_TRUE(testing::allClose(Lf.toHost(), ref_prob, 1e-6, 1e-7, what + " fused probabilities"));
           } else {
@@ -300,19 +294,18 @@ TEST(AttentionKernels, SoftmaxBackwardBlockMatchesGeneral) {
       // general
       const Tensor dA = Tensor::fromHost(da, sh), G = Tensor::empty(sh), RG = Tensor::empty(sh),
                    GT = Tensor::empty(sh);
-      launchKernel("attn_softmax_bwd", cl::NDRange(roundUp(static_cast<std::size_t>(BE) * W, 64)),
-                   cl::NDRange(64), A.buffer(), dA.buffer(), has_dA, GR.buffer(), has_graw, G.buffer(),
-                   BE * W, E, W, scale);
-      launchKernel("attn_reverse_last", cl::NDRange(roundUp(n, 64)), cl::NDRange(64), G.buffer(), RG.buffer(),
-                   BE, W);
-      launchKernel("attn_transpose_reverse", cl::NDRange(roundUp(W, 16), roundUp(W, 16), BE),
-                   cl::NDRange(16, 16, 1), G.buffer(), GT.buffer(), W);
+      launch1d({kFile, "attn_softmax_bwd"}, static_cast<std::int64_t>(BE) * W, 64, A.buffer(), dA.buffer(),
+               has_dA, GR.buffer(), has_graw, G.buffer(), BE * W, E, W, scale);
+      launch1d({kFile, "attn_reverse_last"}, n, 64, G.buffer(), RG.buffer(), BE, W);
+      Context::global().run({kFile, "attn_transpose_reverse"},
+                            cl::NDRange(roundUp(W, 16), roundUp(W, 16), BE), cl::NDRange(16, 16, 1),
+                            G.buffer(), GT.buffer(), W);
       EXPECT_TRUE(testing::allClose(G.toHost(), ref, 1e-6, 1e-7, what + " general G"));
       // blocked, RG in dA's buffer
       const Tensor dA2 = Tensor::fromHost(da, sh), G2 = Tensor::empty(sh), GT2 = Tensor::empty(sh);
-      launchKernel("attn_softmax_bwd_block", cl::NDRange(roundUp(static_cast<std::size_t>(BE) * (W / 16), 8)),
-                   cl::NDRange(8), A.buffer(), dA2.buffer(), has_dA, GR.buffer(), has_graw, G2.buffer(),
-                   dA2.buffer(), GT2.buffer(), 1, BE, E, W, scale);
+      launch1d({kFile, "attn_softmax_bwd_block"}, static_cast<std::int64_t>(BE) * (W / 16), 8, A.buffer(),
+               dA2.buffer(), has_dA, GR.buffer(), has_graw, G2.buffer(), dA2.buffer(), GT2.buffer(), 1, BE, E,
+               W, scale);
       EXPECT_TRUE(testing::bitwiseEqual(G2.toHost(), G.toHost(), what + " blocked G"));
       EXPECT_TRUE(testing::bitwiseEqual(dA2.toHost(), RG.toHost(), what + " blocked RG (over dA)"));
       EXPECT_TRUE(testing::bitwiseEqual(GT2.toHost(), GT.toHost(), what + " blocked GT"));

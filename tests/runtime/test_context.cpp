@@ -1,4 +1,4 @@
-// Program building, caching, build errors and profiling.
+// Program building, caching, build errors, profiling and launch counts.
 #include <gtest/gtest.h>
 
 #include <cstdlib>
@@ -78,10 +78,10 @@ TEST(Context, UnknownKernelNameIsAnError) {
 TEST(Context, ProfilerTimesEveryLaunchPerKernel) {
   Context ctx(ContextOptions{"", true});
   ASSERT_TRUE(ctx.profiler().enabled());
-  cl::Kernel k = ctx.kernel("elementwise.cl", "fill");
   const int n = 1 << 16;
   cl::Buffer buf(ctx.clContext(), CL_MEM_READ_WRITE, n * sizeof(float));
-  for (int i = 0; i < 3; ++i) ctx.launch("fill", k, cl::NDRange(n), cl::NDRange(64), buf, n, 2.0f);
+  for (int i = 0; i < 3; ++i)
+    ctx.run({"elementwise.cl", "fill"}, cl::NDRange(n), cl::NDRange(64), buf, n, 2.0f);
   std::vector<float> host(n);
   ctx.queue().enqueueReadBuffer(buf, CL_TRUE, 0, n * sizeof(float), host.data());
   EXPECT_EQ(host[n - 1], 2.0f);
@@ -95,11 +95,28 @@ TEST(Context, ProfilerTimesEveryLaunchPerKernel) {
   EXPECT_NE(table.find("all kernels"), std::string::npos);
 }
 
+TEST(Context, CountingNamesEveryLaunchWithoutEvents) {
+  auto& ctx = Context::global();  // no profiling queue needed
+  const int n = 100;
+  cl::Buffer buf(ctx.clContext(), CL_MEM_READ_WRITE, n * sizeof(float));
+  ctx.profiler().reset();
+  ctx.profiler().setCounting(true);
+  for (int i = 0; i < 2; ++i) launch1d({"elementwise.cl", "fill"}, n, 64, buf, n, 1.0f);
+  launch1d({"elementwise.cl", "fill"}, 0, 64, buf, 0, 1.0f);  // empty: not launched, not counted
+  ctx.profiler().setCounting(false);
+  launch1d({"elementwise.cl", "fill"}, n, 64, buf, n, 1.0f);
+  ctx.finish();
+  const auto counts = ctx.profiler().counts();
+  ctx.profiler().reset();
+  ASSERT_EQ(counts.size(), 1u);
+  EXPECT_EQ(counts.begin()->first, "fill");
+  EXPECT_EQ(counts.begin()->second, 2u);
+}
+
 TEST(Context, EmptyRangeLaunchesNothing) {
   auto& ctx = Context::global();
-  cl::Kernel k = ctx.kernel("elementwise.cl", "fill");
   cl::Buffer buf(ctx.clContext(), CL_MEM_READ_WRITE, 64);
-  EXPECT_NO_THROW(ctx.launch("fill", k, cl::NDRange(0), cl::NDRange(64), buf, 0, 1.0f));
+  EXPECT_NO_THROW(ctx.run({"elementwise.cl", "fill"}, cl::NDRange(0), cl::NDRange(64), buf, 0, 1.0f));
 }
 
 TEST(Context, ConfigureAfterCreationWithOtherOptionsThrows) {
