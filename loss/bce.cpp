@@ -34,13 +34,12 @@ Tensor binaryCrossEntropyElementwise(const Tensor& p, const Tensor& t, const Ten
   const Tensor w = has_w ? weight : t;  // not read when has_w == 0
   const int hw = has_w ? 1 : 0;
   Tensor y = Tensor::empty(p.shape());
-  cnn::launch(kFile, "bce_fwd", cl::NDRange(cnn::sz(n)), p.buffer(), t.buffer(), w.buffer(), hw, y.buffer(),
-              n);
+  launch1d({kFile, "bce_fwd"}, n, cnn::kLocal, p.buffer(), t.buffer(), w.buffer(), hw, y.buffer(), n);
   if (needsGrad({p})) {
     record(op, {p}, {y}, [p, t, w, hw, n](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(p);
-      cnn::launch(kFile, "bce_bwd", cl::NDRange(cnn::sz(n)), g[0].buffer(), p.buffer(), t.buffer(),
-                  w.buffer(), hw, s.beta, s.grad.buffer(), n);
+      launch1d({kFile, "bce_bwd"}, n, cnn::kLocal, g[0].buffer(), p.buffer(), t.buffer(), w.buffer(), hw,
+               s.beta, s.grad.buffer(), n);
     });
   }
   return y;
@@ -55,18 +54,18 @@ Tensor absDiff(const Tensor& a, const Tensor& b) {
   requireSame(op, a, b, "a", "b");
   const int n = cnn::toInt(a.numel(), op);
   Tensor y = Tensor::empty(a.shape());
-  cnn::launch(kFile, "abs_diff_fwd", cl::NDRange(cnn::sz(n)), a.buffer(), b.buffer(), y.buffer(), n);
+  launch1d({kFile, "abs_diff_fwd"}, n, cnn::kLocal, a.buffer(), b.buffer(), y.buffer(), n);
   if (needsGrad({a, b})) {
     record(op, {a, b}, {y}, [a, b, n](const std::vector<Tensor>& g) {
       if (a.requiresGrad()) {
         GradSlot s = gradSlot(a);
-        cnn::launch(kFile, "abs_diff_bwd", cl::NDRange(cnn::sz(n)), g[0].buffer(), a.buffer(), b.buffer(),
-                    1.0f, s.beta, s.grad.buffer(), n);
+        launch1d({kFile, "abs_diff_bwd"}, n, cnn::kLocal, g[0].buffer(), a.buffer(), b.buffer(), 1.0f, s.beta,
+                 s.grad.buffer(), n);
       }
       if (b.requiresGrad()) {
         GradSlot s = gradSlot(b);
-        cnn::launch(kFile, "abs_diff_bwd", cl::NDRange(cnn::sz(n)), g[0].buffer(), a.buffer(), b.buffer(),
-                    -1.0f, s.beta, s.grad.buffer(), n);
+        launch1d({kFile, "abs_diff_bwd"}, n, cnn::kLocal, g[0].buffer(), a.buffer(), b.buffer(), -1.0f,
+                 s.beta, s.grad.buffer(), n);
       }
     });
   }

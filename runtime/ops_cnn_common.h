@@ -41,13 +41,6 @@ inline std::size_t sz(std::int64_t v) {
   return static_cast<std::size_t>(v);
 }
 
-// Launches kernels/<file>:<name> over the 1-D `global` with local size kLocal. Kept for runtime/ops_bce.cpp
-// (moving to loss/bce.cpp); everything else calls launch1d (runtime/context.h) directly.
-template <typename... Args>
-void launch(const char* file, const char* name, cl::NDRange global, const Args&... args) {
-  launch1d({file, name}, static_cast<std::int64_t>(global[0]), kLocal, args...);
-}
-
 // A row-segment kernel (cnn_common.h): `rows` rows of `len` elements, each work-item taking kSeg consecutive
 // elements of one row. `rows` is passed as the kernel's last argument.
 template <typename... Args>
