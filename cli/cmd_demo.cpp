@@ -46,6 +46,7 @@ void runDemo(const DemoOptions& o) {
   if (o.train_pairs < 1) throw Error(fmt::format("--train-pairs {}: must be >= 1", o.train_pairs));
   if (o.test_pairs < 1) throw Error(fmt::format("--test-pairs {}: must be >= 1", o.test_pairs));
   data::SynthParams sp;
+  sp.kind = data::SynthKind::Endo;  // smooth walls and tubes: the quick demonstration's data
   {
     const auto x = o.size.find('x');
     try {

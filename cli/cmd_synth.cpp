@@ -1,12 +1,17 @@
-// `endodepth synth`: the synthetic endoscopic stereo generator (data/synth.h; layout and parameters in
+// `endodepth synth`: the synthetic stereo generator (data/synth.h; layout and parameters in
 // docs/data.md).
 #include <fmt/core.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <opencv2/imgproc.hpp>
+#include <vector>
 
 #include "cli/common.h"
+#include "data/image_io.h"
 #include "data/synth.h"
+#include "data/visualize.h"
 #include "runtime/error.h"
 
 namespace endodepth::cli {
@@ -16,11 +21,28 @@ struct SynthCmdOptions {
   std::string out;
   std::size_t count = 100;
   std::string size = "320x256";
+  std::string kind = "laparoscopy";
   std::uint64_t seed = 1;
   int threads = 0;
+  std::string preview;
   bool quiet = false;
   data::SynthParams p;
 };
+
+// A picture of the first pairs (at most 4), one row each: left, right, left depth colour map, left highlight mask.
+void writePreview(const SynthCmdOptions& o) {
+  std::vector<cv::Mat> rows;
+  for (std::size_t i = 0; i < std::min<std::size_t>(o.count, 4); ++i) {
+    const data::SynthPair p = data::renderSynthPair(o.p, o.seed, i);
+    cv::Mat mask, row;
+    cv::cvtColor(p.highlight_left, mask, cv::COLOR_GRAY2RGB);
+    cv::hconcat(std::vector<cv::Mat>{p.left, p.right, data::colourDepth(p.depth_mm), mask}, row);
+    rows.push_back(row);
+  }
+  cv::Mat all;
+  cv::vconcat(rows, all);
+  data::writeImage8(o.preview, all);
+}
 
 void runSynth(SynthCmdOptions& o) {
   int w = 0, h = 0;
@@ -30,11 +52,18 @@ void runSynth(SynthCmdOptions& o) {
   }
   o.p.width = w;
   o.p.height = h;
+  o.p.kind = data::parseSynthKind(o.kind);
   o.p.validate();
   const auto cam = o.p.camera();
   if (!o.quiet) {
-    fmt::print("synth: {} pairs of {}x{} into {} (seed {}, fx {:.2f}, baseline {:.4f} mm, depth {}-{} mm)\n",
-               o.count, w, h, o.out, o.seed, cam.fx, cam.baseline_mm, o.p.depth_min_mm, o.p.depth_max_mm);
+    const std::string rig = o.p.perPairRig()
+                                ? fmt::format("{} rig drawn per pair", o.p.rig)
+                                : fmt::format("fx {:.2f}, baseline {:.4f} mm", cam.fx, cam.baseline_mm);
+    const std::string range = o.p.kind == data::SynthKind::Things
+                                  ? fmt::format("disparity up to {:.0f} px", o.p.things_disparity_max * w)
+                                  : fmt::format("depth {}-{} mm", o.p.depth_min_mm, o.p.depth_max_mm);
+    fmt::print("synth: {} {} pairs of {}x{} into {} (seed {}, {}, {})\n", o.count, o.kind, w, h, o.out,
+               o.seed, rig, range);
   }
   const auto t0 = std::chrono::steady_clock::now();
   auto progress = [&](std::size_t done, std::size_t total) {
@@ -48,27 +77,54 @@ void runSynth(SynthCmdOptions& o) {
   data::writeSynthDataset(o.out, o.p, o.count, o.seed, o.threads, progress);
   const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (!o.quiet) fmt::print("synth: wrote {} pairs in {:.1f} s\n", o.count, el);
+  if (!o.preview.empty()) {
+    writePreview(o);
+    if (!o.quiet) fmt::print("synth: preview of the first pairs in {}\n", o.preview);
+  }
 }
 
 }  // namespace
 
 void registerSynth(CLI::App& app) {
   static SynthCmdOptions o;
-  auto* cmd = app.add_subcommand("synth",
-                                 "Generate synthetic endoscopic stereo pairs with exact depth/disparity GT, "
-                                 "clean/highlight images and highlight masks");
+  auto* cmd =
+      app.add_subcommand("synth",
+                         "Generate synthetic stereo pairs (laparoscopic scenes, generic solids, smooth "
+                         "endoscopic surfaces) with exact depth/disparity GT, occlusion, clean/highlight "
+                         "images and highlight masks");
   cmd->add_option("--out", o.out, "Output folder")->required();
+  cmd->add_option("--kind", o.kind,
+                  "Scene kind: laparoscopy (organs, instruments, camera effects), things (random solids, "
+                  "pre-training), endo (smooth walls and tubes), wall, tube")
+      ->check(CLI::IsMember({"laparoscopy", "things", "endo", "wall", "tube"}))
+      ->capture_default_str();
   cmd->add_option("--count", o.count, "Number of pairs")->check(CLI::PositiveNumber)->capture_default_str();
   cmd->add_option("--size", o.size, "Image size WxH")->capture_default_str();
   cmd->add_option("--seed", o.seed, "Random seed (the output depends only on seed and parameters)")
       ->capture_default_str();
   cmd->add_option("--threads", o.threads, "Worker threads (0 = all cores)")->capture_default_str();
-  cmd->add_option("--focal", o.p.focal_px, "Focal length in px (0 = 1035.03 * width / 1280, like SCARED)")
+  cmd->add_option(
+         "--focal", o.p.focal_px,
+         "Focal length in px (0 = 1035.03 * width / 1280, like SCARED; laparoscopy: with --rig fixed)")
       ->capture_default_str();
-  cmd->add_option("--baseline", o.p.baseline_mm, "Stereo baseline in mm")->capture_default_str();
+  cmd->add_option("--baseline", o.p.baseline_mm, "Stereo baseline in mm (laparoscopy: with --rig fixed)")
+      ->capture_default_str();
+  cmd->add_option("--rig", o.p.rig,
+                  "laparoscopy: rig per pair, mixed (SCARED- or Hamlyn-like), scared, hamlyn, or fixed "
+                  "(--focal, --baseline)")
+      ->check(CLI::IsMember({"mixed", "scared", "hamlyn", "fixed"}))
+      ->capture_default_str();
+  cmd->add_option("--instruments", o.p.instruments_max, "laparoscopy: at most this many instruments per pair")
+      ->check(CLI::Range(0, 4))
+      ->capture_default_str();
+  cmd->add_option("--things-disparity", o.p.things_disparity_max,
+                  "things: largest disparity as a share of the width")
+      ->capture_default_str();
+  cmd->add_flag("--ideal", o.p.ideal,
+                "things, laparoscopy: no noise, per-view gain/gamma, blur, haze, vignetting or compression");
   cmd->add_option("--depth-min", o.p.depth_min_mm, "Nearest surface depth in mm")->capture_default_str();
   cmd->add_option("--depth-max", o.p.depth_max_mm, "Farthest surface depth in mm")->capture_default_str();
-  cmd->add_option("--tube-probability", o.p.tube_probability, "Share of tubular (lumen) scenes")
+  cmd->add_option("--tube-probability", o.p.tube_probability, "endo: share of tubular (lumen) scenes")
       ->capture_default_str();
   cmd->add_option("--noise", o.p.noise_sigma, "Sensor noise sigma in grey levels")->capture_default_str();
   cmd->add_option("--gt-density", o.p.gt_density, "Fraction of pixels with GT (< 1: SCARED-like holes)")
@@ -78,6 +134,8 @@ void registerSynth(CLI::App& app) {
   cmd->add_option("--highlight-threshold", o.p.highlight_threshold,
                   "Grey levels the specular term must add for the highlight mask")
       ->capture_default_str();
+  cmd->add_option("--preview", o.preview,
+                  "Also write a PNG of the first 4 pairs: left, right, depth colour map, highlight mask");
   cmd->add_flag("--quiet", o.quiet, "No progress output");
   cmd->callback([] { runSynth(o); });
 }

@@ -13,6 +13,7 @@ add_library(endodepth_data STATIC
   sanity.cpp
   synth.cpp
   synth_noise.cpp
+  synth_raycast.cpp
   visualize.cpp  # depth/error colour maps, PLY (infer, eval)
 )
 target_include_directories(endodepth_data PUBLIC ${PROJECT_SOURCE_DIR})

@@ -239,6 +239,8 @@ class FolderDataset final : public Dataset {
       throw Error(fmt::format("no right image for {} in {}", lp.string(), (root_ / "right").string()));
     readPairInto(s, lp, rp);
     s.camera = camera_;
+    const fs::path pair_calib = root_ / "calib" / (stem + ".json");  // a per-pair rig overrides calib.json
+    if (isFile(pair_calib)) s.camera = readCalibJson(pair_calib).camera;
     if (camera_.width > 0 && (camera_.width != s.left.cols || camera_.height != s.left.rows)) {
       throw Error(fmt::format("{}: calibration is for {}x{} but {} is {}x{}", (root_ / "calib.json").string(),
                               camera_.width, camera_.height, lp.string(), s.left.cols, s.left.rows));

@@ -16,6 +16,7 @@
 #include "data/image_io.h"
 #include "data/io_depth.h"
 #include "data/synth_noise.h"
+#include "data/synth_raycast.h"
 #include "runtime/error.h"
 
 namespace endodepth::data {
@@ -23,6 +24,7 @@ namespace endodepth::data {
 namespace {
 
 using synth_detail::Rng;
+using synth_detail::softplus;
 using synth_detail::valueNoise3;
 
 constexpr double kScaredFocal = 1035.033325;  // rectified SCARED dataset_1 focal length at 1280x1024
@@ -42,17 +44,6 @@ struct Fold {
 struct Wave {
   double ku, kv, phi, a;
 };
-
-inline double softplus(double x, double k, double* deriv) {
-  const double z = x / k;
-  if (z > 20) {  // exp(-20) ~ 2e-9: the curve equals its asymptote to far below float precision
-    *deriv = 1.0;
-    return x;
-  }
-  const double e = std::exp(z);
-  *deriv = e / (1.0 + e);
-  return k * std::log1p(e);
-}
 
 inline double smoothstep(double a, double b, double x) {
   const double t = std::clamp((x - a) / (b - a), 0.0, 1.0);
@@ -207,7 +198,9 @@ Scene randomScene(const SynthParams& p, Rng& rng) {
   s.zmax = p.depth_max_mm;
   const double range = s.zmax - s.zmin;
   s.clamp_k = std::clamp(0.006 * range, 0.3, 2.0);
-  s.tube = rng.uniform() < p.tube_probability;
+  s.tube = rng.uniform() < p.tube_probability;  // drawn for every kind: `endo` pairs stay as they were
+  if (p.kind == SynthKind::Wall) s.tube = false;
+  if (p.kind == SynthKind::Tube) s.tube = true;
   const double umax = 0.5 * p.width / p.camera().fx, vmax = 0.5 * p.height / p.camera().fy;
   if (s.tube) {
     s.tu0 = rng.uniform(-0.4, 0.4) * umax;
@@ -286,8 +279,32 @@ inline double tone(double x) {
 }  // namespace
 
 // ------------------------------------------------------------------------------------------------ parameters
+namespace {
+constexpr std::pair<SynthKind, const char*> kKindNames[] = {{SynthKind::Endo, "endo"},
+                                                            {SynthKind::Wall, "wall"},
+                                                            {SynthKind::Tube, "tube"},
+                                                            {SynthKind::Things, "things"},
+                                                            {SynthKind::Laparoscopy, "laparoscopy"}};
+}  // namespace
+
+std::string synthKindName(SynthKind kind) {
+  for (const auto& [k, n] : kKindNames) {
+    if (k == kind) return n;
+  }
+  throw Error("synth: unknown kind");
+}
+
+SynthKind parseSynthKind(const std::string& name) {
+  for (const auto& [k, n] : kKindNames) {
+    if (name == n) return k;
+  }
+  throw Error(
+      fmt::format("synth: unknown kind '{}' (expected laparoscopy, things, endo, wall or tube)", name));
+}
+
 void SynthParams::validate() const {
   auto bad = [](const std::string& m) { throw Error("synth: " + m); };
+  synthKindName(kind);
   if (width < 32 || height < 32 || width > 8192 || height > 8192)
     bad(fmt::format("size {}x{} out of range", width, height));
   if (focal_px < 0 || !std::isfinite(focal_px)) bad("focal length must be >= 0 (0 = default)");
@@ -305,6 +322,15 @@ void SynthParams::validate() const {
   if (!(highlight_threshold > 0)) bad("highlight threshold must be positive");
   if (supersample < 1 || supersample > 8) bad("supersample must be in [1, 8]");
   if (!(gt_density > 0 && gt_density <= 1)) bad("GT density must be in (0, 1]");
+  if (!(things_disparity_max >= 0.02 && things_disparity_max <= 0.5))
+    bad("things disparity maximum must be in [0.02, 0.5] of the width");
+  if (rig != "mixed" && rig != "scared" && rig != "hamlyn" && rig != "fixed")
+    bad(fmt::format("rig '{}': expected mixed, scared, hamlyn or fixed", rig));
+  if (instruments_max < 0 || instruments_max > 4) bad("instruments must be in [0, 4]");
+}
+
+bool SynthParams::perPairRig() const {
+  return kind == SynthKind::Laparoscopy && rig != "fixed";
 }
 
 Camera SynthParams::camera() const {
@@ -323,9 +349,10 @@ std::string synthStem(std::size_t index) {
 }
 
 // ------------------------------------------------------------------------------------------------ rendering
-SynthPair renderSynthPair(const SynthParams& p, std::uint64_t seed, std::size_t index) {
-  p.validate();
-  Rng rng(synth_detail::splitmix64(seed * 0x100000001B3ULL + index * 0x9E3779B97F4A7C15ULL + 0x5EED));
+namespace {
+
+// The smooth-surface kinds (endo, wall, tube).
+SynthPair renderSurfacePair(const SynthParams& p, Rng& rng) {
   const Scene scene = randomScene(p, rng);
   const Camera cam = p.camera();
   const int W = p.width, H = p.height, s = p.supersample;
@@ -403,6 +430,7 @@ SynthPair renderSynthPair(const SynthParams& p, std::uint64_t seed, std::size_t 
 
   SynthPair out;
   out.scene = scene.tube ? "tube" : "wall";
+  out.camera = cam;
   // Tone mapping, highlight masks, sensor noise.
   cv::Mat* imgs[2] = {&out.left, &out.right};
   cv::Mat* cleans[2] = {&out.left_clean, &out.right_clean};
@@ -465,9 +493,20 @@ SynthPair renderSynthPair(const SynthParams& p, std::uint64_t seed, std::size_t 
       po[x] = (hidden || outside) ? 255 : 0;
     }
   }
-
-  // Sparse GT: drop smooth blobs until `gt_density` of the pixels remain.
   out.valid = cv::Mat(H, W, CV_8U, cv::Scalar(255));
+  return out;
+}
+
+}  // namespace
+
+SynthPair renderSynthPair(const SynthParams& p, std::uint64_t seed, std::size_t index) {
+  p.validate();
+  Rng rng(synth_detail::splitmix64(seed * 0x100000001B3ULL + index * 0x9E3779B97F4A7C15ULL + 0x5EED));
+  SynthPair out = (p.kind == SynthKind::Things || p.kind == SynthKind::Laparoscopy)
+                      ? synth_detail::renderRaycastPair(p, rng)
+                      : renderSurfacePair(p, rng);
+  const int W = p.width, H = p.height;
+  // Sparse GT: drop smooth blobs until `gt_density` of the pixels remain.
   if (p.gt_density < 1.0) {
     cv::Mat coarse(std::max(2, H / 16), std::max(2, W / 16), CV_32F);
     for (int y = 0; y < coarse.rows; ++y) {
@@ -494,17 +533,12 @@ SynthPair renderSynthPair(const SynthParams& p, std::uint64_t seed, std::size_t 
 }
 
 // ------------------------------------------------------------------------------------------------ dataset
-void writeSynthDataset(const fs::path& out, const SynthParams& params, std::size_t count, std::uint64_t seed,
-                       int threads, const std::function<void(std::size_t, std::size_t)>& progress) {
-  params.validate();
-  if (count == 0) throw Error("synth: --count must be at least 1");
-  static const char* kDirs[] = {"left",        "right",          "left_clean",
-                                "right_clean", "highlight_left", "highlight_right",
-                                "occlusion",   "depth",          "disparity"};
-  for (const char* dname : kDirs) makeDirs(out / dname);
+namespace {
+
+// The calibration of an ideal rectified rig with camera c.
+RectifiedCalib idealCalib(const Camera& c) {
   RectifiedCalib calib;
-  calib.camera = params.camera();
-  const Camera& c = calib.camera;
+  calib.camera = c;
   calib.R1 = cv::Mat::eye(3, 3, CV_64F);
   calib.R2 = cv::Mat::eye(3, 3, CV_64F);
   calib.P1 = (cv::Mat_<double>(3, 4) << c.fx, 0, c.cx, 0, 0, c.fy, c.cy, 0, 0, 0, 1, 0);
@@ -513,7 +547,24 @@ void writeSynthDataset(const fs::path& out, const SynthParams& params, std::size
       (cv::Mat_<double>(4, 4) << 1, 0, 0, -c.cx, 0, 1, 0, -c.cy, 0, 0, 0, c.fx, 0, 0, 1.0 / c.baseline_mm, 0);
   calib.note =
       "endodepth synth: ideal rectified rig (no distortion), depth_mm = fx * baseline_mm / disparity_px";
-  writeCalibJson(out / "calib.json", calib);
+  return calib;
+}
+
+}  // namespace
+
+void writeSynthDataset(const fs::path& out, const SynthParams& params, std::size_t count, std::uint64_t seed,
+                       int threads, const std::function<void(std::size_t, std::size_t)>& progress) {
+  params.validate();
+  if (count == 0) throw Error("synth: --count must be at least 1");
+  static const char* kDirs[] = {"left",        "right",          "left_clean",
+                                "right_clean", "highlight_left", "highlight_right",
+                                "occlusion",   "depth",          "disparity"};
+  for (const char* dname : kDirs) makeDirs(out / dname);
+  const bool raycast = params.kind == SynthKind::Things || params.kind == SynthKind::Laparoscopy;
+  if (raycast) makeDirs(out / "disparity_right");
+  if (params.perPairRig()) makeDirs(out / "calib");
+  const Camera c = params.camera();
+  writeCalibJson(out / "calib.json", idealCalib(c));
 
   const int nthreads =
       std::max(1, threads > 0 ? threads : static_cast<int>(std::thread::hardware_concurrency()));
@@ -538,6 +589,9 @@ void writeSynthDataset(const fs::path& out, const SynthParams& params, std::size
         writeImage8(out / "occlusion" / (stem + ".png"), pr.occlusion);
         writeExr(out / "depth" / (stem + ".exr"), pr.depth_mm);
         writePfm(out / "disparity" / (stem + ".pfm"), pr.disparity_px);
+        if (!pr.disparity_right_px.empty())
+          writePfm(out / "disparity_right" / (stem + ".pfm"), pr.disparity_right_px);
+        if (params.perPairRig()) writeCalibJson(out / "calib" / (stem + ".json"), idealCalib(pr.camera));
         scenes[i] = pr.scene;
         ++done;
       } catch (...) {
@@ -565,6 +619,7 @@ void writeSynthDataset(const fs::path& out, const SynthParams& params, std::size
 
   nlohmann::json j;
   j["generator"] = "endodepth synth";
+  j["kind"] = synthKindName(params.kind);
   j["count"] = count;
   j["seed"] = seed;
   j["width"] = params.width;
@@ -584,6 +639,11 @@ void writeSynthDataset(const fs::path& out, const SynthParams& params, std::size
   j["highlight_threshold"] = params.highlight_threshold;
   j["supersample"] = params.supersample;
   j["gt_density"] = params.gt_density;
+  j["ideal"] = params.ideal;
+  j["things_disparity_max"] = params.things_disparity_max;
+  j["rig"] = params.rig;
+  j["per_pair_rig"] = params.perPairRig();
+  j["instruments_max"] = params.instruments_max;
   j["scenes"] = scenes;
   writeFileAtomic(out / "synth.json", j.dump(2) + "\n");
 }

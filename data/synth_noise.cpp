@@ -15,9 +15,7 @@ double Rng::normal() {
   return std::sqrt(-2.0 * std::log(u1)) * std::cos(6.283185307179586 * u2);
 }
 
-namespace {
-
-inline double lattice(std::int32_t x, std::int32_t y, std::int32_t z, std::uint32_t seed) {
+std::uint32_t latticeHash(std::int32_t x, std::int32_t y, std::int32_t z, std::uint32_t seed) {
   std::uint32_t h = seed ^ 0x27d4eb2dU;
   h ^= static_cast<std::uint32_t>(x) * 0x8da6b343U;
   h ^= static_cast<std::uint32_t>(y) * 0xd8163841U;
@@ -25,7 +23,24 @@ inline double lattice(std::int32_t x, std::int32_t y, std::int32_t z, std::uint3
   h = (h ^ (h >> 16)) * 0x7feb352dU;
   h = (h ^ (h >> 15)) * 0x846ca68bU;
   h ^= h >> 16;
-  return static_cast<double>(h) * (2.0 / 4294967295.0) - 1.0;
+  return h;
+}
+
+double softplus(double x, double k, double* deriv) {
+  const double z = x / k;
+  if (z > 20) {  // exp(-20) ~ 2e-9: the curve equals its asymptote to far below float precision
+    *deriv = 1.0;
+    return x;
+  }
+  const double e = std::exp(z);
+  *deriv = e / (1.0 + e);
+  return k * std::log1p(e);
+}
+
+namespace {
+
+inline double lattice(std::int32_t x, std::int32_t y, std::int32_t z, std::uint32_t seed) {
+  return static_cast<double>(latticeHash(x, y, z, seed)) * (2.0 / 4294967295.0) - 1.0;
 }
 
 inline double fade(double t) {

@@ -23,6 +23,12 @@ class Rng {
   std::uint64_t state_;
 };
 
+// A well-mixed 32-bit hash of an integer lattice point (the value noise's lattice values).
+std::uint32_t latticeHash(std::int32_t x, std::int32_t y, std::int32_t z, std::uint32_t seed);
+
+// k log(1 + exp(x / k)) and its derivative (a smooth max(0, x)).
+double softplus(double x, double k, double* deriv);
+
 // Value noise in [-1, 1] on the integer lattice with quintic interpolation (C2); `grad` (3 doubles) receives
 // the analytic gradient when non-null.
 double valueNoise3(double x, double y, double z, std::uint32_t seed, double* grad = nullptr);

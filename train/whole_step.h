@@ -34,6 +34,7 @@ namespace endodepth::train {
 // Synthetic pair `index` of seed `seed` at H x W (data/synth.h) as a training sample with GT.
 inline data::Sample synthBenchSample(int height, int width, std::uint64_t seed = 1, std::size_t index = 0) {
   data::SynthParams p;
+  p.kind = data::SynthKind::Endo;  // the generator the benchmark's timings were measured on
   p.height = height;
   p.width = width;
   p.validate();

@@ -85,7 +85,9 @@ TEST(Demo, BadArgumentsAreClearErrors) {
 TEST(Ablation, TrainsTheFourVariantsAndWritesTheTable) {
   const fs::path dir = tempDir("ablation");
   ASSERT_EQ(
-      run("synth --out " + (dir / "data").string() + " --count 3 --size 128x128 --seed 4 --quiet").status, 0);
+      run("synth --out " + (dir / "data").string() + " --kind endo --count 3 --size 128x128 --seed 4 --quiet")
+          .status,
+      0);
   const testing::CliResult r = run("ablation --data " + (dir / "data").string() + " --out " +
                                    (dir / "out").string() + " --steps 2 --test-split 0.34 --quiet");
   ASSERT_EQ(r.status, 0) << r.out;

@@ -130,8 +130,9 @@ class Eval : public ::testing::Test {
   static void SetUpTestSuite() {
     dir_ = new fs::path(fs::temp_directory_path() / ("endodepth_eval_" + std::to_string(::getpid())));
     fs::create_directories(*dir_);
-    const RunResult r = runCli(
-        "synth --out " + (*dir_ / "synth").string() + " --size 192x128 --count 3 --seed 4 --quiet", *dir_);
+    const RunResult r = runCli("synth --out " + (*dir_ / "synth").string() +
+                                   " --kind endo --size 192x128 --count 3 --seed 4 --quiet",
+                               *dir_);
     ASSERT_EQ(r.status, 0) << r.err;
   }
   static void TearDownTestSuite() {

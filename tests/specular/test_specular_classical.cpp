@@ -23,6 +23,7 @@ struct Figures {
 // Pools IoU (intersection and union summed) and PSNR (squared errors summed) over `count` left and right views.
 Figures evaluate(int count, int w, int h, std::uint64_t seed, const HighlightParams& params = {}) {
   data::SynthParams sp;
+  sp.kind = data::SynthKind::Endo;
   sp.width = w;
   sp.height = h;
   double inter = 0, uni = 0, sse_in = 0, sse_out = 0, n = 0;
@@ -63,6 +64,7 @@ TEST(SpecularClassical, DetectsAndRestoresSyntheticHighlights) {
 
 TEST(SpecularClassical, CleanImageHasFewDetections) {
   data::SynthParams sp;
+  sp.kind = data::SynthKind::Endo;
   sp.width = 160;
   sp.height = 128;
   const data::SynthPair pr = data::renderSynthPair(sp, 5, 0);

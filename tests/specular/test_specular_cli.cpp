@@ -34,6 +34,7 @@ class DespecularCli : public ::testing::Test {
     dir_ = fs::temp_directory_path() / ("endodepth_despecular_cli_" + std::to_string(::getpid()));
     fs::create_directories(dir_);
     endodepth::data::SynthParams sp;
+    sp.kind = endodepth::data::SynthKind::Endo;
     sp.width = 64;
     sp.height = 64;
     endodepth::data::writeSynthDataset(dir_ / "synth", sp, 3, 5, 1);

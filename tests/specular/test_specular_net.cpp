@@ -128,6 +128,7 @@ TEST(SpecularNet, StageHandlesAnySize) {
 // true highlight masks by 1 dB and the detector must reach IoU 0.3 (the input's "detection" is empty: IoU 0).
 TEST(SpecularNet, ShortFitBeatsInputInsideHighlights) {
   data::SynthParams sp;
+  sp.kind = data::SynthKind::Endo;
   sp.width = 96;
   sp.height = 80;
   std::vector<cv::Mat> imgs, cleans, masks;

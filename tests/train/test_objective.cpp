@@ -20,6 +20,7 @@ namespace {
 
 data::Sample synthSample(int w, int h, std::size_t index) {
   data::SynthParams p;
+  p.kind = data::SynthKind::Endo;
   p.width = w;
   p.height = h;
   p.supersample = 1;

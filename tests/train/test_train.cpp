@@ -50,6 +50,7 @@ struct TmpDir {
 
 fs::path writeSynth(const fs::path& dir, std::size_t count, std::uint64_t seed = 3) {
   data::SynthParams p;
+  p.kind = data::SynthKind::Endo;
   p.width = 192;
   p.height = 128;
   data::writeSynthDataset(dir, p, count, seed, 2);
