@@ -135,13 +135,15 @@ V3 palette(const Material& m, double t) {
 }
 
 V3 tissueAlbedo(const Material& m, const V3& q) {
-  const double o = m.organ * smoothstep(-0.35, 0.45, fbm(q / (3 * m.scale), m.seed, 3));
+  const double o = m.organ * smoothstep(-0.35, 0.45, fbm(q / (3 * m.scale), m.seed, 2));
   V3 c = mix(m.pal[0], m.pal[1], o);
   c *= 1 + 0.10 * noise(q / 1.2, m.seed + 1) + 0.06 * noise(q / 0.4, m.seed + 2);
-  const double f = m.fat * smoothstep(0.15, 0.45, fbm(q / (2 * m.scale), m.seed + 3, 3));
-  c = mix(c, m.pal[2] * (1 + 0.08 * noise(q / 0.8, m.seed + 4)), f);
-  const double b = m.blood * smoothstep(0.35, 0.5, fbm(q / (4 * m.scale), m.seed + 5, 2));
-  c = mix(c, V3(0.55, 0.015, 0.02), b);
+  if (m.fat > 0) {
+    const double f = m.fat * smoothstep(0.15, 0.45, fbm(q / (2 * m.scale), m.seed + 3, 3));
+    c = mix(c, m.pal[2] * (1 + 0.08 * noise(q / 0.8, m.seed + 4)), f);
+  }
+  if (m.blood > 0)
+    c = mix(c, V3(0.55, 0.015, 0.02), m.blood * smoothstep(0.3, 0.6, fbm(q / (4 * m.scale), m.seed + 5, 3)));
   // Vessels: cell borders of a domain-warped cellular pattern (branching, crack-like), two scales.
   const V3 w(noise(q / 9, m.seed + 6), noise(q / 9, m.seed + 7), noise(q / 9, m.seed + 8));
   const V3 qv = q / m.vessel_scale + w * 0.6;
@@ -743,20 +745,20 @@ Material tissueMaterial(const SynthParams& sp, Rng& rng) {
   Material m;
   m.tex = Tex::Tissue;
   const double pale = rng.uniform(0, 1);
-  m.pal[0] = V3(0.84 + 0.1 * pale, 0.42 + 0.25 * pale, 0.48 + 0.2 * pale);  // membrane, pink to white
-  const int organ = rng.integer(0, 2);
-  if (organ == 0) {
+  m.pal[0] = V3(0.86 + 0.08 * pale, 0.36 + 0.22 * pale, 0.42 + 0.2 * pale);  // membrane, pink to white
+  const double organ = rng.uniform();
+  if (organ < 0.5) {
     m.pal[1] = V3(rng.uniform(0.30, 0.45), rng.uniform(0.08, 0.16), rng.uniform(0.18, 0.32));  // purple
-  } else if (organ == 1) {
+  } else if (organ < 0.75) {
     m.pal[1] = V3(rng.uniform(0.40, 0.55), rng.uniform(0.08, 0.14), rng.uniform(0.08, 0.12));  // liver
   } else {
     m.pal[1] = V3(rng.uniform(0.75, 0.9), rng.uniform(0.30, 0.42), rng.uniform(0.30, 0.40));  // bowel
   }
   m.pal[2] = V3(rng.uniform(0.88, 0.96), rng.uniform(0.72, 0.82), rng.uniform(0.42, 0.55));  // fat
   m.pal[3] = V3(rng.uniform(0.45, 0.7), rng.uniform(0.01, 0.05), rng.uniform(0.03, 0.07));   // vessels
-  m.organ = rng.uniform(0.3, 1.0);
+  m.organ = rng.uniform(0.4, 1.0);
   m.fat = rng.uniform() < 0.3 ? rng.uniform(0.3, 0.9) : 0.0;
-  m.blood = rng.uniform() < 0.2 ? rng.uniform(0.5, 1.0) : 0.0;
+  m.blood = rng.uniform() < 0.12 ? rng.uniform(0.5, 0.9) : 0.0;
   m.vessel = rng.uniform(0.7, 1.0);
   m.vessel_scale = rng.uniform(4, 12);
   m.vessel_width = rng.uniform(0.04, 0.1);
@@ -914,10 +916,10 @@ Scene laparoscopyScene(const SynthParams& sp, const Camera& cam, Rng& rng) {
   sc.light.pos = V3(0.5 * cam.baseline_mm, rng.uniform(-2, 2), 0);
   sc.light.ambient = 0.02;
   if (!sp.ideal && rng.uniform() < 0.35) {
-    sc.haze = rng.uniform(0.03, 0.2);
+    sc.haze = rng.uniform(0.03, 0.15);
     sc.haze_length = rng.uniform(40, 150);
     const double g = rng.uniform(0.5, 0.8);
-    sc.smoke = V3(g, g * 0.92, g * 0.92);
+    sc.smoke = V3(g, g * 0.85, g * 0.85);
     sc.haze_seed = static_cast<std::uint32_t>(rng.next());
   }
   // Exposure: a surface facing the light at the 30 % depth quantile of the view gets 0.5-0.9 linear radiance
@@ -1067,7 +1069,7 @@ SynthPair renderRaycastPair(const SynthParams& sp, Rng& rng) {
                cv::Scalar(1.0), 1, cv::LINE_AA);
       motion /= cv::sum(motion)[0];
     }
-    const int jpeg = lap && rng.uniform() < 0.7 ? rng.integer(55, 95) : 0;
+    const int jpeg = lap && rng.uniform() < 0.7 ? rng.integer(70, 95) : 0;
     const double vignette = lap ? rng.uniform(0.1, 0.45) : 0.0;
     const double base_gain = lap ? 1.0 : rng.uniform(0.8, 1.2);
     for (Degrade& d : dg) {

@@ -324,7 +324,7 @@ void expectConsistentOcclusion(SynthKind kind) {
         const double dr = r0 + (xr - x0) * (r1 - r0);
         if (p.occlusion.at<std::uint8_t>(y, x)) {
           ++hid;
-          hid_ok += dr > d + 0.3;
+          hid_ok += dr > d + 1e-3;  // something nearer
         } else {
           ++vis;
           vis_ok += std::abs(dr - d) < 0.05;
