@@ -135,7 +135,7 @@ V3 palette(const Material& m, double t) {
 }
 
 V3 tissueAlbedo(const Material& m, const V3& q) {
-  const double o = m.organ * smoothstep(-0.35, 0.45, fbm(q / (3 * m.scale), m.seed, 2));
+  const double o = m.organ * smoothstep(-0.6, 0.3, fbm(q / (3 * m.scale), m.seed, 2));
   V3 c = mix(m.pal[0], m.pal[1], o);
   c *= 1 + 0.10 * noise(q / 1.2, m.seed + 1) + 0.06 * noise(q / 0.4, m.seed + 2);
   if (m.fat > 0) {
@@ -149,7 +149,7 @@ V3 tissueAlbedo(const Material& m, const V3& q) {
   const V3 qv = q / m.vessel_scale + w * 0.6;
   const Cell c1 = voronoi3(qv, m.seed + 9);
   double v = 1 - smoothstep(0.0, m.vessel_width, c1.f2 - c1.f1);
-  v *= 0.55 + 0.45 * smoothstep(-0.3, 0.3, noise(q / 7, m.seed + 10));  // vessels fade in and out
+  v *= 0.3 + 0.7 * smoothstep(-0.3, 0.3, noise(q / 7, m.seed + 10));  // vessels fade in and out
   const Cell c2 = voronoi3(qv * 2.7, m.seed + 11);
   v = std::max(v, 0.5 * (1 - smoothstep(0.0, 0.7 * m.vessel_width, c2.f2 - c2.f1)) *
                       smoothstep(0.0, 0.5, noise(q / 5, m.seed + 12)));
@@ -745,14 +745,14 @@ Material tissueMaterial(const SynthParams& sp, Rng& rng) {
   Material m;
   m.tex = Tex::Tissue;
   const double pale = rng.uniform(0, 1);
-  m.pal[0] = V3(0.86 + 0.08 * pale, 0.36 + 0.22 * pale, 0.42 + 0.2 * pale);  // membrane, pink to white
+  m.pal[0] = V3(0.85 + 0.1 * pale, 0.3 + 0.25 * pale, 0.36 + 0.24 * pale);  // membrane, pink to white
   const double organ = rng.uniform();
   if (organ < 0.5) {
-    m.pal[1] = V3(rng.uniform(0.30, 0.45), rng.uniform(0.08, 0.16), rng.uniform(0.18, 0.32));  // purple
+    m.pal[1] = V3(rng.uniform(0.15, 0.3), rng.uniform(0.02, 0.06), rng.uniform(0.07, 0.15));  // purple
   } else if (organ < 0.75) {
-    m.pal[1] = V3(rng.uniform(0.40, 0.55), rng.uniform(0.08, 0.14), rng.uniform(0.08, 0.12));  // liver
+    m.pal[1] = V3(rng.uniform(0.25, 0.4), rng.uniform(0.03, 0.07), rng.uniform(0.03, 0.06));  // liver
   } else {
-    m.pal[1] = V3(rng.uniform(0.75, 0.9), rng.uniform(0.30, 0.42), rng.uniform(0.30, 0.40));  // bowel
+    m.pal[1] = V3(rng.uniform(0.7, 0.85), rng.uniform(0.22, 0.32), rng.uniform(0.24, 0.34));  // bowel
   }
   m.pal[2] = V3(rng.uniform(0.88, 0.96), rng.uniform(0.72, 0.82), rng.uniform(0.42, 0.55));  // fat
   m.pal[3] = V3(rng.uniform(0.45, 0.7), rng.uniform(0.01, 0.05), rng.uniform(0.03, 0.07));   // vessels
@@ -761,14 +761,14 @@ Material tissueMaterial(const SynthParams& sp, Rng& rng) {
   m.blood = rng.uniform() < 0.12 ? rng.uniform(0.5, 0.9) : 0.0;
   m.vessel = rng.uniform(0.7, 1.0);
   m.vessel_scale = rng.uniform(4, 12);
-  m.vessel_width = rng.uniform(0.04, 0.1);
+  m.vessel_width = rng.uniform(0.02, 0.06);
   m.scale = rng.uniform(5, 15);
   m.seed = static_cast<std::uint32_t>(rng.next());
   // Wet tissue: sharper and fewer highlights than the smooth-surface kinds, on gently perturbed normals.
   m.ks = 0.7 * rng.uniform(sp.specular_min, sp.specular_max);
   m.shininess = 3 * rng.uniform(sp.shininess_min, sp.shininess_max);
-  m.bump = sp.bump_strength * rng.uniform(0.3, 0.8);
-  m.bump_scale = rng.uniform(1.0, 3.0);
+  m.bump = sp.bump_strength * rng.uniform(0.15, 0.5);
+  m.bump_scale = rng.uniform(1.5, 4.0);
   return m;
 }
 
@@ -991,7 +991,17 @@ void finishView(const View& v, const Camera& cam, const Degrade& dg, double thre
     if (!dg.motion.empty()) cv::filter2D(*m, *m, -1, dg.motion, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);
     if (dg.defocus > 0.05)
       cv::GaussianBlur(*m, *m, cv::Size(0, 0), dg.defocus, dg.defocus, cv::BORDER_REFLECT);
-    if (!noise.empty()) *m += noise;
+  }
+  if (!dg.motion.empty() || dg.defocus > 0.05) {  // the mask follows the blurred highlights
+    cv::Mat added;
+    cv::subtract(full, cl, added);
+    cv::Mat mx = added.reshape(1, H * W);
+    cv::reduce(mx, mx, 1, cv::REDUCE_MAX);
+    mask = mx.reshape(1, H) >= threshold;
+  }
+  if (!noise.empty()) {
+    full += noise;
+    cl += noise;
   }
   full.convertTo(img, CV_8UC3);
   cl.convertTo(clean, CV_8UC3);
