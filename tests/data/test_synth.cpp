@@ -137,8 +137,8 @@ TEST(DataSynth, DeterministicPerSeedAndIndex) {
   EXPECT_GT(cv::norm(a.depth_mm, d.depth_mm, cv::NORM_INF), 1.0);
 }
 
-TEST(DataSynth, CleanAndHighlightImagesDifferOnlyByTheSpecularTerm) {
-  const SynthParams params = smallParams();
+void expectCleanAndHighlightPairs(const SynthParams& params) {
+  SCOPED_TRACE(synthKindName(params.kind));
   int with_highlights = 0;
   for (std::size_t i = 0; i < 4; ++i) {
     const SynthPair p = renderSynthPair(params, 1, i);
@@ -159,6 +159,13 @@ TEST(DataSynth, CleanAndHighlightImagesDifferOnlyByTheSpecularTerm) {
     with_highlights += cv::countNonZero(p.highlight_left) > 0;
   }
   EXPECT_GE(with_highlights, 3);
+}
+
+SynthParams raycastParams(SynthKind kind, int w = 160, int h = 128);
+
+TEST(DataSynth, CleanAndHighlightImagesDifferOnlyByTheSpecularTerm) {
+  expectCleanAndHighlightPairs(smallParams());
+  expectCleanAndHighlightPairs(raycastParams(SynthKind::Laparoscopy));
 }
 
 TEST(DataSynth, SparseGtDensity) {
@@ -217,7 +224,7 @@ TEST(DataSynth, WritesADatasetTheFolderReaderLoads) {
 
 // ------------------------------------------------------------------------------------------------ ray-cast kinds
 
-SynthParams raycastParams(SynthKind kind, int w = 160, int h = 128) {
+SynthParams raycastParams(SynthKind kind, int w, int h) {
   SynthParams p;
   p.kind = kind;
   p.width = w;
