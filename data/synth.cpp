@@ -573,6 +573,7 @@ void writeSynthDataset(const fs::path& out, const SynthParams& params, std::size
   std::exception_ptr error;
   std::mutex error_mutex;
   std::vector<std::string> scenes(count);
+  std::vector<int> instruments(count, 0);
   auto worker = [&] {
     while (!failed) {
       const std::size_t i = next.fetch_add(1);
@@ -593,6 +594,7 @@ void writeSynthDataset(const fs::path& out, const SynthParams& params, std::size
           writePfm(out / "disparity_right" / (stem + ".pfm"), pr.disparity_right_px);
         if (params.perPairRig()) writeCalibJson(out / "calib" / (stem + ".json"), idealCalib(pr.camera));
         scenes[i] = pr.scene;
+        instruments[i] = pr.instruments;
         ++done;
       } catch (...) {
         std::lock_guard<std::mutex> lock(error_mutex);
@@ -645,6 +647,7 @@ void writeSynthDataset(const fs::path& out, const SynthParams& params, std::size
   j["per_pair_rig"] = params.perPairRig();
   j["instruments_max"] = params.instruments_max;
   j["scenes"] = scenes;
+  if (params.kind == SynthKind::Laparoscopy) j["instruments"] = instruments;
   writeFileAtomic(out / "synth.json", j.dump(2) + "\n");
 }
 

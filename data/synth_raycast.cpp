@@ -149,10 +149,12 @@ V3 tissueAlbedo(const Material& m, const V3& q) {
   const V3 qv = q / m.vessel_scale + w * 0.6;
   const Cell c1 = voronoi3(qv, m.seed + 9);
   double v = 1 - smoothstep(0.0, m.vessel_width, c1.f2 - c1.f1);
-  v *= 0.3 + 0.7 * smoothstep(-0.3, 0.3, noise(q / 7, m.seed + 10));  // vessels fade in and out
-  const Cell c2 = voronoi3(qv * 2.7, m.seed + 11);
-  v = std::max(v, 0.5 * (1 - smoothstep(0.0, 0.7 * m.vessel_width, c2.f2 - c2.f1)) *
-                      smoothstep(0.0, 0.5, noise(q / 5, m.seed + 12)));
+  v *= 0.3 + 0.7 * smoothstep(-0.3, 0.3, noise(q / 7, m.seed + 10));    // vessels fade in and out
+  const double fine = smoothstep(0.0, 0.5, noise(q / 5, m.seed + 12));  // capillaries, in patches
+  if (fine > 0) {
+    const Cell c2 = voronoi3(qv * 2.7, m.seed + 11);
+    v = std::max(v, 0.5 * (1 - smoothstep(0.0, 0.7 * m.vessel_width, c2.f2 - c2.f1)) * fine);
+  }
   return mix(c, m.pal[3], m.vessel * v);
 }
 
