@@ -916,7 +916,7 @@ Scene laparoscopyScene(const SynthParams& sp, const Camera& cam, Rng& rng) {
   sortNearFirst(sc);
   sc.light.point = true;
   sc.light.pos = V3(0.5 * cam.baseline_mm, rng.uniform(-2, 2), 0);
-  sc.light.ambient = 0.02;
+  sc.light.ambient = 0.03;
   if (!sp.ideal && rng.uniform() < 0.35) {
     sc.haze = rng.uniform(0.03, 0.15);
     sc.haze_length = rng.uniform(40, 150);
@@ -924,7 +924,7 @@ Scene laparoscopyScene(const SynthParams& sp, const Camera& cam, Rng& rng) {
     sc.smoke = V3(g, g * 0.85, g * 0.85);
     sc.haze_seed = static_cast<std::uint32_t>(rng.next());
   }
-  // Exposure: a surface facing the light at the 30 % depth quantile of the view gets 0.5-0.9 linear radiance
+  // Exposure: a surface facing the light at the 30 % depth quantile of the view gets 0.6-1.0 linear radiance
   // (nearer tissue saturates rarely, farther tissue falls off into the dark as in an endoscope).
   std::vector<double> zs;
   std::vector<double> cache(sc.prims.size(), -1);
@@ -934,7 +934,7 @@ Scene laparoscopyScene(const SynthParams& sp, const Camera& cam, Rng& rng) {
     zs.push_back(h.prim >= 0 ? h.t * d[2] : zmin + 0.5 * range);
   }
   std::nth_element(zs.begin(), zs.begin() + 19, zs.end());
-  sc.light.exposure = rng.uniform(0.5, 0.9) * zs[19] * zs[19];
+  sc.light.exposure = rng.uniform(0.6, 1.0) * zs[19] * zs[19];
   return sc;
 }
 
@@ -1082,7 +1082,7 @@ SynthPair renderRaycastPair(const SynthParams& sp, Rng& rng) {
       motion /= cv::sum(motion)[0];
     }
     const int jpeg = lap && rng.uniform() < 0.7 ? rng.integer(70, 95) : 0;
-    const double vignette = lap ? rng.uniform(0.1, 0.45) : 0.0;
+    const double vignette = lap ? rng.uniform(0.05, 0.35) : 0.0;
     const double base_gain = lap ? 1.0 : rng.uniform(0.8, 1.2);
     for (Degrade& d : dg) {
       d.gain = base_gain * (lap ? rng.uniform(0.95, 1.05) : rng.uniform(0.85, 1.15));
