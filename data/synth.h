@@ -7,10 +7,10 @@
 //  the right camera's ray to the left view's 3-D point).
 //  * `endo`, `wall`, `tube`: the smooth-surface generator below (`endo` mixes walls and tubes).
 //
-// For `endo`, `wall` and `tube`, each pair is a random smooth tissue surface seen by a rectified stereo rig (left camera at the origin,
-// right camera at (baseline, 0, 0), both with the same K). The surface is a depth field Z = g(u, v) over the
-// left camera's normalised image coordinates (u, v) = ((x - cx)/fx, (y - cy)/fy): a tilted, curved wall or a
-// tubular lumen (Z = R / rho, capped far away), plus Gaussian bumps, curved folds (ridges; ring folds in
+// For `endo`, `wall` and `tube`, each pair is a random smooth tissue surface seen by a rectified stereo rig (left
+// camera at the origin, right camera at (baseline, 0, 0), both with the same K). The surface is a depth field Z =
+// g(u, v) over the left camera's normalised image coordinates (u, v) = ((x - cx)/fx, (y - cy)/fy): a tilted, curved
+// wall or a tubular lumen (Z = R / rho, capped far away), plus Gaussian bumps, curved folds (ridges; ring folds in
 // tubes) and smooth undulations, softly clamped to [depth_min, depth_max]. Albedo is a function of the 3-D
 // surface point (3-D value noise: tissue colour variation, a vessel network from the zero set of a noise
 // field, fainter capillaries), so both views see the same texture. One point light at the rig centre gives
