@@ -34,6 +34,12 @@ TEST(DataCli, SynthWritesADataset) {
   const auto ds = openDataset(dir / "s");
   ASSERT_EQ(ds->size(), 3u);
   EXPECT_EQ(ds->load(2).left.size(), cv::Size(96, 64));
+  ASSERT_EQ(
+      run("synth --kind things --out " + (dir / "th").string() + " --count 2 --size 96x64 --quiet", out, dir),
+      0)
+      << out;
+  EXPECT_EQ(openDataset(dir / "th")->load(1).left.size(), cv::Size(96, 64));
+  EXPECT_NE(run("synth --kind forest --out " + (dir / "t").string() + " --count 2", out, dir), 0);
   EXPECT_NE(run("synth --out " + (dir / "t").string() + " --count 2 --size 96by64", out, dir), 0);
   EXPECT_NE(out.find("--size must look like WxH"), std::string::npos) << out;
   EXPECT_NE(run("synth --out " + (dir / "t").string() + " --count 2 --depth-min 50 --depth-max 40", out, dir),

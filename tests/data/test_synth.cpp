@@ -476,6 +476,12 @@ TEST(DataSynth, KindNames) {
   EXPECT_EQ(renderSynthPair(p, 1, 0).scene, "tube");
   p.rig = "zoom";
   ENDODEPTH_EXPECT_ERROR(p.validate(), "rig");
+  p = {};
+  p.things_disparity_max = 0.8;
+  ENDODEPTH_EXPECT_ERROR(p.validate(), "things disparity");
+  p = {};
+  p.instruments_max = 9;
+  ENDODEPTH_EXPECT_ERROR(p.validate(), "instruments");
 }
 
 }  // namespace
