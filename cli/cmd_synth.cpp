@@ -122,14 +122,19 @@ void registerSynth(CLI::App& app) {
       ->capture_default_str();
   cmd->add_flag("--ideal", o.p.ideal,
                 "things, laparoscopy: no noise, per-view gain/gamma, blur, haze, vignetting or compression");
-  cmd->add_option("--depth-min", o.p.depth_min_mm, "Nearest surface depth in mm")->capture_default_str();
-  cmd->add_option("--depth-max", o.p.depth_max_mm, "Farthest surface depth in mm")->capture_default_str();
+  cmd->add_option("--depth-min", o.p.depth_min_mm,
+                  "Nearest tissue depth in mm (endo, wall, tube, laparoscopy)")
+      ->capture_default_str();
+  cmd->add_option("--depth-max", o.p.depth_max_mm,
+                  "Farthest tissue depth in mm (endo, wall, tube, laparoscopy)")
+      ->capture_default_str();
   cmd->add_option("--tube-probability", o.p.tube_probability, "endo: share of tubular (lumen) scenes")
       ->capture_default_str();
   cmd->add_option("--noise", o.p.noise_sigma, "Sensor noise sigma in grey levels")->capture_default_str();
   cmd->add_option("--gt-density", o.p.gt_density, "Fraction of pixels with GT (< 1: SCARED-like holes)")
       ->capture_default_str();
-  cmd->add_option("--supersample", o.p.supersample, "Rendering samples per pixel per axis")
+  cmd->add_option("--supersample", o.p.supersample,
+                  "Rendering samples per pixel per axis (things, laparoscopy: at edges)")
       ->capture_default_str();
   cmd->add_option("--highlight-threshold", o.p.highlight_threshold,
                   "Grey levels the specular term must add for the highlight mask")
