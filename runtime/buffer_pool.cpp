@@ -1,10 +1,68 @@
 #include "runtime/buffer_pool.h"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
+
+#include <atomic>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <limits>
 
 #include "runtime/error.h"
 
 namespace endodepth {
+namespace {
+
+// Read-backs left pending before release() waits for the oldest.
+constexpr std::size_t kMaxPendingGuards = 1024;
+constexpr std::size_t kNoWait = std::numeric_limits<std::size_t>::max();
+
+// Set by an atexit handler registered with the first guarded pool, so before the global context goes: from then
+// on a pool does not wait for its queue (PoCL, compiling a kernel still queued, crashes once LLVM's statics are gone).
+std::atomic<bool> g_exiting{false};
+
+// The guard pattern: the float 0x7fc0dead (a quiet NaN, so a kernel reading past the end also shows) repeated.
+const std::array<unsigned char, BufferPool::kGuardBytes>& guardPattern() {
+  static const auto pattern = [] {
+    std::array<unsigned char, BufferPool::kGuardBytes> p{};
+    const std::uint32_t word = 0x7fc0deadu;
+    for (std::size_t i = 0; i < p.size(); i += sizeof word) std::memcpy(p.data() + i, &word, sizeof word);
+    return p;
+  }();
+  return pattern;
+}
+
+}  // namespace
+
+BufferPool::BufferPool(cl::Context context, cl::CommandQueue queue, bool guard)
+    : context_(std::move(context)), queue_(std::move(queue)), guard_(guard) {
+  if (guard_) {
+    static const int registered = std::atexit([] { g_exiting = true; });
+    static_cast<void>(registered);
+  }
+}
+
+BufferPool::~BufferPool() {
+  if (!guard_) return;
+  std::lock_guard<std::mutex> lock(mutex_);
+  // At exit only the read-backs already done are checked; the others keep their targets (leaked on purpose).
+  resolveGuards(g_exiting ? kNoWait : 0);
+  if (!pending_.empty()) {
+    [[maybe_unused]] const auto* leaked = new std::deque<PendingGuard>(std::move(pending_));
+  }
+  if (!guard_failures_.empty()) {
+    std::fprintf(stderr,
+                 "endodepth: %zu overwritten pool guard(s) never reported by checkGuards(); aborting\n",
+                 guard_failures_.size());
+    std::abort();
+  }
+}
+
+bool BufferPool::guardRequested() {
+  const char* env = std::getenv("ENDODEPTH_POOL_GUARD");
+  return env != nullptr && std::string(env) == "1";
+}
 
 std::size_t BufferPool::sizeClass(std::size_t bytes) {
   constexpr std::size_t kMin = 256;
@@ -20,48 +78,114 @@ std::size_t BufferPool::sizeClass(std::size_t bytes) {
 }
 
 cl::Buffer BufferPool::acquire(std::size_t bytes, std::size_t* capacity) {
-  const std::size_t cls = sizeClass(bytes == 0 ? 1 : bytes);
+  const std::size_t cls = sizeClass((bytes == 0 ? 1 : bytes) + (guard_ ? kGuardBytes : 0));
   std::lock_guard<std::mutex> lock(mutex_);
-  auto it = free_.find(cls);
-  if (it != free_.end()) {
-    cl::Buffer b = std::move(it->second);
+  cl::Buffer b;
+  if (auto it = free_.find(cls); it != free_.end()) {
+    b = std::move(it->second);
     free_.erase(it);
     stats_.bytes_cached -= cls;
-    stats_.bytes_in_use += cls;
-    stats_.peak_bytes_in_use = std::max(stats_.peak_bytes_in_use, stats_.bytes_in_use);
     ++stats_.reuses;
-    *capacity = cls;
-    return b;
+  } else {
+    cl_int err = CL_SUCCESS;
+    for (int attempt = 0; attempt < 2; ++attempt) {
+      try {
+        b = cl::Buffer(context_, CL_MEM_READ_WRITE, cls);
+        err = CL_SUCCESS;
+        break;
+      } catch (const cl::Error& e) {
+        err = e.err();
+        free_.clear();  // give cached memory back to the driver and try once more
+        stats_.bytes_cached = 0;
+      }
+    }
+    if (err != CL_SUCCESS) {
+      throw Error(fmt::format("device memory allocation of {} bytes failed ({}); {} bytes in use", cls,
+                              clErrorName(err), stats_.bytes_in_use));
+    }
+    ++stats_.driver_allocations;
   }
-  cl_int err = CL_SUCCESS;
-  cl::Buffer b;
-  for (int attempt = 0; attempt < 2; ++attempt) {
-    try {
-      b = cl::Buffer(context_, CL_MEM_READ_WRITE, cls);
-      err = CL_SUCCESS;
-      break;
+  if (guard_) {
+    try {  // the pattern is static, so the write need not block
+      queue_.enqueueWriteBuffer(b, CL_FALSE, bytes, kGuardBytes, guardPattern().data());
     } catch (const cl::Error& e) {
-      err = e.err();
-      free_.clear();  // give cached memory back to the driver and try once more
-      stats_.bytes_cached = 0;
+      free_.emplace(cls, std::move(b));
+      stats_.bytes_cached += cls;
+      throw ClError(fmt::format("writing the pool guard after {} bytes", bytes), e.err());
     }
   }
-  if (err != CL_SUCCESS) {
-    throw Error(fmt::format("device memory allocation of {} bytes failed ({}); {} bytes in use", cls,
-                            clErrorName(err), stats_.bytes_in_use));
-  }
-  ++stats_.driver_allocations;
   stats_.bytes_in_use += cls;
   stats_.peak_bytes_in_use = std::max(stats_.peak_bytes_in_use, stats_.bytes_in_use);
   *capacity = cls;
   return b;
 }
 
-void BufferPool::release(cl::Buffer buffer, std::size_t capacity) {
+void BufferPool::release(cl::Buffer buffer, std::size_t capacity, std::size_t bytes) {
   std::lock_guard<std::mutex> lock(mutex_);
+  if (guard_) {
+    // Queued behind every kernel that used the buffer and ahead of every later user: no synchronisation.
+    PendingGuard& g = pending_.emplace_back();
+    g.bytes = bytes;
+    g.capacity = capacity;
+    try {
+      queue_.enqueueReadBuffer(buffer, CL_FALSE, bytes, kGuardBytes, g.seen.data(), nullptr, &g.read);
+    } catch (const cl::Error& e) {
+      pending_.pop_back();
+      recordGuardFailure(
+          fmt::format("reading the pool guard after {} bytes failed ({})", bytes, clErrorName(e.err())));
+    }
+    resolveGuards(kMaxPendingGuards);
+  }
   stats_.bytes_in_use -= capacity;
   stats_.bytes_cached += capacity;
   free_.emplace(capacity, std::move(buffer));
+}
+
+void BufferPool::resolveGuards(std::size_t max_pending) {
+  while (!pending_.empty()) {
+    PendingGuard& g = pending_.front();
+    try {
+      if (pending_.size() <= max_pending &&
+          g.read.getInfo<CL_EVENT_COMMAND_EXECUTION_STATUS>() != CL_COMPLETE)
+        break;
+      g.read.wait();
+      const auto& want = guardPattern();
+      std::size_t first = kGuardBytes, changed = 0;
+      for (std::size_t i = 0; i < kGuardBytes; ++i) {
+        if (g.seen[i] == want[i]) continue;
+        first = std::min(first, i);
+        ++changed;
+      }
+      if (changed > 0) {
+        recordGuardFailure(
+            fmt::format("pool guard overwritten after an allocation of {} bytes (size class {}): first bad "
+                        "byte at offset "
+                        "{} ({} past the end), {} of the {} guard bytes changed",
+                        g.bytes, g.capacity, g.bytes + first, first, changed, kGuardBytes));
+      }
+    } catch (const cl::Error& e) {
+      recordGuardFailure(fmt::format("reading back the pool guard after {} bytes failed ({})", g.bytes,
+                                     clErrorName(e.err())));
+    }
+    pending_.pop_front();
+  }
+}
+
+void BufferPool::recordGuardFailure(std::string message) {
+  std::fprintf(stderr, "endodepth: %s\n", message.c_str());  // at once: the failing test's output shows it
+  guard_failures_.push_back(std::move(message));
+}
+
+void BufferPool::checkGuards() {
+  std::vector<std::string> failures;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    resolveGuards(0);
+    failures.swap(guard_failures_);
+  }
+  if (!failures.empty()) {
+    throw Error(fmt::format("{} overwritten pool guard(s): {}", failures.size(), fmt::join(failures, "; ")));
+  }
 }
 
 void BufferPool::trim() {
@@ -86,7 +210,7 @@ Storage::Storage(std::shared_ptr<BufferPool> pool, std::size_t bytes)
 }
 
 Storage::~Storage() {
-  if (pool_) pool_->release(std::move(buffer_), capacity_);
+  if (pool_) pool_->release(std::move(buffer_), capacity_, bytes_);
 }
 
 }  // namespace endodepth

@@ -2,12 +2,21 @@
 // again, so a training loop allocates from the driver only during its first step. Reuse is safe without host
 // synchronisation because the runtime uses one in-order command queue: a kernel queued after the buffer is
 // recycled runs after every kernel that used it before.
+//
+// Guard zones (ENDODEPTH_POOL_GUARD=1, set on every test by tests/CMakeLists.txt; off otherwise): every
+// allocation gets kGuardBytes more, filled with a known pattern right after the requested bytes (not after the
+// size-class capacity). On release the guard is read back without blocking, on the same in-order queue, and
+// checked once the read has completed; an overwritten guard is reported on stderr at once, thrown by
+// checkGuards(), and aborts the process when the pool is destroyed with it unreported.
 #pragma once
 
+#include <array>
 #include <cstddef>
+#include <deque>
 #include <map>
 #include <memory>
 #include <mutex>
+#include <string>
 #include <vector>
 
 #include "runtime/cl.h"
@@ -24,7 +33,17 @@ struct PoolStats {
 
 class BufferPool : public std::enable_shared_from_this<BufferPool> {
  public:
-  explicit BufferPool(cl::Context context) : context_(std::move(context)) {}
+  // Bytes of the guard zone after each allocation (a 64-wide work-group of floats overrunning by all but one).
+  static constexpr std::size_t kGuardBytes = 256;
+
+  // `queue`: the context's in-order queue, which writes and reads the guards. guard: the guard zones are on.
+  BufferPool(cl::Context context, cl::CommandQueue queue, bool guard);
+  ~BufferPool();
+  BufferPool(const BufferPool&) = delete;
+  BufferPool& operator=(const BufferPool&) = delete;
+
+  // Whether ENDODEPTH_POOL_GUARD asks for guard zones ("1").
+  static bool guardRequested();
 
   // Size classes: 256 B minimum, then (4 + k) * 2^e for k in 0..3, so at most 25% of a buffer is slack.
   static std::size_t sizeClass(std::size_t bytes);
@@ -32,18 +51,36 @@ class BufferPool : public std::enable_shared_from_this<BufferPool> {
   // A buffer of at least `bytes` bytes (contents undefined). Throws endodepth::Error when the device is out
   // of memory.
   cl::Buffer acquire(std::size_t bytes, std::size_t* capacity);
-  // Returns a buffer obtained from acquire() with its capacity.
-  void release(cl::Buffer buffer, std::size_t capacity);
+  // Returns a buffer obtained from acquire(`bytes`) with its capacity; checks its guard (never throws).
+  void release(cl::Buffer buffer, std::size_t capacity, std::size_t bytes);
   // Drops every cached (free) buffer.
   void trim();
   void resetPeak();
   PoolStats stats() const;
 
+  bool guarded() const { return guard_; }
+  // Waits for every pending guard read-back; throws endodepth::Error listing the overwritten guards found since
+  // the last call (they count as reported). Returns quietly when none was.
+  void checkGuards();
+
  private:
+  struct PendingGuard {
+    cl::Event read;
+    std::size_t bytes = 0, capacity = 0;
+    std::array<unsigned char, kGuardBytes> seen{};
+  };
+  // Checks the completed read-backs, waiting for the oldest while more than max_pending are left; mutex_ held.
+  void resolveGuards(std::size_t max_pending);
+  void recordGuardFailure(std::string message);
+
   cl::Context context_;
+  cl::CommandQueue queue_;
+  bool guard_ = false;
   mutable std::mutex mutex_;
   std::multimap<std::size_t, cl::Buffer> free_;
   PoolStats stats_;
+  std::deque<PendingGuard> pending_;  // a deque: the read targets stay put while it grows
+  std::vector<std::string> guard_failures_;
 };
 
 // A device allocation owned by tensors; returns itself to its pool when the last owner goes away.

@@ -45,7 +45,7 @@ Context::Context(const ContextOptions& options) : device_(selectDevice(options.d
   } catch (const cl::Error& e) {
     throw ClError(fmt::format("creating a context on device '{}' ({})", device_.name, e.what()), e.err());
   }
-  pool_ = std::make_shared<BufferPool>(context_);
+  pool_ = std::make_shared<BufferPool>(context_, queue_, BufferPool::guardRequested());
   profiler_.setEnabled(options.profiling);
   cl_std_ = clStdOption(device_.opencl_c_version);
   gemm_config_ = gemmConfigFor(device_);

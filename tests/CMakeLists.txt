@@ -11,13 +11,24 @@ target_compile_definitions(endodepth_testing PUBLIC
   ENDODEPTH_REFERENCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}/reference/data"
   ENDODEPTH_SHARED_DATA_DIR="${PROJECT_SOURCE_DIR}/../shared/data")
 
+# Guard zones after every pooled device buffer (runtime/buffer_pool.h): each test runs with ENDODEPTH_POOL_GUARD=1
+# (commands the tests start inherit it), production runs without; support/pool_guard.cpp, in every test executable,
+# checks them after the tests. See docs/testing.md.
+option(ENDODEPTH_POOL_GUARD "Run the tests with guard zones after pooled device buffers" ON)
+if(ENDODEPTH_POOL_GUARD)
+  set(ENDODEPTH_TEST_ENV "ENDODEPTH_POOL_GUARD=1")
+else()
+  set(ENDODEPTH_TEST_ENV "ENDODEPTH_POOL_GUARD=0")
+endif()
+
 # endodepth_add_test(<name> SOURCES <files...> [LIBS <targets...>] [LABELS <labels...>])
 # One GoogleTest executable; each TEST becomes its own CTest test (discovered when ctest runs).
 function(endodepth_add_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})
-  add_executable(${name} ${T_SOURCES})
+  add_executable(${name} ${T_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/support/pool_guard.cpp)
   target_link_libraries(${name} PRIVATE endodepth_testing GTest::gtest_main endodepth_warnings ${T_LIBS})
-  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
+                       PROPERTIES TIMEOUT 600 ENVIRONMENT "${ENDODEPTH_TEST_ENV}")
   # Labels are set after discovery: gtest_discover_tests' PROPERTIES flattens a list, so only the first label of
   # "LABELS a b" would survive.
   set(labels_file "${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake")
@@ -44,7 +55,8 @@ foreach(variant naive local local:8 packed:8x32x4 packed:8x32x4:a0 packed:5x16x3
                 packed:5x16x3:d100000 packed:8x32x4:a100000 packed:5x16x3:d100000:a100000)
   string(REPLACE ":" "_" vname "${variant}")
   add_test(NAME GemmVariant.${vname} COMMAND test_kernels_basic --gtest_filter=Gemm*:Shapes/Gemm*)
-  set_tests_properties(GemmVariant.${vname} PROPERTIES ENVIRONMENT "ENDODEPTH_GEMM=${variant}" LABELS kernels)
+  set_tests_properties(GemmVariant.${vname} PROPERTIES ENVIRONMENT "ENDODEPTH_GEMM=${variant};${ENDODEPTH_TEST_ENV}"
+                                                 LABELS kernels)
 endforeach()
 
 # --- kernels: CNN ---------------------------------------------------------------------------------------------------
@@ -58,7 +70,8 @@ endodepth_add_test(test_kernels_attention SOURCES kernels/test_linear.cpp kernel
                    kernels/test_attention.cpp kernels/test_sinkhorn.cpp LABELS kernels)
 # The optimal transport's GPU variant ("group", one work-group per sequence) on PoCL too, whose default is "rows".
 add_test(NAME SinkhornVariant.group COMMAND test_kernels_attention --gtest_filter=OptimalTransport*)
-set_tests_properties(SinkhornVariant.group PROPERTIES ENVIRONMENT "ENDODEPTH_SINKHORN=group" LABELS kernels)
+set_tests_properties(SinkhornVariant.group PROPERTIES ENVIRONMENT "ENDODEPTH_SINKHORN=group;${ENDODEPTH_TEST_ENV}"
+                                               LABELS kernels)
 
 # --- nets ------------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_nets SOURCES nets/test_module.cpp nets/test_checkpoint.cpp LIBS endodepth_nets LABELS nets)

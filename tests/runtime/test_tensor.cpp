@@ -1,5 +1,8 @@
-// Tensors: host transfers, shape checks that name the op, the buffer pool.
+// Tensors: host transfers, shape checks that name the op, the buffer pool and its guard zones.
 #include <gtest/gtest.h>
+
+#include <memory>
+#include <string>
 
 #include "runtime/context.h"
 #include "runtime/error.h"
@@ -100,6 +103,77 @@ TEST(BufferPool, FreedBuffersAreReused) {
   }
   pool->trim();
   EXPECT_EQ(pool->stats().bytes_cached, 0u);
+}
+
+// A pool with guard zones on the global context's queue, whatever ENDODEPTH_POOL_GUARD says.
+std::shared_ptr<BufferPool> guardedPool() {
+  auto& ctx = Context::global();
+  return std::make_shared<BufferPool>(ctx.clContext(), ctx.queue(), true);
+}
+
+TEST(BufferPoolGuard, CatchesAKernelWritingPastTheEnd) {
+  const auto pool = guardedPool();
+  const int n = 1000;  // 4000 bytes, not a multiple of the fill kernel's 64-wide work-groups
+  {
+    const Storage s(pool, n * sizeof(float));
+    // One element too many: the float right after the requested bytes, well inside the size class.
+    launch1d({"elementwise.cl", "fill"}, n + 1, 64, s.buffer(), n + 1, 1.0f);
+  }
+  const std::string msg = errorOf([&] { pool->checkGuards(); });
+  EXPECT_NE(msg.find("1 overwritten pool guard"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("allocation of 4000 bytes"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("first bad byte at offset 4000 (0 past the end), 4 of the"), std::string::npos) << msg;
+  EXPECT_EQ(errorOf([&] { pool->checkGuards(); }), "") << "a failure is reported once";
+}
+
+TEST(BufferPoolGuard, SitsRightAfterTheRequestedBytes) {
+  const auto pool = guardedPool();
+  auto& queue = Context::global().queue();
+  const float one = 1.0f;
+  const std::size_t bytes = 1000;
+  {
+    const Storage s(pool, bytes);
+    ASSERT_GE(BufferPool::sizeClass(bytes + BufferPool::kGuardBytes), bytes + 100 + sizeof one);
+    queue.enqueueWriteBuffer(s.buffer(), CL_TRUE, bytes - sizeof one, sizeof one,
+                             &one);  // the last float: fine
+  }
+  EXPECT_EQ(errorOf([&] { pool->checkGuards(); }), "");
+  {
+    const Storage s(pool, bytes);  // the same buffer again, its guard written anew
+    queue.enqueueWriteBuffer(s.buffer(), CL_TRUE, bytes + 100, sizeof one, &one);  // past the end
+  }
+  const std::string msg = errorOf([&] { pool->checkGuards(); });
+  EXPECT_NE(msg.find("allocation of 1000 bytes"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("first bad byte at offset 1100 (100 past the end)"), std::string::npos) << msg;
+  EXPECT_EQ(pool->stats().reuses, 1u);
+}
+
+TEST(BufferPoolGuard, TheSuiteRunsWithItAndNormalOpsPass) {
+  if (!BufferPool::guardRequested())
+    GTEST_SKIP() << "ENDODEPTH_POOL_GUARD=1 is not set (tests/CMakeLists.txt sets it)";
+  const auto pool = Context::global().pool();
+  EXPECT_TRUE(pool->guarded());
+  Tensor x = Tensor::full({4097}, 1.0f);
+  for (int i = 0; i < 50; ++i) x = add(x, scale(x, 0.0f));
+  EXPECT_TRUE(testing::bitwiseEqual(x.toHost(), std::vector<float>(4097, 1.0f)));
+  EXPECT_EQ(errorOf([&] { pool->checkGuards(); }), "");
+}
+
+// An overwritten guard nobody asked about still fails the process: the pool aborts when it goes.
+TEST(BufferPoolGuardDeathTest, AnUnreportedOverwriteAbortsWhenThePoolGoes) {
+  GTEST_FLAG_SET(death_test_style,
+                 "threadsafe");  // the child starts afresh instead of forking an OpenCL process
+  EXPECT_DEATH(
+      {
+        auto pool = guardedPool();
+        {
+          const Storage s(pool, 64);
+          const float one = 1.0f;
+          Context::global().queue().enqueueWriteBuffer(s.buffer(), CL_TRUE, 64, sizeof one, &one);
+        }
+        pool.reset();
+      },
+      "never reported by checkGuards");
 }
 
 TEST(Tensor, QueuedOpsNeedNoFinishBetweenThem) {
