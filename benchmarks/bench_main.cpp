@@ -191,7 +191,7 @@ void BM_Conv2d(benchmark::State& state) {
   state.counters["flops"] = benchmark::Counter((backward ? 3.0 : 1.0) * convFlops(state),
                                                benchmark::Counter::kIsIterationInvariantRate);
 }
-// The shape (3x3 64->64 on 2x64x128x256) and STTR-light's: the backbone/tokenizer 16->16 at 1/2 of
+// The reference shape (3x3 64->64 on 2x64x128x256) and STTR-light's: the backbone/tokenizer 16->16 at 1/2 of
 // 256x512 and 64->64 at 1/4 (batch 2: left and right images).
 BENCHMARK(BM_Conv2d)
     ->ArgNames({"N", "Cin", "H", "W", "Cout", "bwd"})

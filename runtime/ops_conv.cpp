@@ -11,7 +11,7 @@
 // Every gradient is written in one rounding (beta 0 overwrite / 1 accumulate), so accumulation is exact.
 //
 // Direct path (CPUs, runtime/gemm_tuning.h convConfigFor "direct"): stride-1 convolutions with kw == 3 and
-// padding <= k - 1 (STTR-light's and the 3x3 s1 p1) skip im2col altogether (kernels/conv_direct.cl):
+// padding <= k - 1 (STTR-light's 3x3 s1 p1, the benchmarked shape) skip im2col altogether (kernels/conv_direct.cl):
 //   forward:  y = conv_direct_fwd(pad(x, p), pack(w))                         (bias fused into the store)
 //   dx:       dx = conv_direct_fwd(pad(G, k - 1 - p), pack(flip(w)^T))      (beta fused into the store)
 //   dW:       per block of output rows a partial dW from G and a padded channel-last copy of x (conv_pad_cl),
