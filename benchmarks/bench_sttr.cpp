@@ -1,4 +1,4 @@
-// Whole STTR-light steps (cli/sttr_bench_step.h, the same steps `endodepth bench` times): a training step
+// Whole STTR-light steps (train/whole_step.h, the same steps `endodepth bench` times): a training step
 // (forward with GT occlusion, the four STTR losses + 0.05 OP loss, backward, clip 0.1, AdamW, clearing the tape)
 // and an inference step (eval-mode forward without a tape, read-back of the disparity), on one synthetic pair
 // with random weights, at 128x256 and 256x512.

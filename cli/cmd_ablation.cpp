@@ -3,7 +3,7 @@
 // initialisation, sample order, augmentations and step budget, then evaluated on the same test frames and printed
 // as one table (docs/ablation.md).
 //
-//   OUT/<variant>/          the run folder of each variant (cli/trainer.h) and its evaluation (eval/)
+//   OUT/<variant>/          the run folder of each variant (train/trainer.h) and its evaluation (eval/)
 //   OUT/pretrain/           the optional shared pre-training run (--pretrain-steps; STTR's losses only)
 //   OUT/ablation.md         the table (Markdown) with the budget, seed and settings
 //   OUT/ablation.json/.csv  every variant's ALL figures and per-sequence figures

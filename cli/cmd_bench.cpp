@@ -1,5 +1,5 @@
 // `endodepth bench --what train-step|infer --size HxW [--repeat N] [--device ...]`: times whole STTR-light steps
-// (cli/sttr_bench_step.h: random weights, one synthetic pair rendered at the size) on the selected device and
+// (train/whole_step.h: random weights, one synthetic pair rendered at the size) on the selected device and
 // prints one JSON object, so that anyone can measure their own device:
 //
 //   {"what":"train-step","size":"256x512","height":256,"width":512,"device":"...","repeat":3,

@@ -1,9 +1,9 @@
 // `endodepth demo`: the product's main job on the embedded default dataset, end to end and small enough for two
 // CPU cores (the README's Quick start runs it):
 //   1. render a small synthetic endoscopic stereo set (data/synth.h): training and test pairs with exact GT;
-//   2. train STTR-light with STTR's losses + 0.05 L_OP (cli/trainer.h), validating on the test pairs;
+//   2. train STTR-light with STTR's losses + 0.05 L_OP (train/trainer.h), validating on the test pairs;
 //   3. evaluate the untrained (seeded) model, the trained model and OpenCV's StereoSGBM on the test pairs
-//      (cli/evaluation.h) and print the comparison in the paper's Table 1 layout;
+//      (eval/evaluation.h) and print the comparison in the paper's Table 1 layout;
 //   4. leave depth maps (EXR + colour PNG), error maps, coloured point clouds (PLY), log.csv and curves.png in --out.
 // It fails (non-zero exit) when training did not lower the test depth MAE below the untrained model's.
 #include <fmt/core.h>

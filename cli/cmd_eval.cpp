@@ -1,5 +1,5 @@
 // `endodepth eval`: depth MAE / RMSE per sequence and ALL (the paper's Table 1), EPE, 3-px error and occlusion IoU
-// of STTR-light or OpenCV's StereoSGBM on a dataset with ground truth (cli/evaluation.h; docs/evaluation.md).
+// of STTR-light or OpenCV's StereoSGBM on a dataset with ground truth (eval/evaluation.h; docs/evaluation.md).
 #include <fmt/core.h>
 
 #include <algorithm>

@@ -1,4 +1,4 @@
-// `endodepth train`: trains STTR-light with STTR's losses plus the weighted OP loss (cli/trainer.h does the work;
+// `endodepth train`: trains STTR-light with STTR's losses plus the weighted OP loss (train/trainer.h does the work;
 // docs/training.md describes the recipe, the flags and the run folder).
 #include <fmt/core.h>
 

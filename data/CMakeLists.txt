@@ -1,6 +1,6 @@
 # endodepth_data: dataset readers, rectification, calibration checks, the synthetic endoscopic generator,
-# image/depth I/O, run logs (progress lines, CSV) and plots. Host-only (OpenCV, OpenEXR, Eigen); it uses runtime/error.h for endodepth::Error and nothing else
-# from runtime/, so it never touches OpenCL.
+# image/depth I/O, run logs (progress lines, CSV) and plots. Host-only (OpenCV, OpenEXR, Eigen); it uses
+# runtime/error.h for endodepth::Error and nothing else from runtime/, so it never touches OpenCL.
 add_library(endodepth_data STATIC
   calib.cpp
   datasets.cpp

@@ -1,5 +1,5 @@
-// Evaluation of a stereo depth method on a dataset with ground truth (docs/design.md, "Evaluation", the paper's Table 1):
-// depth MAE / RMSE in mm per sequence and over ALL, disparity EPE and 3-px error, occlusion IoU, written as
+// Evaluation of a stereo depth method on a dataset with ground truth (docs/design.md, "Evaluation"; the paper's
+// Table 1): depth MAE / RMSE in mm per sequence and over ALL, disparity EPE and 3-px error, occlusion IoU, written as
 // metrics.json, metrics.csv and frames.csv, with error maps and point clouds for a few frames. `endodepth eval`
 // (cli/cmd_eval.cpp) wraps it; `endodepth ablation` prints several results as the rows of one table.
 //

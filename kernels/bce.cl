@@ -1,4 +1,4 @@
-// Losses of the specularity networks (runtime/ops_bce.h): element-wise binary cross-entropy on probabilities
+// Losses of the specularity networks (loss/bce.h): element-wise binary cross-entropy on probabilities
 // (PyTorch's F.binary_cross_entropy with reduction='none': logs clamped at -100, optional per-element weight) and
 // element-wise absolute difference (the terms of an L1 loss). 1-D over n elements, fixed local size 64, every
 // kernel guards i < n. Backward kernels take beta (0 overwrites, 1 accumulates).

@@ -1,5 +1,5 @@
-// Geometry of depth maps (docs/design.md, "Losses", derivation in docs/oploss.md); the Oriented Point (OP) loss itself is
-// in kernels/oploss.cl.
+// Geometry of depth maps (docs/design.md, "Losses"; derivation in docs/oploss.md); the Oriented Point (OP) loss
+// itself is in kernels/oploss.cl.
 //
 // Layouts: a depth map is [B, H, W] (row-major, x = column, y = row, 0-based); point images, Sobel gradients and
 // normals are planar [B, 3, H, W]. Intrinsics fx, fy, cx, cy in pixels. Every kernel is 1-D over pixels with a

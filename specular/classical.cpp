@@ -1,4 +1,4 @@
-// Classical highlight detection (Arnold et al. 2010 style) and inpainting; see data/specular.h.
+// Classical highlight detection (Arnold et al. 2010 style) and inpainting; see specular/classical.h.
 #include "specular/classical.h"
 
 #include <fmt/format.h>

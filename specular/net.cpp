@@ -1,4 +1,4 @@
-// The two-stage specularity network (nets/specular.h).
+// The two-stage specularity network (specular/net.h).
 #include "specular/net.h"
 
 #include <fmt/format.h>

@@ -11,7 +11,7 @@
 //
 // or, for one image, `cv::Mat despecular(rgb, method, net, &mask)`. `none` returns the input; `classical` is the
 // OpenCV detector + inpainting (specular/classical.h, host only, no device needed); `net` runs the two-stage network
-// (specular/net.h) on the configured OpenCL device (call applyDeviceFlags first). docs/specular.md describes both.
+// (specular/net.h) on the configured OpenCL device (Context::configure first). docs/specular.md describes both.
 #pragma once
 
 #include <filesystem>

@@ -128,7 +128,7 @@ class NonFiniteError : public Error {
   std::string sample_;
 };
 
-// Trains (call applyDeviceFlags first). Throws endodepth::Error on bad input (naming the flag or file) and
+// Trains (Context::configure first). Throws endodepth::Error on bad input (naming the flag or file) and
 // NonFiniteError when a step's loss or gradient is not finite.
 TrainResult runTraining(const TrainConfig& config);
 

@@ -4,9 +4,9 @@
 //   SttrBenchStep s(SttrBenchStep::Kind::kTrain, 256, 512);  // random weights, one synthetic pair
 //   s.run();                                                  // one step; returns when the device is done
 //
-// A training step is what `endodepth train` does per batch (cli/sttr_step.h): zero the gradients, training-mode
-// forward with the GT occlusion mask, the four STTR losses (weights 1) + op_weight * L_OP (0.05), backward,
-// gradient-norm clipping at 0.1, an AdamW step (lr 1e-5, weight decay 1e-4), clearing the tape, and reading the
+// A training step is what `endodepth train` does per batch (train/objective.h): zero the gradients,
+// training-mode forward with the GT occlusion mask, the four STTR losses (weights 1) + op_weight * L_OP
+// (0.05), backward, gradient-norm clipping at 0.1, an AdamW step (lr 1e-5, weight decay 1e-4), clearing the tape, and reading the
 // loss back (the one host synchronisation a training loop makes to log it). An inference step is eval::predictSttr:
 // eval-mode forward without a tape and the read-back of the disparity and occlusion maps.
 #pragma once

@@ -1,4 +1,4 @@
-// Evaluation (cli/evaluation.h) and `endodepth eval` on a tiny synthetic set written by `endodepth synth`: exact
+// Evaluation (eval/evaluation.h) and `endodepth eval` on a tiny synthetic set written by `endodepth synth`: exact
 // metrics of an oracle and of a constant disparity offset against a host double reference, pixel-weighted merging
 // of sequences of different sizes, the sequence rule and the table, SGBM and STTR-light through the real command
 // (files, and SGBM far better than a zero-disparity guess), and errors that name the flag or file.

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Reference values for the specularity losses (runtime/ops_bce.h): binary cross-entropy on probabilities with and
+"""Reference values for the specularity losses (loss/bce.h): binary cross-entropy on probabilities with and
 without a per-element weight (F.binary_cross_entropy, reduction 'none' and 'mean'), and the L1 distance
 (torch.abs(a - b), F.l1_loss), from PyTorch.
 

@@ -1,4 +1,4 @@
-// Classical highlight detection + inpainting (data/specular.h) on synthetic pairs rendered with and without the
+// Classical highlight detection + inpainting (specular/classical.h) on synthetic pairs rendered with and without the
 // specular term (data/synth.h): detection IoU against the generator's highlight masks, and PSNR inside those masks
 // of the restored image against the clean one, compared with the untouched input.
 #include <gtest/gtest.h>

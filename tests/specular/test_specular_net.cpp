@@ -1,4 +1,4 @@
-// The two-stage specularity network (nets/specular.h) and the reusable stage (cli/cmd_despecular.h): structure,
+// The two-stage specularity network (specular/net.h) and the reusable stage (specular/stage.h): structure,
 // gradients reaching every parameter, the final blend, weight round trips, any-size inference, and a short fit
 // on synthetic pairs (data/synth.h) that must beat the untouched input inside the highlight masks.
 #include <gtest/gtest.h>

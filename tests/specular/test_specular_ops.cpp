@@ -1,4 +1,4 @@
-// The specularity losses (runtime/ops_bce.h): binary cross-entropy on probabilities (plain, weighted, mean) and
+// The specularity losses (loss/bce.h): binary cross-entropy on probabilities (plain, weighted, mean) and
 // the L1 terms. Gradient checks against double references (gradcheck.h: 1e-3 relative per element) and PyTorch
 // references (tests/reference/gen_specular.py -> data/specular.safetensors, float64 expected values):
 // |a - e| <= 1e-5 |e| + 1e-6 max|e|.

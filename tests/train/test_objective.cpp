@@ -1,6 +1,6 @@
-// The shared STTR-light objective and prediction helpers (cli/sttr_step.h): loss-weight parsing, host depth
-// conversion, batches from dataset samples, the objective's composition (STTR losses + w * L_OP with per-sample
-// intrinsics) and frame metrics.
+// The shared STTR-light objective and prediction helpers (train/objective.h, eval/predict.h): loss-weight
+// parsing, host depth conversion, batches from dataset samples, the objective's composition (STTR losses
+// + w * L_OP with per-sample intrinsics) and frame metrics.
 #include <gtest/gtest.h>
 
 #include <cmath>

@@ -1,4 +1,4 @@
-// `endodepth train` and the trainer behind it (cli/trainer.h): exact resume, a kill while a checkpoint is being
+// `endodepth train` and the trainer behind it (train/trainer.h): exact resume, a kill while a checkpoint is being
 // written, the non-finite stop, skipped samples, the run folder, the augmentation rules and the flag errors. Every
 // test writes its own tiny synthetic set (192x128) and trains a handful of steps on 128-pixel crops.
 #include <fcntl.h>
