@@ -39,6 +39,9 @@ endif()
 # <prefix>/bin/../share/endodepth/kernels), or this source tree.
 set(ENDODEPTH_SOURCE_KERNELS_DIR ${CMAKE_SOURCE_DIR}/kernels)
 set(ENDODEPTH_INSTALL_KERNELS_REL ${CMAKE_INSTALL_DATADIR}/endodepth/kernels)
+# The shipped weights, found the same way (ENDODEPTH_MODELS, <bin>/models, <prefix>/share/endodepth/models, models/).
+set(ENDODEPTH_SOURCE_MODELS_DIR ${CMAKE_SOURCE_DIR}/models)
+set(ENDODEPTH_INSTALL_MODELS_REL ${CMAKE_INSTALL_DATADIR}/endodepth/models)
 
 # The libraries, each folder including only those above it (tests/check_layers.cmake enforces it).
 add_subdirectory(runtime)
@@ -59,3 +62,5 @@ if(ENDODEPTH_BUILD_BENCHMARKS)
 endif()
 
 install(DIRECTORY kernels/ DESTINATION ${ENDODEPTH_INSTALL_KERNELS_REL} FILES_MATCHING PATTERN "*.cl" PATTERN "*.h")
+install(DIRECTORY models/ DESTINATION ${ENDODEPTH_INSTALL_MODELS_REL} FILES_MATCHING PATTERN "*.safetensors"
+        PATTERN "*.md")

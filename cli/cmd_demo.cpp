@@ -2,7 +2,8 @@
 // CPU cores (the README's Quick start runs it):
 //   1. render a small synthetic endoscopic stereo set (data/synth.h): training and test pairs with exact GT;
 //   2. train STTR-light with STTR's losses + 0.05 L_OP (train/trainer.h), validating on the test pairs;
-//   3. evaluate the untrained (seeded) model, the trained model and OpenCV's StereoSGBM on the test pairs
+//   3. evaluate the untrained (seeded) model, the trained model, the shipped model (models/, when found) and
+//      OpenCV's StereoSGBM on the test pairs
 //      (eval/evaluation.h) and print the comparison in the paper's Table 1 layout;
 //   4. leave depth maps (EXR + colour PNG), error maps, coloured point clouds (PLY), log.csv and curves.png in --out.
 // It fails (non-zero exit) when training did not lower the test depth MAE below the untrained model's.
@@ -127,6 +128,18 @@ void runDemo(const DemoOptions& o) {
     rows.push_back({p.name(), eval::evaluate(*test, p, eo)});
     eval::writeEvalOutputs(eo.out, rows.back().result);
   }
+  // The shipped model (models/sttr-light-endo.safetensors) next to the demo's own, when it is installed.
+  try {
+    const data::fs::path shipped = nets::shippedSttrWeights();
+    auto model = std::shared_ptr<nets::SttrLight>(nets::loadSttrModel(shipped));
+    model->eval();
+    eval::SttrPredictor p(model, "STTR-light, shipped");
+    eo.out = out / "eval" / "shipped";
+    rows.push_back({p.name(), eval::evaluate(*test, p, eo)});
+    eval::writeEvalOutputs(eo.out, rows.back().result);
+  } catch (const Error& e) {
+    fmt::print("      the shipped model is left out: {}\n", e.what());
+  }
   {
     eval::SgbmPredictor p;
     eo.out = out / "eval" / "sgbm";
@@ -161,7 +174,9 @@ void registerDemo(CLI::App& app) {
       "demo",
       "The main job on the embedded synthetic dataset: render stereo pairs, train STTR-light with the OP "
       "loss, "
-      "evaluate it against its untrained self and StereoSGBM, write depth maps, point clouds and curves");
+      "evaluate it against its untrained self, the shipped model and StereoSGBM, write depth maps, point "
+      "clouds "
+      "and curves");
   cmd->add_option("--out", o.out, "Output folder")->capture_default_str();
   cmd->add_option("--size", o.size, "Image size WxH (at least 128x128)")->capture_default_str();
   cmd->add_option("--train-pairs", o.train_pairs, "Training pairs to render")->capture_default_str();

@@ -10,6 +10,7 @@
 #include "runtime/autograd.h"
 #include "runtime/context.h"
 #include "runtime/error.h"
+#include "specular/net.h"
 #include "specular/stage.h"
 
 namespace endodepth::cli {
@@ -18,11 +19,12 @@ void addDespecularFlags(CLI::App& app, specular::StageConfig& flags) {
   app.add_option(
          "--despecular", flags.method,
          "Specularity removal applied to both views: none, classical (OpenCV detection + inpainting) or "
-         "net (two-stage network, needs --despecular-weights)")
+         "net (two-stage network, --despecular-weights or the shipped one)")
       ->check(CLI::IsMember({"none", "classical", "net"}))
       ->capture_default_str();
   app.add_option("--despecular-weights", flags.weights,
-                 "Weights of the specularity network (written by `endodepth despecular-train`)");
+                 "Weights of the specularity network (written by `endodepth despecular-train`; default: the "
+                 "shipped models/specular-net.safetensors)");
 }
 
 using specular::DespecularMethod;
@@ -40,7 +42,7 @@ struct DespecularCmdOptions {
 void runDespecular(DespecularCmdOptions& o) {
   const specular::DespecularMethod method = specular::parseDespecularMethod(o.method);
   if (method == specular::DespecularMethod::Net && o.weights.empty()) {
-    throw Error("despecular --method net needs --weights (a file written by `endodepth despecular-train`)");
+    o.weights = specular::shippedSpecularWeights().string();
   }
   o.p.inpaint = o.inpaint == "ns" ? specular::HighlightParams::Inpaint::NavierStokes
                                   : specular::HighlightParams::Inpaint::Telea;
@@ -75,7 +77,9 @@ void registerDespecular(CLI::App& app) {
   cmd->add_option("--in", o.in, "Input image (RGB; PNG, JPG, ...)")->required();
   cmd->add_option("--out", o.out, "Output image (format from the extension)")->required();
   cmd->add_option("--mask-out", o.mask_out, "Write the highlight mask here (255 = highlight)");
-  cmd->add_option("--weights", o.weights, "Network weights (method net), from `endodepth despecular-train`");
+  cmd->add_option("--weights", o.weights,
+                  "Network weights (method net), from `endodepth despecular-train` (default: the shipped "
+                  "models/specular-net.safetensors)");
   addDeviceFlags(*cmd, o.dev);
   auto* g = cmd->add_option_group("classical", "Thresholds of the classical detector (docs/specular.md)");
   g->add_option("--abs-threshold", o.p.abs_threshold, "Absolute grey threshold T_abs")->capture_default_str();

@@ -13,6 +13,7 @@
 #include "data/datasets.h"
 #include "data/fs.h"
 #include "eval/evaluation.h"
+#include "nets/sttr.h"
 #include "runtime/error.h"
 #include "specular/stage.h"
 
@@ -28,6 +29,8 @@ struct EvalCliOptions {
   double hamlyn_baseline_mm = data::kHamlynDefaultBaselineMm, hamlyn_depth_scale = 1.0, png_depth_scale = 1.0;
   bool quiet = false;
   eval::SgbmParams sgbm;
+  double scale = 1.0;          // sttr-light: input scale of eval::predictSttr
+  bool fill_occluded = false;  // sttr-light: eval::fillOccluded
   DeviceFlags device;
   specular::StageConfig despecular;
 };
@@ -46,10 +49,9 @@ void runEval(const EvalCliOptions& o) {
     throw Error(fmt::format("--dataset {}: unknown dataset kind (one of {})", o.dataset, joined(kKinds)));
   if (o.model != "sttr-light" && o.model != "sgbm")
     throw Error(fmt::format("--model {}: unknown model (sttr-light, sgbm)", o.model));
-  if (o.model == "sttr-light" && o.weights.empty())
-    throw Error(
-        "--weights is required with --model sttr-light (a .safetensors file, e.g. from init-weights)");
-  if (!o.weights.empty()) data::requireFile(o.weights, "--weights");
+  const std::string weights =
+      o.model == "sttr-light" && o.weights.empty() ? nets::shippedSttrWeights().string() : o.weights;
+  if (!weights.empty()) data::requireFile(weights, "--weights");
   std::error_code ec;
   if (!data::fs::is_directory(o.data, ec)) throw Error(fmt::format("--data {}: not a directory", o.data));
   if (o.all != "pixel" && o.all != "frame")
@@ -89,8 +91,9 @@ void runEval(const EvalCliOptions& o) {
   if (o.model == "sgbm") {
     predictor = std::make_unique<eval::SgbmPredictor>(sgbm);
   } else {
-    predictor = std::make_unique<eval::SttrPredictor>(
-        std::shared_ptr<nets::SttrLight>(nets::loadSttrModel(o.weights)));
+    predictor =
+        std::make_unique<eval::SttrPredictor>(std::shared_ptr<nets::SttrLight>(nets::loadSttrModel(weights)),
+                                              "sttr-light", o.scale, o.fill_occluded);
   }
 
   eval::EvalOptions eo;
@@ -127,6 +130,7 @@ void runEval(const EvalCliOptions& o) {
     fmt::print("{} of the GT pixels ({:.2f} %) had no prediction of {}'s own ({})\n", r.all.no_prediction,
                100.0 * r.all.noPredictionShare(), r.model,
                o.model == "sgbm" ? fmt::format("--sgbm-invalid {}", eval::sgbmInvalidName(sgbm.invalid))
+               : o.fill_occluded ? std::string("occluded, --fill-occluded: filled from the left, or depth 0")
                                  : std::string("scored as depth 0"));
   }
   fmt::print(
@@ -151,7 +155,18 @@ void registerEval(CLI::App& app) {
   cmd->add_option("--data", o.data, "Dataset folder (layouts in docs/data.md)")->required();
   cmd->add_option("--model", o.model, "sttr-light or sgbm (OpenCV StereoSGBM, the classical baseline)")
       ->capture_default_str();
-  cmd->add_option("--weights", o.weights, "STTR-light weights (.safetensors); required with sttr-light");
+  cmd->add_flag(
+      "--fill-occluded", o.fill_occluded,
+      "sttr-light: give the pixels it predicts occluded the nearest non-occluded disparity to their left "
+      "(the left border's: to their right), as --sgbm-invalid fill does for SGBM");
+  cmd->add_option(
+         "--scale", o.scale,
+         "sttr-light: run the network on each pair resized by this factor, the disparity resized back "
+         "(0.25 for 1280x1024 frames with the shipped model)")
+      ->capture_default_str();
+  cmd->add_option(
+      "--weights", o.weights,
+      "STTR-light weights (.safetensors; default: the shipped models/sttr-light-endo.safetensors)");
   cmd->add_option(
          "--max-depth", o.max_depth,
          "Evaluate GT depth <= MM only (-1 = the dataset's default: 150 scared, 300 hamlyn, none else; "

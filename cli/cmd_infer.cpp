@@ -16,7 +16,9 @@
 #include "data/image_io.h"
 #include "data/io_depth.h"
 #include "data/visualize.h"
-#include "loss/depth.h"
+#include "eval/evaluation.h"
+#include "eval/predict.h"
+#include "nets/sttr.h"
 #include "runtime/autograd.h"
 #include "runtime/error.h"
 #include "specular/stage.h"
@@ -26,18 +28,15 @@ namespace {
 
 struct InferOptions {
   std::string model = "sttr-light", weights, left, right, out, calib;
+  double scale = 1.0;     // input scale of eval::predictSttr
+  int sgbm_num_disp = 0;  // --model sgbm: numDisparities (0 = width / 4, rounded up to 16)
+  bool fill_occluded = false;
   DeviceFlags device;
   specular::StageConfig despecular;  // --despecular none|classical|net, applied to both views before matching
 };
 
-cv::Mat toMat(const std::vector<float>& v, int h, int w) {
-  cv::Mat m(h, w, CV_32FC1);
-  std::copy(v.begin(), v.end(), m.ptr<float>());
-  return m;
-}
-
-void runInfer(const InferOptions& o) {
-  checkModelName(o.model);
+void runInfer(InferOptions& o) {
+  if (o.model != "sgbm") checkModelName(o.model);
   StereoPair pair = readSttrPair(o.left, o.right);
   data::Camera cam;
   if (!o.calib.empty()) {
@@ -55,37 +54,51 @@ void runInfer(const InferOptions& o) {
     pair.left = stage.apply(pair.left);
     pair.right = stage.apply(pair.right);
   }
-  auto model = nets::loadSttrModel(o.weights);
-  model->eval();
   const int H = pair.left.rows, W = pair.left.cols;
-  NoGradGuard no_grad;
-  const auto [left, right] = sttrInputs(pair);
-  const nets::SttrOutput out = model->forward(left, right);
-  const cv::Mat disp = toMat(out.disp.toHost(), H, W);
-  const cv::Mat occ = toMat(out.occ.toHost(), H, W);
+  eval::SttrPrediction p;
+  if (o.model == "sgbm") {  // the classical baseline; invalid pixels filled from the left, as `eval` does
+    eval::SgbmParams sp;
+    sp.num_disparities = o.sgbm_num_disp > 0 ? o.sgbm_num_disp : std::max(16, (W / 4 + 15) / 16 * 16);
+    sp.validate();
+    data::Sample s;
+    s.left = pair.left;
+    s.right = pair.right;
+    s.camera = cam;
+    eval::SgbmPredictor sgbm(sp);
+    const eval::Prediction sg = sgbm.predict(s);
+    p.disparity = sg.disparity;
+    p.depth = sg.depth;
+    o.weights.clear();
+  } else {
+    if (o.weights.empty()) o.weights = nets::shippedSttrWeights().string();
+    auto model = nets::loadSttrModel(o.weights);
+    model->eval();
+    p = eval::predictSttr(*model, pair.left, pair.right, cam, o.scale);
+    if (o.fill_occluded) eval::fillOccluded(p, cam);
+  }
+  const cv::Mat& disp = p.disparity;
+  const cv::Mat& occ = p.occlusion;
   const data::fs::path dir(o.out);
   data::writePfm(dir / "disparity.pfm", disp);
-  data::writePfm(dir / "occlusion.pfm", occ);
+  if (!occ.empty()) data::writePfm(dir / "occlusion.pfm", occ);
   nlohmann::json j;
   j["model"] = o.model;
+  if (!o.weights.empty()) j["weights"] = o.weights;
+  j["scale"] = o.scale;
+  j["fill_occluded"] = o.fill_occluded;
   j["despecular"] = specular::despecularMethodName(stage.method());
   j["width"] = W;
   j["height"] = H;
   j["disparity"] = (dir / "disparity.pfm").string();
-  j["occlusion"] = (dir / "occlusion.pfm").string();
+  if (!occ.empty()) j["occlusion"] = (dir / "occlusion.pfm").string();
   if (!o.calib.empty()) {
-    StereoRig rig;
-    rig.fx = static_cast<float>(cam.fx);
-    rig.baseline = static_cast<float>(cam.baseline_mm);
-    rig.doffs = static_cast<float>(cam.doffs);
-    cv::Mat depth = toMat(dispToDepth(out.disp, rig).toHost(), H, W);
-    // a disparity at or below the clamp has no meaningful depth: 0 (invalid)
-    for (int i = 0; i < H * W; ++i) {
-      if (!(disp.ptr<float>()[i] + rig.doffs > rig.disp_min)) depth.ptr<float>()[i] = 0.0f;
-    }
+    const cv::Mat& depth = p.depth;  // 0 where the disparity is at or below the clamp (no meaningful depth)
     data::writeExr(dir / "depth.exr", depth);
     data::writePfm(dir / "depth.pfm", depth);
     data::writeImage8(dir / "depth_color.png", data::colourDepth(depth));
+    data::writeImage8(dir / "depth_scale.png",
+                      data::colourDepthWithScale(depth, data::depthPercentileRange(depth), "depth mm"));
+    data::writeImage8(dir / "points_view.png", data::renderPointCloud(depth, occ, pair.left, cam));
     j["points"] = data::writePly(dir / "points.ply", depth, occ, pair.left, cam,
                                  "endodepth infer (STTR-light), units mm");
     j["depth"] = (dir / "depth.exr").string();
@@ -102,15 +115,31 @@ void registerInfer(CLI::App& app) {
       app.add_subcommand("infer",
                          "STTR-light inference (official eval() mode) on a rectified stereo pair: "
                          "disparity.pfm, occlusion.pfm and, with --calib, depth.exr/.pfm, depth_color.png, "
-                         "points.ply");
-  addModelFlag(*cmd, o.model);
-  cmd->add_option("--weights", o.weights, "Weights (.safetensors, official state_dict names)")->required();
+                         "depth_scale.png (with its colour bar), points.ply and points_view.png");
+  cmd->add_option("--model", o.model, "sttr-light, or sgbm (OpenCV StereoSGBM, the classical baseline)")
+      ->capture_default_str();
+  cmd->add_option("--sgbm-num-disp", o.sgbm_num_disp,
+                  "--model sgbm: numDisparities, a multiple of 16 (0 = a quarter of the width, rounded up)")
+      ->capture_default_str();
+  cmd->add_option("--weights", o.weights,
+                  "Weights (.safetensors, official state_dict names; default: the shipped "
+                  "models/sttr-light-endo.safetensors)");
   cmd->add_option("--left", o.left, "Left image (8-bit RGB/RGBA/grey PNG or JPG, at least 128x128)")
       ->required();
   cmd->add_option("--right", o.right, "Right image, same size")->required();
   cmd->add_option("--out", o.out, "Output folder (created)")->required();
   cmd->add_option("--calib", o.calib,
                   "Rectified calibration calib.json (fx, fy, cx, cy, baseline_mm, doffs)");
+  cmd->add_flag(
+      "--fill-occluded", o.fill_occluded,
+      "Give the pixels the network predicts occluded the nearest non-occluded disparity to their left "
+      "(at the left border: to their right), so that depth.exr has a value everywhere; points.ply "
+      "leaves occluded pixels out either way");
+  cmd->add_option(
+         "--scale", o.scale,
+         "Run the network on the pair resized by this factor and resize the disparity back (e.g. 0.25 "
+         "for 1280x1024 frames with the shipped model, which works best near 320x256)")
+      ->capture_default_str();
   addDespecularFlags(*cmd, o.despecular);
   addDeviceFlags(*cmd, o.device);
   cmd->callback([] { runInfer(o); });

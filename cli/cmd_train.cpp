@@ -89,6 +89,10 @@ void registerTrain(CLI::App& app) {
   cmd->add_option("--lr", c.lr, "AdamW learning rate")->capture_default_str();
   cmd->add_option("--weight-decay", c.weight_decay, "AdamW weight decay")->capture_default_str();
   cmd->add_option("--clip", c.clip, "Gradient-norm clipping")->capture_default_str();
+  cmd->add_option("--lr-backbone", c.lr_backbone,
+                  "Learning rate of the backbone (backbone.*; default: --lr), decayed as --lr");
+  cmd->add_option("--lr-regression", c.lr_regression,
+                  "Learning rate of the regression head (regression_head.*; default: --lr), decayed as --lr");
   cmd->add_option("--lr-decay", c.lr_decay, "Exponential learning-rate decay per epoch (1 = none)")
       ->capture_default_str();
   cmd->add_option("--op-weight", c.loss.op_weight, "Weight w of the OP loss (0 = STTR's losses only)")

@@ -79,6 +79,87 @@ cv::Mat colourDepth(const cv::Mat& depth, ValueRange range) {
   return rgb;
 }
 
+cv::Mat colourDepthWithScale(const cv::Mat& depth, ValueRange range, std::string_view label) {
+  const cv::Mat map = colourDepth(depth, range);
+  const int H = map.rows, bar_w = std::max(12, H / 24), text_w = 8 * std::max(6, H / 20);
+  const double font = std::max(0.35, H / 640.0);
+  const int margin = std::max(14, static_cast<int>(24 * font)), thick = font > 0.6 ? 2 : 1;
+  cv::Mat out(H, map.cols + bar_w + text_w + 8, CV_8UC3, cv::Scalar(255, 255, 255));
+  map.copyTo(out(cv::Rect(0, 0, map.cols, H)));
+  const int top = margin, bottom = H - margin / 2, x0 = map.cols + 4;
+  if (bottom - top < 8) return out;
+  cv::Mat grey(bottom - top, 1, CV_8UC1);
+  for (int y = 0; y < grey.rows; ++y)  // near (lo) at the top = red, as in the map
+    grey.at<std::uint8_t>(y) = static_cast<std::uint8_t>(std::lround(255.0 * (1.0 - y / (grey.rows - 1.0))));
+  cv::Mat bar;
+  cv::resize(turboRgb(grey), bar, cv::Size(bar_w, grey.rows), 0, 0, cv::INTER_NEAREST);
+  bar.copyTo(out(cv::Rect(x0, top, bar_w, bar.rows)));
+  const cv::Scalar black(0, 0, 0);
+  cv::putText(out, std::string(label), cv::Point(x0, top - 6), cv::FONT_HERSHEY_SIMPLEX, font * 0.9, black,
+              thick, cv::LINE_AA);
+  for (int i = 0; i <= 4; ++i) {
+    const int y = top + static_cast<int>(std::lround(i * (bar.rows - 1) / 4.0));
+    const double v = range.lo + (range.hi - range.lo) * i / 4.0;
+    cv::line(out, cv::Point(x0 + bar_w, y), cv::Point(x0 + bar_w + 4, y), black, 1);
+    cv::putText(out, fmt::format("{:.0f}", v), cv::Point(x0 + bar_w + 6, y + static_cast<int>(5 * font)),
+                cv::FONT_HERSHEY_SIMPLEX, font, black, thick, cv::LINE_AA);
+  }
+  return out;
+}
+
+cv::Mat renderPointCloud(const cv::Mat& depth, const cv::Mat& occlusion, const cv::Mat& rgb,
+                         const Camera& camera, double yaw_deg, double pitch_deg) {
+  requireFloat(depth, "renderPointCloud");
+  if (rgb.size() != depth.size() || rgb.type() != CV_8UC3)
+    throw Error("renderPointCloud: the colours must be CV_8UC3 of the depth's size");
+  if (!occlusion.empty() && (occlusion.size() != depth.size() || occlusion.type() != CV_32FC1))
+    throw Error("renderPointCloud: the occlusion map must be CV_32FC1 of the depth's size");
+  struct P {
+    cv::Vec3d x;
+    cv::Vec3b c;
+  };
+  std::vector<P> pts;
+  std::vector<double> zs;
+  for (int y = 0; y < depth.rows; ++y) {
+    for (int x = 0; x < depth.cols; ++x) {
+      const float z = depth.at<float>(y, x);
+      if (!validDepth(z) || (!occlusion.empty() && occlusion.at<float>(y, x) > 0.5f)) continue;
+      pts.push_back(
+          {{(x - camera.cx) * z / camera.fx, (y - camera.cy) * z / camera.fy, z}, rgb.at<cv::Vec3b>(y, x)});
+      zs.push_back(z);
+    }
+  }
+  cv::Mat out(depth.size(), CV_8UC3, cv::Scalar(40, 40, 40));
+  if (pts.empty()) return out;
+  std::nth_element(zs.begin(), zs.begin() + zs.size() / 2, zs.end());
+  const double zc = zs[zs.size() / 2];
+  const cv::Vec3d centre(0.0, 0.0, zc);
+  const double a = yaw_deg * CV_PI / 180.0, b = pitch_deg * CV_PI / 180.0;
+  const cv::Matx33d ry(std::cos(a), 0, std::sin(a), 0, 1, 0, -std::sin(a), 0, std::cos(a));
+  const cv::Matx33d rx(1, 0, 0, 0, std::cos(b), -std::sin(b), 0, std::sin(b), std::cos(b));
+  const cv::Matx33d R = rx * ry;
+  const double pull = 0.6 * zc;  // the virtual camera steps back so that the turned cloud stays in view
+  cv::Mat zbuf(depth.size(), CV_64FC1, cv::Scalar(std::numeric_limits<double>::infinity()));
+  for (const P& p : pts) {
+    const cv::Vec3d q = R * (p.x - centre) + centre + cv::Vec3d(0.0, 0.0, pull);
+    if (q[2] <= 1e-3) continue;
+    const int u = static_cast<int>(std::lround(camera.fx * q[0] / q[2] + camera.cx));
+    const int v = static_cast<int>(std::lround(camera.fy * q[1] / q[2] + camera.cy));
+    for (int dv = 0; dv < 2; ++dv) {
+      for (int du = 0; du < 2; ++du) {
+        const int uu = u + du, vv = v + dv;
+        if (uu < 0 || vv < 0 || uu >= out.cols || vv >= out.rows) continue;
+        double& zb = zbuf.at<double>(vv, uu);
+        if (q[2] < zb) {
+          zb = q[2];
+          out.at<cv::Vec3b>(vv, uu) = p.c;
+        }
+      }
+    }
+  }
+  return out;
+}
+
 cv::Mat depthErrorMap(const cv::Mat& pred, const cv::Mat& gt, float max_depth) {
   requireFloat(pred, "depthErrorMap (prediction)");
   requireFloat(gt, "depthErrorMap (ground truth)");

@@ -28,6 +28,18 @@ ValueRange depthPercentileRange(const cv::Mat& depth, double lo_pct = 2.0, doubl
 cv::Mat colourDepth(const cv::Mat& depth);
 cv::Mat colourDepth(const cv::Mat& depth, ValueRange range);
 
+// The colour map with its scale: colourDepth(depth, range) and, on the right, a vertical turbo bar labelled in mm
+// (near at the top; `label` above the bar, e.g. "depth mm"). CV_8UC3 RGB, the image's height, wider by the bar.
+cv::Mat colourDepthWithScale(const cv::Mat& depth, ValueRange range, std::string_view label = "mm");
+
+// A picture of the point cloud that writePly writes, seen from a virtual camera turned by `yaw_deg` about the
+// vertical and `pitch_deg` about the horizontal axis through the cloud's median point (same intrinsics, pulled
+// back so that the turned cloud stays in view): each point a 2x2 splat in its colour, the nearest point wins,
+// background dark grey. Points as writePly keeps them (finite depth > 0, not occluded). CV_8UC3 RGB, the
+// depth's size.
+cv::Mat renderPointCloud(const cv::Mat& depth, const cv::Mat& occlusion, const cv::Mat& rgb,
+                         const Camera& camera, double yaw_deg = 35.0, double pitch_deg = -20.0);
+
 // Signed per-pixel depth error pred - gt (CV_32FC1, mm) at the pixels a depth metric evaluates: GT finite, > 0 and
 // <= max_depth when max_depth > 0. NaN elsewhere (no GT, beyond max_depth) and where the prediction is not finite.
 cv::Mat depthErrorMap(const cv::Mat& pred, const cv::Mat& gt, float max_depth = 0.0f);

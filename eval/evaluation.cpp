@@ -105,6 +105,12 @@ SavedFrame saveFrame(const fs::path& dir, const data::Sample& s, const cv::Mat& 
   const data::ValueRange range = data::depthPercentileRange(s.depth_mm);
   data::writeImage8(dir / "depth_color.png", data::colourDepth(p.depth, range));
   data::writeImage8(dir / "gt_depth_color.png", data::colourDepth(s.depth_mm, range));
+  // the same two with their colour bar (the GT's range), and pictures of both point clouds
+  data::writeImage8(dir / "depth_scale.png", data::colourDepthWithScale(p.depth, range, "depth mm"));
+  data::writeImage8(dir / "gt_depth_scale.png", data::colourDepthWithScale(s.depth_mm, range, "GT mm"));
+  data::writeImage8(dir / "points_view.png",
+                    data::renderPointCloud(p.depth, p.occlusion, left_shown, s.camera));
+  data::writeImage8(dir / "gt_points_view.png", data::renderPointCloud(s.depth_mm, {}, left_shown, s.camera));
   const cv::Mat err = data::depthErrorMap(p.depth, s.depth_mm, o.max_depth);
   data::writeExr(dir / "error_mm.exr", err);
   data::writeImage8(dir / "error_color.png", data::colourError(err, o.error_scale_mm, &sf.error_scale_mm));
@@ -138,34 +144,6 @@ int sgbmModeOf(const std::string& m) {
   if (m == "3way") return cv::StereoSGBM::MODE_SGBM_3WAY;
   if (m == "hh4") return cv::StereoSGBM::MODE_HH4;
   throw Error(fmt::format("--sgbm-mode {}: unknown mode (sgbm, hh, 3way, hh4)", m));
-}
-
-// Fills invalid disparities (mask 0) of each row with the nearest valid value to the left; a row's leading invalid
-// run takes the first valid value to its right; a row without a valid pixel stays 0.
-void fillFromLeft(cv::Mat& disp, const cv::Mat& valid) {
-  for (int y = 0; y < disp.rows; ++y) {
-    float* d = disp.ptr<float>(y);
-    const std::uint8_t* v = valid.ptr<std::uint8_t>(y);
-    int first = -1;
-    for (int x = 0; x < disp.cols; ++x) {
-      if (v[x]) {
-        first = x;
-        break;
-      }
-    }
-    if (first < 0) {
-      std::fill(d, d + disp.cols, 0.0f);
-      continue;
-    }
-    float last = d[first];
-    for (int x = 0; x < disp.cols; ++x) {
-      if (v[x]) {
-        last = d[x];
-      } else {
-        d[x] = last;  // x < first: the first valid value
-      }
-    }
-  }
 }
 
 // --------------------------------------------------------------------------------------------- CSV / table
@@ -238,19 +216,27 @@ std::string latexEscape(const std::string& s) {
 }  // namespace
 
 // ----------------------------------------------------------------------------------------------- predictors
-SttrPredictor::SttrPredictor(std::shared_ptr<nets::SttrLight> model, std::string name)
-    : model_(std::move(model)), name_(std::move(name)) {
+SttrPredictor::SttrPredictor(std::shared_ptr<nets::SttrLight> model, std::string name, double scale,
+                             bool fill_occluded)
+    : model_(std::move(model)), name_(std::move(name)), scale_(scale), fill_occluded_(fill_occluded) {
   if (!model_) throw Error("SttrPredictor: no model");
+  if (!(scale_ > 0.0) || !std::isfinite(scale_)) throw Error(fmt::format("--scale {}: must be > 0", scale_));
   model_->eval();
 }
 
 std::string SttrPredictor::configJson() const {
-  return nlohmann::json{{"model", "sttr-light"}, {"mode", "eval"}, {"disp_min_px", 1e-2}}.dump();
+  return nlohmann::json{{"model", "sttr-light"},
+                        {"mode", "eval"},
+                        {"disp_min_px", 1e-2},
+                        {"scale", scale_},
+                        {"fill_occluded", fill_occluded_}}
+      .dump();
 }
 
 Prediction SttrPredictor::predict(const data::Sample& sample) {
-  const SttrPrediction s = predictSttr(*model_, sample.left, sample.right, sample.camera);
+  SttrPrediction s = predictSttr(*model_, sample.left, sample.right, sample.camera, scale_);
   Prediction p;
+  if (fill_occluded_) p.predicted = fillOccluded(s, sample.camera) & (s.depth > 0.0f);
   p.disparity = s.disparity;
   p.occlusion = s.occlusion;
   p.depth = s.depth;
@@ -346,7 +332,7 @@ Prediction SgbmPredictor::predict(const data::Sample& s) {
   raw.convertTo(out.disparity, CV_32F, 1.0 / 16.0);
   out.predicted = raw >= static_cast<short>(p.min_disparity * 16);
   if (p.invalid == SgbmInvalid::Fill) {
-    fillFromLeft(out.disparity, out.predicted);
+    fillDisparityFromLeft(out.disparity, out.predicted);
   } else {
     out.disparity.setTo(std::numeric_limits<float>::quiet_NaN(), out.predicted == 0);
   }

@@ -58,7 +58,10 @@ class Predictor {
 // depth fx * B / (d + doffs) (0 where d + doffs <= 0.01 px).
 class SttrPredictor final : public Predictor {
  public:
-  explicit SttrPredictor(std::shared_ptr<nets::SttrLight> model, std::string name = "sttr-light");
+  // `scale`: the input scale of predictSttr (1 = the frame as it is). `fill_occluded`: fillOccluded (the
+  // pixels it fills count as no prediction of the model's own, as SGBM's invalid pixels do).
+  explicit SttrPredictor(std::shared_ptr<nets::SttrLight> model, std::string name = "sttr-light",
+                         double scale = 1.0, bool fill_occluded = false);
   std::string name() const override { return name_; }
   std::string configJson() const override;
   Prediction predict(const data::Sample& sample) override;
@@ -66,6 +69,8 @@ class SttrPredictor final : public Predictor {
  private:
   std::shared_ptr<nets::SttrLight> model_;
   std::string name_;
+  double scale_ = 1.0;
+  bool fill_occluded_ = false;
 };
 
 // OpenCV's StereoSGBM, the classical baseline. 0 = derived from the frame (documented in docs/evaluation.md).

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <opencv2/imgproc.hpp>
 
 #include "runtime/autograd.h"
 #include "runtime/error.h"
@@ -46,6 +47,64 @@ SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, co
   p.occlusion = toMat(out.occ.toHost(), H, W);
   p.depth = depthFromDisparity(p.disparity, camera);
   return p;
+}
+
+SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, const cv::Mat& right,
+                           const data::Camera& camera, double scale) {
+  if (!(scale > 0.0) || !std::isfinite(scale)) throw Error(fmt::format("--scale {}: must be > 0", scale));
+  if (scale == 1.0) return predictSttr(model, left, right, camera);
+  const int W = left.cols, H = left.rows;
+  const cv::Size small(std::max(1, static_cast<int>(std::lround(W * scale))),
+                       std::max(1, static_cast<int>(std::lround(H * scale))));
+  if (small.width < nets::kSttrMinSize || small.height < nets::kSttrMinSize) {
+    throw Error(fmt::format("--scale {}: {}x{} becomes {}x{}, below STTR-light's {}x{}", scale, W, H,
+                            small.width, small.height, nets::kSttrMinSize, nets::kSttrMinSize));
+  }
+  const int interp = scale < 1.0 ? cv::INTER_AREA : cv::INTER_LINEAR;
+  cv::Mat l, r;
+  cv::resize(left, l, small, 0, 0, interp);
+  cv::resize(right, r, small, 0, 0, interp);
+  SttrPrediction p = predictSttr(model, l, r, camera);
+  cv::Mat disp, occ;
+  cv::resize(p.disparity, disp, left.size(), 0, 0, cv::INTER_LINEAR);
+  cv::resize(p.occlusion, occ, left.size(), 0, 0, cv::INTER_LINEAR);
+  p.disparity = disp * (static_cast<double>(W) / small.width);
+  p.occlusion = occ;
+  p.depth = depthFromDisparity(p.disparity, camera);
+  return p;
+}
+
+void fillDisparityFromLeft(cv::Mat& disp, const cv::Mat& valid) {
+  for (int y = 0; y < disp.rows; ++y) {
+    float* d = disp.ptr<float>(y);
+    const std::uint8_t* v = valid.ptr<std::uint8_t>(y);
+    int first = -1;
+    for (int x = 0; x < disp.cols; ++x) {
+      if (v[x]) {
+        first = x;
+        break;
+      }
+    }
+    if (first < 0) {
+      std::fill(d, d + disp.cols, 0.0f);
+      continue;
+    }
+    float last = d[first];
+    for (int x = 0; x < disp.cols; ++x) {
+      if (v[x]) {
+        last = d[x];
+      } else {
+        d[x] = last;  // x < first: the first valid value
+      }
+    }
+  }
+}
+
+cv::Mat fillOccluded(SttrPrediction& p, const data::Camera& camera) {
+  const cv::Mat kept = p.occlusion <= 0.5f;
+  fillDisparityFromLeft(p.disparity, kept);
+  p.depth = depthFromDisparity(p.disparity, camera);
+  return kept;
 }
 
 cv::Mat depthFromDisparity(const cv::Mat& disparity, const data::Camera& camera, float disp_min) {

@@ -28,6 +28,24 @@ struct SttrPrediction {
 SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, const cv::Mat& right,
                            const data::Camera& camera);
 
+// The same at an input scale: both views resized by `scale` (cv::INTER_AREA below 1, bilinear above; at least
+// 128 x 128 after it), predicted, and the disparity and occlusion resized back to the input size (bilinear), the
+// disparity multiplied by input width / scaled width. The network then sees `scale` x the input's disparities
+// and texture scale: a model trained at a quarter of SCARED's resolution runs on full frames at scale 0.25, for
+// 1/16 of the memory and time. Depth uses `camera` (the input's). scale 1 is predictSttr above, bit for bit.
+SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, const cv::Mat& right,
+                           const data::Camera& camera, double scale);
+
+// Fills invalid disparities (`valid` CV_8UC1 0) of each row with the nearest valid value to the left; a row's
+// leading invalid run takes the first valid value to its right; a row without a valid pixel becomes 0. Pixels
+// occluded in the right view lie left of the foreground edge that hides them, so the value to their left is the
+// background's: the rule `eval` applies to StereoSGBM's invalid pixels.
+void fillDisparityFromLeft(cv::Mat& disparity, const cv::Mat& valid);
+// The same for STTR-light's own occlusion: pixels with occlusion probability > 0.5 (at the left border: the pixels
+// whose match falls outside the right view) take the fill above, the depth is recomputed with `camera`. Returns
+// the mask of the pixels kept (255) as the model predicted them.
+cv::Mat fillOccluded(SttrPrediction& p, const data::Camera& camera);
+
 // Host depth from disparity: fx * B / (d + doffs) where d + doffs > disp_min, else 0.
 cv::Mat depthFromDisparity(const cv::Mat& disparity, const data::Camera& camera, float disp_min = 1e-2f);
 

@@ -210,6 +210,10 @@ double sttrInitNormal(std::uint64_t seed, const std::string& name, std::uint64_t
 // `<bn>.num_batches_tracked` buffers; every other missing, unexpected or mis-shaped tensor is an error
 // naming it.
 void loadSttrWeights(SttrLight& model, const std::filesystem::path& path);
+// The shipped weights (models/sttr-light-endo.safetensors, found by findShippedModel), what infer and eval use
+// without --weights. Throws endodepth::Error naming the search path when they are missing.
+inline constexpr const char* kShippedSttrWeights = "sttr-light-endo.safetensors";
+std::filesystem::path shippedSttrWeights();
 // A model holding the weights of `path` (loadSttrWeights).
 std::unique_ptr<SttrLight> loadSttrModel(const std::filesystem::path& path);
 // Saves the parameters (F32) plus an I64 `num_batches_tracked` = 0 per BatchNorm, so that the file loads into

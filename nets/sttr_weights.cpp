@@ -8,6 +8,7 @@
 
 #include "nets/sttr.h"
 #include "runtime/error.h"
+#include "runtime/kernel_source.h"
 #include "runtime/safetensors.h"
 
 namespace endodepth::nets {
@@ -151,6 +152,15 @@ Tensor sttrNormalizeImages(const std::vector<std::vector<std::uint8_t>>& rgb, in
     }
   }
   return Tensor::fromHost(out, {static_cast<std::int64_t>(rgb.size()), 3, height, width});
+}
+
+std::filesystem::path shippedSttrWeights() {
+  try {
+    return findShippedModel(kShippedSttrWeights);
+  } catch (const Error& e) {
+    throw Error(
+        fmt::format("{}\npass --weights FILE, or train the model with tools/train-endo-model.sh", e.what()));
+  }
 }
 
 }  // namespace endodepth::nets

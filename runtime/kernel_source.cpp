@@ -72,33 +72,57 @@ void expand(const fs::path& path, std::set<fs::path>& done, std::vector<fs::path
 
 }  // namespace
 
-std::vector<fs::path> kernelSearchPath() {
+namespace {
+
+// $ENV, <exe>/<sub>, <exe>/../<install_rel>, <source_dir>: the search of kernelSearchPath / modelSearchPath.
+// `env_only`: a set $ENV is the whole search.
+std::vector<fs::path> searchPath(const char* env_name, const char* sub, const char* install_rel,
+                                 const char* source_dir, bool env_only = false) {
   std::vector<fs::path> dirs;
-  if (const char* env = std::getenv("ENDODEPTH_KERNELS"); env != nullptr && *env != '\0') {
-    if (!fs::is_directory(env)) {
-      throw Error(fmt::format("ENDODEPTH_KERNELS='{}' is not a directory", env));
-    }
+  if (const char* env = std::getenv(env_name); env != nullptr && *env != '\0') {
+    if (!fs::is_directory(env)) throw Error(fmt::format("{}='{}' is not a directory", env_name, env));
     dirs.emplace_back(env);
+    if (env_only) return dirs;
   }
   const fs::path exe = executableDir();
   if (!exe.empty()) {
-    dirs.push_back(exe / "kernels");
-    dirs.push_back(exe.parent_path() / ENDODEPTH_INSTALL_KERNELS_REL);
+    dirs.push_back(exe / sub);
+    dirs.push_back(exe.parent_path() / install_rel);
   }
-  if (std::string(ENDODEPTH_SOURCE_KERNELS_DIR).size() > 0) dirs.emplace_back(ENDODEPTH_SOURCE_KERNELS_DIR);
+  if (std::string(source_dir).size() > 0) dirs.emplace_back(source_dir);
   return dirs;
 }
 
-fs::path findKernelFile(const std::string& file) {
-  const auto dirs = kernelSearchPath();
+fs::path findIn(const std::vector<fs::path>& dirs, const std::string& file, const char* what,
+                const char* env_name) {
   for (const auto& d : dirs) {
     const fs::path p = d / file;
     if (fs::is_regular_file(p)) return p;
   }
   std::string searched;
   for (const auto& d : dirs) searched += "\n  " + d.string();
-  throw Error(fmt::format("kernel file '{}' not found; searched (set ENDODEPTH_KERNELS to override):{}", file,
-                          searched));
+  throw Error(
+      fmt::format("{} '{}' not found; searched (set {} to override):{}", what, file, env_name, searched));
+}
+
+}  // namespace
+
+std::vector<fs::path> kernelSearchPath() {
+  return searchPath("ENDODEPTH_KERNELS", "kernels", ENDODEPTH_INSTALL_KERNELS_REL,
+                    ENDODEPTH_SOURCE_KERNELS_DIR);
+}
+
+fs::path findKernelFile(const std::string& file) {
+  return findIn(kernelSearchPath(), file, "kernel file", "ENDODEPTH_KERNELS");
+}
+
+std::vector<fs::path> modelSearchPath() {
+  return searchPath("ENDODEPTH_MODELS", "models", ENDODEPTH_INSTALL_MODELS_REL, ENDODEPTH_SOURCE_MODELS_DIR,
+                    /*env_only=*/true);
+}
+
+fs::path findShippedModel(const std::string& file) {
+  return findIn(modelSearchPath(), file, "shipped model", "ENDODEPTH_MODELS");
 }
 
 KernelSource loadKernelSource(const fs::path& path) {

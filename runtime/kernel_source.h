@@ -1,4 +1,5 @@
-// Kernel sources: where kernels/*.cl are found at run time, and `#include "x.h"` resolution.
+// Kernel sources: where kernels/*.cl (and the shipped weights, models/*.safetensors) are found at run time, and
+// `#include "x.h"` resolution.
 #pragma once
 
 #include <cstdint>
@@ -14,6 +15,16 @@ namespace endodepth {
 //   3. <directory of the running binary>/../share/endodepth/kernels   (installed layout)
 //   4. the source tree's kernels/ folder, compiled in
 std::vector<std::filesystem::path> kernelSearchPath();
+
+// The same search for the shipped weights (models/*.safetensors), except that a set $ENDODEPTH_MODELS is the only
+// folder searched:
+//   1. $ENDODEPTH_MODELS (if set; it must exist)
+//   2. <directory of the running binary>/models
+//   3. <directory of the running binary>/../share/endodepth/models   (installed layout)
+//   4. the source tree's models/ folder, compiled in
+std::vector<std::filesystem::path> modelSearchPath();
+// The first directory of modelSearchPath() holding `file`. Throws endodepth::Error listing the search path.
+std::filesystem::path findShippedModel(const std::string& file);
 
 // The first directory of kernelSearchPath() holding `file`. Throws endodepth::Error listing the search path.
 std::filesystem::path findKernelFile(const std::string& file);

@@ -33,6 +33,18 @@ AdamW::AdamW(std::vector<Tensor> params, AdamWOptions options)
   one_ = Tensor::full({}, 1.0f);
 }
 
+void AdamW::setLrScale(std::vector<float> scale) {
+  if (!scale.empty() && scale.size() != params_.size()) {
+    throw Error(
+        fmt::format("AdamW: {} learning-rate factors for {} parameters", scale.size(), params_.size()));
+  }
+  for (float f : scale) {
+    if (!(f >= 0.0f) || !std::isfinite(f))
+      throw Error(fmt::format("AdamW: learning-rate factor {} is invalid", f));
+  }
+  lr_scale_ = std::move(scale);
+}
+
 void AdamW::step(const Tensor& grad_scale) {
   NoGradGuard guard;
   const Tensor& gs = grad_scale.defined() ? grad_scale : one_;
@@ -51,9 +63,9 @@ void AdamW::step(const Tensor& grad_scale) {
     const float sqrt_bc2 =
         static_cast<float>(std::sqrt(1.0 - std::pow(static_cast<double>(options_.beta2), t)));
     const int n = detail::toInt(p.numel(), "AdamW");
-    launch1d({kFile, "adamw_step"}, n, kLocal, p.buffer(), g.buffer(), st.m.buffer(), st.v.buffer(), n,
-             options_.lr, options_.beta1, options_.beta2, options_.eps, options_.weight_decay, bc1, sqrt_bc2,
-             gs.buffer());
+    const float lr = lr_scale_.empty() ? options_.lr : options_.lr * lr_scale_[i];
+    launch1d({kFile, "adamw_step"}, n, kLocal, p.buffer(), g.buffer(), st.m.buffer(), st.v.buffer(), n, lr,
+             options_.beta1, options_.beta2, options_.eps, options_.weight_decay, bc1, sqrt_bc2, gs.buffer());
   }
 }
 

@@ -30,6 +30,9 @@ class AdamW {
 
   float lr() const { return options_.lr; }
   void setLr(float lr) { options_.lr = lr; }
+  // Per-parameter learning-rate factors (PyTorch's parameter groups with their own lr): parameter i steps with
+  // lr() x scale[i]. Empty (the default) = 1 for all; else one factor >= 0 per parameter.
+  void setLrScale(std::vector<float> scale);
   // Replaces every hyperparameter (a resumed run restores the checkpoint's, as PyTorch's load_state_dict does).
   void setOptions(const AdamWOptions& options) { options_ = options; }
   const AdamWOptions& options() const { return options_; }
@@ -47,6 +50,7 @@ class AdamW {
   std::vector<Tensor> params_;
   AdamWOptions options_;
   std::vector<State> state_;
+  std::vector<float> lr_scale_;
   Tensor one_;
 };
 

@@ -8,6 +8,7 @@
 #include "loss/bce.h"
 #include "runtime/autograd.h"
 #include "runtime/error.h"
+#include "runtime/kernel_source.h"
 #include "runtime/ops.h"
 #include "runtime/ops_activation.h"
 #include "runtime/ops_tensor.h"
@@ -156,6 +157,15 @@ SpecularLoss specularLoss(const SpecularNet::Output& out, const Tensor& gt_mask,
   l.l1 = l1Loss(out.restored, clean);
   l.total = add(scale(l.bce, w.bce), scale(l.l1, w.l1));
   return l;
+}
+
+std::filesystem::path shippedSpecularWeights() {
+  try {
+    return findShippedModel(kShippedSpecularWeights);
+  } catch (const Error& e) {
+    throw Error(fmt::format(
+        "{}\npass --weights / --despecular-weights FILE, or train one with despecular-train", e.what()));
+  }
 }
 
 }  // namespace endodepth::specular

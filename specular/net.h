@@ -77,6 +77,10 @@ class SpecularNet : public nets::Module {
 // and loads the weights. Throws endodepth::Error naming the file when it is missing, not a specularity network,
 // or its tensors do not match.
 std::unique_ptr<SpecularNet> loadSpecularNet(const std::filesystem::path& path);
+// The shipped network (models/specular-net.safetensors, found by findShippedModel): what `net` uses without a
+// weights file. Throws endodepth::Error naming the search path when it is missing.
+inline constexpr const char* kShippedSpecularWeights = "specular-net.safetensors";
+std::filesystem::path shippedSpecularWeights();
 
 struct SpecularLossWeights {
   float bce = 1.0f;              // mask BCE

@@ -149,9 +149,7 @@ Despecularizer::Despecularizer(DespecularMethod method, const std::filesystem::p
     : method_(method), params_(params) {
   params_.validate();
   if (method_ == DespecularMethod::Net) {
-    if (weights.empty())
-      throw Error("specularity removal 'net' needs a weights file (--weights / --despecular-weights)");
-    net_ = loadSpecularNet(weights);
+    net_ = loadSpecularNet(weights.empty() ? shippedSpecularWeights() : weights);
     net_->eval();
   }
 }

@@ -64,6 +64,10 @@ void TrainConfig::validate() const {
   }
   auto positive = [](double v) { return std::isfinite(v) && v > 0; };
   if (!positive(lr)) throw Error(fmt::format("--lr {}: must be finite and > 0", lr));
+  for (const auto& [name, v] :
+       {std::pair{"--lr-backbone", lr_backbone}, std::pair{"--lr-regression", lr_regression}}) {
+    if (v >= 0 ? !positive(v) : !(v < 0)) throw Error(fmt::format("{} {}: must be finite and > 0", name, v));
+  }
   if (!std::isfinite(weight_decay) || weight_decay < 0) {
     throw Error(fmt::format("--weight-decay {}: must be finite and >= 0", weight_decay));
   }
@@ -89,10 +93,7 @@ void TrainConfig::validate() const {
   if (log_every < 1) throw Error(fmt::format("--log-every {}: must be >= 1", log_every));
   if (checkpoint_every < 1) throw Error(fmt::format("--checkpoint-every {}: must be >= 1", checkpoint_every));
   if (keep_last < 1) throw Error(fmt::format("--keep {}: must be >= 1", keep_last));
-  specular::parseDespecularMethod(despecular.method);
-  if (despecular.method == "net" && despecular.weights.empty()) {
-    throw Error("--despecular net needs --despecular-weights FILE (written by `endodepth despecular-train`)");
-  }
+  specular::parseDespecularMethod(despecular.method);  // net without weights: the shipped network
 }
 
 // --- augmentation ------------------------------------------------------------------------------------------------
@@ -142,6 +143,8 @@ std::string describeConfig(const TrainConfig& c) {
   j["batch"] = c.batch;
   j["augment"] = c.augment;
   j["lr"] = g(c.lr);
+  j["lr_backbone"] = g(c.lr_backbone < 0 ? c.lr : c.lr_backbone);
+  j["lr_regression"] = g(c.lr_regression < 0 ? c.lr : c.lr_regression);
   j["weight_decay"] = g(c.weight_decay);
   j["clip"] = g(c.clip);
   j["lr_decay"] = g(c.lr_decay);
@@ -386,6 +389,16 @@ void TrainingRun::buildModel() {
   model_->train();
   adam_ = AdamWOptions{cfg_.lr, 0.9f, 0.999f, 1e-8f, cfg_.weight_decay};
   opt_ = std::make_unique<AdamW>(model_->parameters(), adam_);
+  if (cfg_.lr_backbone >= 0 || cfg_.lr_regression >= 0) {
+    std::vector<float> scale;
+    for (const auto& [name, p] : model_->namedParameters()) {
+      float lr = cfg_.lr;
+      if (name.starts_with("backbone.") && cfg_.lr_backbone >= 0) lr = cfg_.lr_backbone;
+      if (name.starts_with("regression_head.") && cfg_.lr_regression >= 0) lr = cfg_.lr_regression;
+      scale.push_back(lr / cfg_.lr);
+    }
+    opt_->setLrScale(std::move(scale));
+  }
   rng_ = TrainRng(cfg_.seed);
 }
 

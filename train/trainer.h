@@ -63,6 +63,10 @@ struct TrainConfig {
 
   // --- optimisation
   float lr = 1e-5f;
+  // The official parameter groups: backbone.* and regression_head.* with their own rates (< 0: lr), every
+  // group decayed by the same factor.
+  float lr_backbone = -1.0f;
+  float lr_regression = -1.0f;
   float weight_decay = 1e-4f;
   float clip = 0.1f;      // gradient-norm clipping
   double lr_decay = 1.0;  // exponential decay per epoch: lr * lr_decay^epoch (1 = constant)

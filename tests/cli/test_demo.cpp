@@ -50,9 +50,11 @@ TEST(Demo, TrainsEvaluatesAndLeavesPicturesAndPointClouds) {
       run("demo --out " + out.string() + " --size 128x128 --train-pairs 4 --test-pairs 2 --steps 12 --quiet");
   ASSERT_EQ(r.status, 0) << r.out;
   EXPECT_NE(r.out.find("demo OK"), std::string::npos) << r.out;
-  for (const char* row : {"STTR-light, untrained", "STTR-light + L_OP", "StereoSGBM"}) {
+  for (const char* row :
+       {"STTR-light, untrained", "STTR-light + L_OP", "STTR-light, shipped", "StereoSGBM"}) {
     EXPECT_NE(r.out.find(row), std::string::npos) << row << "\n" << r.out;
   }
+  EXPECT_TRUE(fs::exists(out / "eval" / "shipped" / "metrics.json")) << "the shipped model, from models/";
   EXPECT_NE(r.out.find("test depth MAE"), std::string::npos) << r.out;
   EXPECT_EQ(countFiles(out / "data" / "train" / "left", ".png"), 4u);
   EXPECT_EQ(countFiles(out / "data" / "test" / "left", ".png"), 2u);

@@ -124,5 +124,58 @@ TEST(Visualize, ErrorMapIsSignedAndNanWhereNotEvaluated) {
   EXPECT_EQ(scale, 6.0f);
 }
 
+TEST(Visualize, ColourBarShowsTheRangeBesideTheMap) {
+  cv::Mat depth(120, 160, CV_32FC1);
+  for (int x = 0; x < depth.cols; ++x) depth.col(x).setTo(cv::Scalar(40.0f + x));  // 40 .. 199 mm
+  const ValueRange range{40.0f, 199.0f};
+  const cv::Mat out = colourDepthWithScale(depth, range, "depth mm");
+  ASSERT_EQ(out.rows, depth.rows);
+  ASSERT_GT(out.cols, depth.cols + 12);
+  const cv::Mat map = colourDepth(depth, range);
+  EXPECT_EQ(cv::norm(out(cv::Rect(0, 0, map.cols, map.rows)), map, cv::NORM_INF), 0.0)
+      << "the map is unchanged";
+  // the bar's top is the near end's colour, its bottom the far end's
+  const int bx = depth.cols + 4 + 2;
+  int top = 0;
+  auto grey = [](cv::Vec3b c) { return c[0] == c[1] && c[1] == c[2]; };  // background and the black label
+  while (top < out.rows && grey(out.at<cv::Vec3b>(top, bx))) ++top;
+  ASSERT_LT(top, out.rows / 2);
+  EXPECT_LE(cv::norm(cv::Vec3d(out.at<cv::Vec3b>(top, bx)) - cv::Vec3d(map.at<cv::Vec3b>(0, 0))), 40.0);
+  int bottom = out.rows - 1;
+  while (bottom > top && grey(out.at<cv::Vec3b>(bottom, bx))) --bottom;
+  EXPECT_LE(
+      cv::norm(cv::Vec3d(out.at<cv::Vec3b>(bottom, bx)) - cv::Vec3d(map.at<cv::Vec3b>(0, map.cols - 1))),
+      40.0);
+}
+
+TEST(Visualize, PointCloudViewDrawsTheNearestPointAndLeavesOccludedOut) {
+  Camera cam;
+  cam.fx = cam.fy = 100;
+  cam.cx = 40;
+  cam.cy = 30;
+  cam.baseline_mm = 5;
+  cv::Mat depth(60, 80, CV_32FC1, cv::Scalar(100.0f));
+  cv::Mat rgb(60, 80, CV_8UC3, cv::Scalar(0, 0, 255));
+  cv::Mat occ(60, 80, CV_32FC1, cv::Scalar(0.0f));
+  // straight on (no turn), the pull-back shrinks the plane about the centre; a near red square in front
+  depth(cv::Rect(30, 20, 20, 20)).setTo(cv::Scalar(60.0f));
+  rgb(cv::Rect(30, 20, 20, 20)).setTo(cv::Scalar(255, 0, 0));
+  const cv::Mat flat = renderPointCloud(depth, occ, rgb, cam, 0.0, 0.0);
+  ASSERT_EQ(flat.size(), depth.size());
+  EXPECT_EQ(flat.at<cv::Vec3b>(30, 40), cv::Vec3b(255, 0, 0)) << "the near square hides the plane behind it";
+  EXPECT_EQ(flat.at<cv::Vec3b>(0, 0), cv::Vec3b(40, 40, 40)) << "the shrunken plane leaves the corner empty";
+  int blue = 0;
+  for (int y = 0; y < flat.rows; ++y)
+    for (int x = 0; x < flat.cols; ++x) blue += flat.at<cv::Vec3b>(y, x) == cv::Vec3b(0, 0, 255);
+  EXPECT_GT(blue, 200);
+  // occluded points are left out, as in writePly
+  occ.setTo(cv::Scalar(1.0f));
+  const cv::Mat none = renderPointCloud(depth, occ, rgb, cam);
+  EXPECT_EQ(cv::countNonZero(none.reshape(1) != 40), 0);
+  // a turned view still shows the cloud
+  occ.setTo(cv::Scalar(0.0f));
+  EXPECT_GT(cv::countNonZero(renderPointCloud(depth, occ, rgb, cam, 35.0, -20.0).reshape(1) != 40), 300);
+}
+
 }  // namespace
 }  // namespace endodepth::data

@@ -304,6 +304,33 @@ TEST(EvalTable, ComparisonRowsInTheTable1Layout) {
   EXPECT_NE(formatTable({{"STTR+L_OP", b}}, tex).find("STTR+L\\_OP & 18.72"), std::string::npos);
 }
 
+// The occlusion fill: each occluded pixel takes the nearest kept disparity to its left, a leading run the first
+// kept value to its right, a row with nothing kept 0; depth follows the filled disparity; the mask says what was
+// kept.
+TEST(EvalFill, OccludedPixelsTakeTheBackgroundToTheirLeft) {
+  SttrPrediction p;
+  p.disparity = (cv::Mat_<float>(3, 6) << 9, 9, 20, 30, 30, 30,  //
+                 1, 10, 11, 40, 40, 12,                          //
+                 5, 5, 5, 5, 5, 5);
+  p.occlusion = (cv::Mat_<float>(3, 6) << 0.9f, 0.6f, 0.1f, 0.9f, 0.2f, 0.0f,  //
+                 0.0f, 0.1f, 0.0f, 0.8f, 0.7f, 0.0f,                           //
+                 1.0f, 1.0f, 1.0f, 1.0f, 1.0f, 1.0f);
+  data::Camera cam;
+  cam.fx = cam.fy = 100;
+  cam.baseline_mm = 5;
+  const cv::Mat kept = fillOccluded(p, cam);
+  const cv::Mat want = (cv::Mat_<float>(3, 6) << 20, 20, 20, 20, 30, 30,  //
+                        1, 10, 11, 11, 11, 12,                            //
+                        0, 0, 0, 0, 0, 0);
+  EXPECT_EQ(cv::norm(p.disparity, want, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::countNonZero(kept), 3 + 4 + 0);
+  EXPECT_EQ(kept.at<std::uint8_t>(0, 2), 255);
+  EXPECT_EQ(kept.at<std::uint8_t>(0, 0), 0);
+  EXPECT_FLOAT_EQ(p.depth.at<float>(0, 0), 500.0f / 20.0f);
+  EXPECT_FLOAT_EQ(p.depth.at<float>(1, 3), 500.0f / 11.0f);
+  EXPECT_EQ(p.depth.at<float>(2, 0), 0.0f) << "no disparity, no depth";
+}
+
 TEST(EvalSgbm, ParametersFollowTheImageAndFlagsAreChecked) {
   EXPECT_EQ(sgbmBlockSize(192), 3);
   EXPECT_EQ(sgbmBlockSize(640), 5);
@@ -391,7 +418,8 @@ TEST_F(Eval, SgbmThroughTheCommandWritesEverythingAndBeatsAZeroGuess) {
   for (const auto& sf : j["saved_frames"]) {
     const fs::path dir = sf["dir"].get<std::string>();
     for (const char* f : {"left.png", "disparity.pfm", "depth.exr", "depth_color.png", "gt_depth_color.png",
-                          "error_mm.exr", "error_color.png", "points.ply", "gt_points.ply"})
+                          "error_mm.exr", "error_color.png", "points.ply", "gt_points.ply", "depth_scale.png",
+                          "gt_depth_scale.png", "points_view.png", "gt_points_view.png"})
       EXPECT_TRUE(fs::is_regular_file(dir / f)) << dir / f;
     const std::string ply = slurp(dir / "points.ply");
     const std::size_t points = sf["points"];
@@ -438,9 +466,13 @@ TEST_F(Eval, SttrLightRunsEndToEnd) {
 
 TEST_F(Eval, BadInputNamesTheFlagOrFile) {
   const std::string data = " --data " + synth().string();
-  RunResult r = runCli("eval --dataset synthetic" + data + " --out " + d() + "e1", *dir_);
+  // without --weights: the shipped model; where there is none, the error names the file and the search path
+  fs::create_directories(d() + "no_models");
+  RunResult r = testing::runCli(ENDODEPTH_BINARY, "eval --dataset synthetic" + data + " --out " + d() + "e1",
+                                "ENDODEPTH_MODELS=" + d() + "no_models", true);
   EXPECT_EQ(r.status, 1);
-  EXPECT_NE(r.err.find("--weights is required"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("shipped model 'sttr-light-endo.safetensors' not found"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find(d() + "no_models"), std::string::npos) << r.err;
   r = runCli("eval --dataset synthetic" + data + " --weights " + d() + "nope.safetensors", *dir_);
   EXPECT_EQ(r.status, 1);
   EXPECT_NE(r.err.find("nope.safetensors"), std::string::npos) << r.err;

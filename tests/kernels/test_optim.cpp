@@ -96,6 +96,34 @@ TEST(AdamW, ParametersWithoutGradientAreUntouched) {
   EXPECT_LT(a.toHost()[0], 1.0f);
 }
 
+// Parameter groups: a parameter with factor f steps exactly as an optimizer with lr x f would step it (the
+// factor multiplies the rate on the host, the kernel is the same); factor 0 leaves it (and its decay) untouched.
+TEST(AdamW, LearningRateFactorsActAsParameterGroups) {
+  Tensor a = param("adamw.p0"), b = param("adamw.p1"), c = param("adamw.p1"), ref = param("adamw.p0");
+  const AdamWOptions o{.lr = 1e-2f, .weight_decay = 0.1f};
+  AdamW opt({a, b, c}, o);
+  opt.setLrScale({2.5f, 0.0f, 1.0f});
+  AdamWOptions o2 = o;
+  o2.lr = o.lr * 2.5f;
+  AdamW opt_ref({ref}, o2);
+  const std::vector<float> b0 = b.toHost();
+  for (int s = 0; s < 3; ++s) {
+    const std::string k = "adamw.step" + std::to_string(s);
+    setGrad(a, k + ".g0");
+    setGrad(ref, k + ".g0");
+    setGrad(b, k + ".g1");
+    setGrad(c, k + ".g1");
+    opt.step();
+    opt_ref.step();
+  }
+  EXPECT_EQ(a.toHost(), ref.toHost()) << "factor 2.5 = lr x 2.5, bit for bit";
+  EXPECT_EQ(b.toHost(), b0) << "factor 0: unchanged";
+  EXPECT_NE(c.toHost(), b0) << "factor 1: stepped";
+  EXPECT_THROW(opt.setLrScale({1.0f}), Error);
+  EXPECT_THROW(opt.setLrScale({1.0f, -1.0f, 1.0f}), Error);
+  EXPECT_THROW(opt.setLrScale({1.0f, NAN, 1.0f}), Error);
+}
+
 TEST(AdamW, RejectsBadOptionsAndNonLeafParameters) {
   Tensor a = Tensor::full({3}, 1.0f, true);
   EXPECT_THROW(AdamW({a}, AdamWOptions{.lr = -1.0f}), Error);

@@ -329,10 +329,45 @@ TEST(SttrCli, InitWeightsInferAndGradMatchTheReference) {
   EXPECT_EQ(nlohmann::json::parse(r.out)["despecular"], "classical");
   EXPECT_TRUE(std::filesystem::exists(dir / "inf_spec" / "disparity.pfm"));
   r = runCli("infer --model sttr-light --weights " + d + "w.safetensors --left " + d + "left.png --right " +
-                 d + "right.png --out " + d + "inf_net --despecular net",
+                 d + "right.png --out " + d + "inf_net --despecular net --despecular-weights " + d +
+                 "nope.safetensors",
              dir);
   EXPECT_NE(r.status, 0);
-  EXPECT_NE(r.err.find("despecular"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("nope.safetensors"), std::string::npos) << r.err;
+
+  // --scale: the network runs on the resized pair, the maps come back at the input size; below 128 px it is
+  // an error naming the flag
+  r = runCli("infer --weights " + d + "w.safetensors --left " + d + "left.png --right " + d +
+                 "right.png --out " + d + "inf_s --scale 1.5 --fill-occluded",
+             dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["scale"], 1.5);
+  EXPECT_EQ(nlohmann::json::parse(r.out)["fill_occluded"], true);
+  const cv::Mat disp_s = data::readPfm(dir / "inf_s" / "disparity.pfm");
+  EXPECT_EQ(disp_s.size(), disp.size());
+  EXPECT_TRUE(cv::checkRange(disp_s));
+  r = runCli("infer --weights " + d + "w.safetensors --left " + d + "left.png --right " + d +
+                 "right.png --out " + d + "inf_s2 --scale 0.5",
+             dir);
+  EXPECT_EQ(r.status, 1);
+  EXPECT_NE(r.err.find("--scale 0.5"), std::string::npos) << r.err;
+  // without --weights: the shipped model (models/sttr-light-endo.safetensors)
+  r = runCli("infer --left " + d + "left.png --right " + d + "right.png --out " + d + "inf_shipped", dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(
+      nlohmann::json::parse(r.out)["weights"].get<std::string>().find("models/sttr-light-endo.safetensors"),
+      std::string::npos)
+      << r.out;
+  EXPECT_TRUE(cv::checkRange(data::readPfm(dir / "inf_shipped" / "disparity.pfm")));
+  // the classical baseline through the same command: a disparity, no occlusion, no weights
+  r = runCli("infer --model sgbm --left " + d + "left.png --right " + d + "right.png --out " + d + "inf_sgbm",
+             dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_FALSE(nlohmann::json::parse(r.out).contains("weights")) << r.out;
+  const cv::Mat disp_sgbm = data::readPfm(dir / "inf_sgbm" / "disparity.pfm");
+  EXPECT_EQ(disp_sgbm.size(), disp.size());
+  EXPECT_TRUE(cv::checkRange(disp_sgbm));
+  EXPECT_FALSE(std::filesystem::exists(dir / "inf_sgbm" / "occlusion.pfm"));
 
   r = runCli("grad --model sttr-light --weights " + d + "w.safetensors --left " + d + "left.png --right " +
                  d + "right.png --disparity " + d + "gt.pfm --occlusion " + d + "occ.png --occlusion-right " +

@@ -74,9 +74,16 @@ TEST_F(DespecularCli, Errors) {
   EXPECT_NE(r.status, 0);
   EXPECT_TRUE(contains(r.out, "nope.png")) << r.out;
   const std::string in = " --in " + (dir_ / "synth" / "left" / "000000.png").string();
-  r = run("despecular --method net" + in + out);
+  // without --weights: the shipped network; where there is none, the error names it and the search path
+  fs::create_directories(dir_ / "no_models");
+  r = endodepth::testing::runCli(ENDODEPTH_BINARY, "despecular --method net" + in + out,
+                                 "ENDODEPTH_MODELS=" + (dir_ / "no_models").string());
   EXPECT_NE(r.status, 0);
-  EXPECT_TRUE(contains(r.out, "--weights")) << r.out;
+  EXPECT_TRUE(contains(r.out, "shipped model 'specular-net.safetensors' not found")) << r.out;
+  EXPECT_TRUE(contains(r.out, (dir_ / "no_models").string())) << r.out;
+  r = run("despecular --method net" + in + out);
+  ASSERT_EQ(r.status, 0) << r.out;
+  EXPECT_TRUE(contains(r.out, "models/specular-net.safetensors")) << r.out;
   r = run("despecular --method net --weights " + (dir_ / "missing.safetensors").string() + in + out);
   EXPECT_NE(r.status, 0);
   EXPECT_TRUE(contains(r.out, "missing.safetensors")) << r.out;

@@ -2,9 +2,11 @@
 // gradients reaching every parameter, the final blend, weight round trips, any-size inference, and a short fit
 // on synthetic pairs (data/synth.h) that must beat the untouched input inside the highlight masks.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <set>
 
@@ -121,7 +123,14 @@ TEST(SpecularNet, StageHandlesAnySize) {
   EXPECT_EQ(cv::countNonZero(mask), 0);
   EXPECT_EQ(specular::parseDespecularMethod("classical"), specular::DespecularMethod::Classical);
   EXPECT_THROW(specular::parseDespecularMethod("magic"), Error);
-  EXPECT_THROW(specular::Despecularizer(specular::DespecularMethod::Net), Error);  // no weights
+  // no weights: the shipped network, which ENDODEPTH_MODELS can point away from
+  const std::filesystem::path empty =
+      std::filesystem::temp_directory_path() / ("endodepth_no_models_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(empty);
+  ::setenv("ENDODEPTH_MODELS", empty.c_str(), 1);
+  EXPECT_THROW(specular::Despecularizer(specular::DespecularMethod::Net), Error);
+  ::unsetenv("ENDODEPTH_MODELS");
+  std::filesystem::remove_all(empty);
 }
 
 // A short fit on two synthetic views (64x64 crops): the restored image must beat the untouched input inside the

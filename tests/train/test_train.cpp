@@ -209,7 +209,8 @@ TEST(TrainCommand, BadFlagsAreClearErrors) {
       {"--steps 1 --val-every 2", "--val-every needs a validation set"},
       {"--steps 1 --lr -1", "--lr -1: must be finite and > 0"},
       {"--steps 1 --model sttr", "--model sttr: unknown model"},
-      {"--steps 1 --despecular net", "--despecular net needs --despecular-weights"},
+      {"--steps 1 --despecular net --despecular-weights " + (tmp.path / "nope.safetensors").string(),
+       "nope.safetensors"},
       {"--steps 1 --init " + (tmp.path / "nope.safetensors").string(), "nope.safetensors: no such file"},
       {"--steps 1 --resume " + (tmp.path / "nope").string(), "--resume"},
   };

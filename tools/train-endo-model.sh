@@ -1,0 +1,69 @@
+#!/usr/bin/env bash
+# The recipe behind models/sttr-light-endo.safetensors and models/specular-net.safetensors (docs/training.md,
+# models/README.md): render the synthetic data, pre-train STTR-light on `things`, fine-tune it on `laparoscopy` with
+# STTR's losses + 0.05 L_OP, train the specularity network on the laparoscopy pairs. About 2 hours on 2 CPU cores.
+#
+# Usage: tools/train-endo-model.sh WORK_DIR [ENDODEPTH_BINARY]
+#
+# Every stage is skipped when its output is complete and resumed when its run folder holds checkpoints, so an
+# interrupted recipe continues where it stopped (bit-exact: docs/training.md, Resume). The seeds of the held-out
+# test set (9001) are never used for training or validation.
+set -euo pipefail
+
+work=${1:?usage: tools/train-endo-model.sh WORK_DIR [ENDODEPTH_BINARY]}
+bin=${2:-$(dirname "$0")/../build/bin/endodepth}
+[ -x "$bin" ] || { echo "train-endo-model: $bin is not an executable endodepth" >&2; exit 1; }
+bin=$(realpath "$bin")
+mkdir -p "$work"
+cd "$work"
+
+synth() {  # synth OUT ARGS...: render unless OUT is complete (synth.json is written last)
+  local out=$1
+  shift
+  if [ -f "$out/synth.json" ]; then echo "== $out: present"; return; fi
+  rm -rf "$out"
+  echo "== synth $out"
+  "$bin" synth --out "$out" --size 320x256 --quiet "$@"
+}
+
+train() {  # train OUT ARGS...: train unless OUT/final.safetensors exists; resume from OUT's checkpoints
+  local out=$1
+  shift
+  if [ -f "$out/final.safetensors" ]; then echo "== $out: trained"; return; fi
+  echo "== train $out"
+  if compgen -G "$out/ckpt_*.safetensors" > /dev/null; then
+    "$bin" train --resume "$out" "$@"
+  else
+    rm -rf "$out"
+    "$bin" train --out "$out" "$@"
+  fi
+}
+
+# 1. data: pre-training scenes, laparoscopic validation scenes, the held-out test scenes
+synth things_train --kind things --count 1500 --seed 1001
+synth lap_val --kind laparoscopy --count 16 --seed 3001
+synth lap_test --kind laparoscopy --count 60 --seed 9001
+
+# 2. pre-training on things: the official rates (lr 1e-4, backbone 1e-4, regression head 2e-4), STTR's losses only
+common=(--dataset synthetic --crop 128x256 --val lap_val --val-max 16 --checkpoint-every 100 --log-every 10)
+train pretrain "${common[@]}" --data things_train --steps 1200 --lr 1e-4 --lr-backbone 1e-4 \
+  --lr-regression 2e-4 --op-weight 0 --val-every 400 --seed 1
+
+# 3. the laparoscopic training scenes; fine-tuning on them with STTR's losses + 0.05 L_OP, the learning rate
+#    halved after the first epoch (800 steps)
+synth lap_train --kind laparoscopy --count 800 --seed 2001
+train finetune "${common[@]}" --data lap_train --init pretrain/final.safetensors --steps 1200 --lr 1e-4 \
+  --lr-backbone 1e-4 --lr-regression 2e-4 --lr-decay 0.5 --op-weight 0.05 --val-every 300 --seed 2
+
+# 4. the specularity network on the laparoscopy pairs (clean images and highlight masks come with them)
+if [ -f specular/weights.safetensors ]; then
+  echo "== specular: trained"
+elif compgen -G "specular/ckpt_*.safetensors" > /dev/null; then
+  "$bin" despecular-train --data lap_train --resume specular --steps 3000 --batch 4 --crop 128x128 --seed 1 \
+    --log-every 100
+else
+  "$bin" despecular-train --data lap_train --out specular --steps 3000 --batch 4 --crop 128x128 --seed 1 \
+    --log-every 100
+fi
+
+echo "== done: $work/finetune/final.safetensors (STTR-light), $work/specular/weights.safetensors (specularity)"
