@@ -129,16 +129,19 @@ void runDemo(const DemoOptions& o) {
     eval::writeEvalOutputs(eo.out, rows.back().result);
   }
   // The shipped model (models/sttr-light-endo.safetensors) next to the demo's own, when it is installed.
+  data::fs::path shipped;
   try {
-    const data::fs::path shipped = nets::shippedSttrWeights();
+    shipped = nets::shippedSttrWeights();
+  } catch (const Error& e) {
+    fmt::print("      the shipped model is left out: {}\n", e.what());
+  }
+  if (!shipped.empty()) {
     auto model = std::shared_ptr<nets::SttrLight>(nets::loadSttrModel(shipped));
     model->eval();
     eval::SttrPredictor p(model, "STTR-light, shipped");
     eo.out = out / "eval" / "shipped";
     rows.push_back({p.name(), eval::evaluate(*test, p, eo)});
     eval::writeEvalOutputs(eo.out, rows.back().result);
-  } catch (const Error& e) {
-    fmt::print("      the shipped model is left out: {}\n", e.what());
   }
   {
     eval::SgbmPredictor p;
