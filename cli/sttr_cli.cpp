@@ -3,6 +3,7 @@
 #include <fmt/core.h>
 
 #include "data/image_io.h"
+#include "eval/predict.h"
 #include "runtime/error.h"
 
 namespace endodepth::cli {
@@ -26,12 +27,8 @@ StereoPair readSttrPair(const std::string& left, const std::string& right) {
 }
 
 std::pair<Tensor, Tensor> sttrInputs(const StereoPair& pair) {
-  auto bytes = [](const cv::Mat& m) {
-    const cv::Mat c = m.isContinuous() ? m : m.clone();
-    return std::vector<std::uint8_t>(c.datastart, c.dataend);
-  };
-  return {nets::sttrNormalizeImages({bytes(pair.left)}, pair.left.rows, pair.left.cols),
-          nets::sttrNormalizeImages({bytes(pair.right)}, pair.right.rows, pair.right.cols)};
+  return {nets::sttrNormalizeImages({eval::imageBytes(pair.left)}, pair.left.rows, pair.left.cols),
+          nets::sttrNormalizeImages({eval::imageBytes(pair.right)}, pair.right.rows, pair.right.cols)};
 }
 
 void addModelFlag(CLI::App& cmd, std::string& model) {

@@ -59,7 +59,7 @@ if [ -d "$real/scared_ds5_kf1_toolkit" ]; then
   echo "== SCARED dataset_5 keyframe_1 (official calibration, known to be wrong), 1280x1024"
   d5=$real/scared_ds5_kf1_toolkit
   "$bin" rectify --calib "$d5/endoscope_calibration.yaml" --left "$d5/left_51.png" --right "$d5/right_51.png" \
-    --depth-png "$d5/left_depthmap_51.png" --depth-scale 256 --out "$out/ds5/rectified" > "$out/ds5_rectify.txt" 2>&1 || true
+    --depth-png "$d5/left_depthmap_51.png" --depth-scale 256 --out "$out/ds5/rectified" > "$out/ds5_rectify.txt" 2>&1  # warns: the rows do not line up
   f=$out/ds5/folder
   rm -rf "$f" && mkdir -p "$f/left" "$f/right" "$f/depth"
   cp "$out/ds5/rectified/left.png" "$f/left/kf1.png"
