@@ -65,6 +65,7 @@ std::pair<int, int> parseSize(const std::string& s) {
   if (v[0] < nets::kSttrMinSize || v[1] < nets::kSttrMinSize) {
     throw bad(fmt::format("STTR-light needs at least {}x{}", nets::kSttrMinSize, nets::kSttrMinSize));
   }
+  if (v[0] > 8192 || v[1] > 8192) throw bad("each side must be at most 8192");
   return {v[0], v[1]};
 }
 

@@ -6,6 +6,7 @@
 #include <opencv2/core.hpp>
 
 #include "cli/common.h"
+#include "data/fs.h"
 #include "data/image_io.h"
 #include "runtime/autograd.h"
 #include "runtime/context.h"
@@ -46,6 +47,10 @@ void runDespecular(DespecularCmdOptions& o) {
   }
   o.p.inpaint = o.inpaint == "ns" ? specular::HighlightParams::Inpaint::NavierStokes
                                   : specular::HighlightParams::Inpaint::Telea;
+  data::refuseOverwrite(o.out, "--out", {{o.in, "--in"}, {o.weights, "--weights"}});
+  if (!o.mask_out.empty())
+    data::refuseOverwrite(o.mask_out, "--mask-out",
+                          {{o.in, "--in"}, {o.weights, "--weights"}, {o.out, "--out"}});
   const cv::Mat img = data::readRgb8(o.in, "input image");
   if (method == specular::DespecularMethod::Net) {
     applyDeviceFlags(o.dev);

@@ -63,21 +63,17 @@ void registerDespecularTrain(CLI::App& app) {
   cmd->add_option("--resume", o.resume,
                   "Continue the run in this folder (or from this checkpoint) bit-exactly");
   cmd->add_option("--steps", o.cfg.steps, "Optimizer steps of the whole run (the cosine decay spans them)")
-      ->check(CLI::PositiveNumber)
+      ->check(Positive)
       ->capture_default_str();
   cmd->add_option("--stop-after", o.cfg.stop_after,
                   "Stop this process after step N (checkpointed); continue later with --resume");
   cmd->add_option("--crop", o.crop, "Random training crop HxW (multiples of 2^depth)")->capture_default_str();
-  cmd->add_option("--batch", o.cfg.batch, "Crops per step")
-      ->check(CLI::PositiveNumber)
-      ->capture_default_str();
+  cmd->add_option("--batch", o.cfg.batch, "Crops per step")->check(Positive)->capture_default_str();
   cmd->add_option("--lr", o.cfg.lr, "AdamW learning rate (cosine decay to 5%)")
-      ->check(CLI::PositiveNumber)
+      ->check(Positive)
       ->capture_default_str();
   cmd->add_option("--weight-decay", o.cfg.weight_decay, "AdamW weight decay")->capture_default_str();
-  cmd->add_option("--clip", o.cfg.clip, "Gradient-norm clipping")
-      ->check(CLI::PositiveNumber)
-      ->capture_default_str();
+  cmd->add_option("--clip", o.cfg.clip, "Gradient-norm clipping")->check(Positive)->capture_default_str();
   cmd->add_option("--val-fraction", o.cfg.val_fraction, "Fraction of the pairs held out (the last ones)")
       ->check(CLI::Range(0.0, 0.9))
       ->capture_default_str();
@@ -87,7 +83,7 @@ void registerDespecularTrain(CLI::App& app) {
                   "Steps between checkpoints (0 = only at the end)")
       ->capture_default_str();
   cmd->add_option("--log-every", o.cfg.log_every, "Steps between progress lines")
-      ->check(CLI::PositiveNumber)
+      ->check(Positive)
       ->capture_default_str();
   cmd->add_option("--eval", o.eval_weights,
                   "No training: evaluate these weights against the classical path on every pair of --data "

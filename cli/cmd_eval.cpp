@@ -84,6 +84,9 @@ void runEval(const EvalCliOptions& o) {
     throw Error(fmt::format("--data {} (--dataset {}): {}", o.data, o.dataset, e.what()));
   }
   if (ds->size() == 0) throw Error(fmt::format("--data {}: the dataset holds no sample", o.data));
+  const std::string out = o.out.empty() ? "runs/eval-" + o.model : o.out;
+  data::refuseOutputDir(out, "--out", {{o.data, "--data"}, {weights, "--weights"}});
+  data::StagedDir staged(out, "eval");
 
   applyDeviceFlags(o.device);
   const specular::Despecularizer stage(o.despecular);
@@ -106,8 +109,7 @@ void runEval(const EvalCliOptions& o) {
   if (eo.whole_sequence.empty()) eo.whole_sequence = eo.kind_label;
   eo.dataset_root = o.data;
   eo.despecular = &stage;
-  const std::string out = o.out.empty() ? "runs/eval-" + o.model : o.out;
-  eo.out = out;
+  eo.out = staged.path();
   eo.save_frames = o.save_frames;
   eo.error_scale_mm = o.error_scale;
   eo.stride = o.stride;
@@ -121,10 +123,12 @@ void runEval(const EvalCliOptions& o) {
                            specular::despecularMethodName(stage.method()))
                    .c_str());
   eval::EvalResult r = eval::evaluate(*ds, *predictor, eo);
-  eval::writeEvalOutputs(out, r);
+  for (eval::SavedFrame& f : r.saved) f.dir = staged.final() / f.dir.lexically_relative(staged.path());
+  eval::writeEvalOutputs(staged.path(), r);
   const std::string label = o.label.empty() ? r.model : o.label;
   const std::string text = eval::formatTable({eval::TableRow{label, r}}, table);
-  data::writeFileAtomic(data::fs::path(out) / "table.txt", text);
+  data::writeFileAtomic(staged.path() / "table.txt", text);
+  staged.commit();
   fmt::print("{}", text);
   if (r.all.no_prediction > 0) {
     fmt::print("{} of the GT pixels ({:.2f} %) had no prediction of {}'s own ({})\n", r.all.no_prediction,
@@ -174,18 +178,19 @@ void registerEval(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--max-disp", o.max_disp, "Leave GT disparity >= PX out of EPE / 3-px (0 = no cap)")
       ->capture_default_str();
-  cmd->add_option("--out", o.out, "Output folder (default runs/eval-<model>)");
+  cmd->add_option(
+      "--out", o.out,
+      "Output folder (default runs/eval-<model>): created, or replaced when an earlier eval wrote "
+      "it; written whole or not at all");
   cmd->add_option("--save-frames", o.save_frames,
                   "Frames (evenly spread) with depth/error maps (PNG + EXR) and PLY point clouds")
-      ->check(CLI::NonNegativeNumber)
+      ->check(NonNegative)
       ->capture_default_str();
   cmd->add_option("--error-scale", o.error_scale,
                   "Colour scale of the error PNGs in mm (0 = 98th percentile)")
-      ->check(CLI::NonNegativeNumber)
+      ->check(NonNegative)
       ->capture_default_str();
-  cmd->add_option("--stride", o.stride, "Evaluate every N-th frame")
-      ->check(CLI::PositiveNumber)
-      ->capture_default_str();
+  cmd->add_option("--stride", o.stride, "Evaluate every N-th frame")->check(Positive)->capture_default_str();
   cmd->add_option("--max-frames", o.max_frames, "Evaluate at most N frames (0 = all)")->capture_default_str();
   cmd->add_option("--label", o.label, "Row label of the table (default: the model)");
   cmd->add_option("--all", o.all,

@@ -11,6 +11,7 @@
 
 #include "cli/common.h"
 #include "cli/sttr_cli.h"
+#include "data/fs.h"
 #include "data/image_io.h"
 #include "data/io_depth.h"
 #include "loss/sttr_loss.h"
@@ -39,6 +40,13 @@ Tensor readMask(const std::string& path, const char* flag, int H, int W) {
 
 void runGrad(const GradOptions& o) {
   checkModelName(o.model);
+  data::refuseOverwrite(o.out, "--out",
+                        {{o.weights, "--weights"},
+                         {o.left, "--left"},
+                         {o.right, "--right"},
+                         {o.disparity, "--disparity"},
+                         {o.occlusion, "--occlusion"},
+                         {o.occlusion_right, "--occlusion-right"}});
   const StereoPair pair = readSttrPair(o.left, o.right);
   const int H = pair.left.rows, W = pair.left.cols;
   cv::Mat gt;
@@ -74,7 +82,12 @@ void runGrad(const GradOptions& o) {
   j["valid_pixels"] = valid;
   if (valid == 0) j["note"] = "no valid GT pixel: the sample is skipped (zero losses and gradients)";
   SafetensorsFile f;
-  f.metadata = {{"model", o.model}, {"weights", o.weights}, {"left", o.left}, {"right", o.right}};
+  // content=gradients: weight loading refuses the file (its names and shapes are those of weights).
+  f.metadata = {{"content", "gradients"},
+                {"model", o.model},
+                {"weights", o.weights},
+                {"left", o.left},
+                {"right", o.right}};
   for (const auto& [name, p] : model->namedParameters()) {
     const Tensor g = p.grad();
     f.tensors.emplace(name, g.defined()

@@ -13,6 +13,7 @@
 #include "cli/common.h"
 #include "cli/sttr_cli.h"
 #include "data/calib.h"
+#include "data/fs.h"
 #include "data/image_io.h"
 #include "data/io_depth.h"
 #include "data/visualize.h"
@@ -47,7 +48,12 @@ void runInfer(InferOptions& o) {
                               cam.height, o.left, pair.left.cols, pair.left.rows));
     }
   }
-  data::fs::create_directories(o.out);
+  if (o.model != "sgbm" && o.weights.empty()) o.weights = nets::shippedSttrWeights().string();
+  if (o.model == "sgbm") o.weights.clear();
+  data::refuseOutputDir(
+      o.out, "--out",
+      {{o.left, "--left"}, {o.right, "--right"}, {o.calib, "--calib"}, {o.weights, "--weights"}});
+  data::StagedDir staged(o.out, "infer");
   applyDeviceFlags(o.device);
   const specular::Despecularizer stage(o.despecular);
   if (stage.enabled()) {
@@ -68,9 +74,7 @@ void runInfer(InferOptions& o) {
     const eval::Prediction sg = sgbm.predict(s);
     p.disparity = sg.disparity;
     p.depth = sg.depth;
-    o.weights.clear();
   } else {
-    if (o.weights.empty()) o.weights = nets::shippedSttrWeights().string();
     auto model = nets::loadSttrModel(o.weights);
     model->eval();
     p = eval::predictSttr(*model, pair.left, pair.right, cam, o.scale);
@@ -78,7 +82,7 @@ void runInfer(InferOptions& o) {
   }
   const cv::Mat& disp = p.disparity;
   const cv::Mat& occ = p.occlusion;
-  const data::fs::path dir(o.out);
+  const data::fs::path dir = staged.path(), shown = staged.final();
   data::writePfm(dir / "disparity.pfm", disp);
   if (!occ.empty()) data::writePfm(dir / "occlusion.pfm", occ);
   nlohmann::json j;
@@ -89,8 +93,8 @@ void runInfer(InferOptions& o) {
   j["despecular"] = specular::despecularMethodName(stage.method());
   j["width"] = W;
   j["height"] = H;
-  j["disparity"] = (dir / "disparity.pfm").string();
-  if (!occ.empty()) j["occlusion"] = (dir / "occlusion.pfm").string();
+  j["disparity"] = (shown / "disparity.pfm").string();
+  if (!occ.empty()) j["occlusion"] = (shown / "occlusion.pfm").string();
   if (!o.calib.empty()) {
     const cv::Mat& depth = p.depth;  // 0 where the disparity is at or below the clamp (no meaningful depth)
     data::writeExr(dir / "depth.exr", depth);
@@ -101,8 +105,10 @@ void runInfer(InferOptions& o) {
     data::writeImage8(dir / "points_view.png", data::renderPointCloud(depth, occ, pair.left, cam));
     j["points"] = data::writePly(dir / "points.ply", depth, occ, pair.left, cam,
                                  "endodepth infer (STTR-light), units mm");
-    j["depth"] = (dir / "depth.exr").string();
+    j["depth"] = (shown / "depth.exr").string();
   }
+  data::writeFileAtomic(dir / "infer.json", j.dump(2) + "\n");
+  staged.commit();
   fmt::print("{}\n", j.dump());
   printProfileIfEnabled(o.device);
 }
@@ -127,7 +133,11 @@ void registerInfer(CLI::App& app) {
   cmd->add_option("--left", o.left, "Left image (8-bit RGB/RGBA/grey PNG or JPG, at least 128x128)")
       ->required();
   cmd->add_option("--right", o.right, "Right image, same size")->required();
-  cmd->add_option("--out", o.out, "Output folder (created)")->required();
+  cmd->add_option(
+         "--out", o.out,
+         "Output folder: created, or replaced when an earlier infer wrote it; written whole or not at "
+         "all")
+      ->required();
   cmd->add_option("--calib", o.calib,
                   "Rectified calibration calib.json (fx, fy, cx, cy, baseline_mm, doffs)");
   cmd->add_flag(

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "cli/common.h"
+#include "data/fs.h"
 #include "data/io_depth.h"
 #include "loss/oploss.h"
 #include "runtime/error.h"
@@ -86,6 +87,7 @@ void runLoss(const LossCmdOptions& o) {
           fmt::format("--grad {}: the gradient is written as PFM or EXR; use a .pfm or .exr name", o.grad));
     }
   }
+  if (!o.grad.empty()) data::refuseOverwrite(o.grad, "--grad", {{o.pred, "--pred"}, {o.gt, "--gt"}});
   const cv::Mat pred = readDepth(o.pred, o.depth_scale, "--pred");
   const cv::Mat gt = readDepth(o.gt, o.depth_scale, "--gt");
   if (pred.size() != gt.size()) {
@@ -93,10 +95,16 @@ void runLoss(const LossCmdOptions& o) {
                             pred.cols, pred.rows, o.gt, gt.cols, gt.rows));
   }
   // A non-finite prediction where the GT is valid would make the loss NaN: say so instead.
-  std::size_t bad = 0;
+  std::size_t bad = 0, valid = 0;
   for (std::size_t i = 0; i < pred.total(); ++i) {
     const float g = gt.ptr<float>()[i];
-    if (std::isfinite(g) && g > 0 && !std::isfinite(pred.ptr<float>()[i])) ++bad;
+    if (!std::isfinite(g) || g <= 0) continue;
+    ++valid;
+    if (!std::isfinite(pred.ptr<float>()[i])) ++bad;
+  }
+  if (valid == 0) {
+    throw Error(fmt::format(
+        "--gt {}: no valid pixel (every value is non-finite or <= 0), so the loss is undefined", o.gt));
   }
   if (bad > 0) {
     throw Error(fmt::format("--pred {}: {} non-finite predicted depths at pixels where the GT is valid",

@@ -8,6 +8,7 @@
 #include "cli/common.h"
 #include "data/calib.h"
 #include "data/datasets.h"
+#include "data/fs.h"
 #include "data/image_io.h"
 #include "data/io_depth.h"
 #include "data/rectify.h"
@@ -44,6 +45,8 @@ std::pair<int, int> parsePair(const std::string& s, char sep, const char* what) 
   }
 }
 
+constexpr int kMaxSide = 16384;  // --size: larger frames exist in no endoscope and would need gigabytes
+
 void runRectify(const RectifyCmdOptions& o) {
   using namespace endodepth::data;
   data::RectifyOptions ro;
@@ -52,8 +55,17 @@ void runRectify(const RectifyCmdOptions& o) {
   if (!o.crop.empty()) std::tie(ro.crop_x0, ro.crop_x1) = parsePair(o.crop, ':', "--crop-x");
   if (!o.size.empty()) {
     const auto [w, h] = parsePair(o.size, 'x', "--size");
+    if (w < 16 || h < 16 || w > kMaxSide || h > kMaxSide)
+      throw Error(fmt::format("--size {}: each side must be in 16..{} pixels", o.size, kMaxSide));
     ro.new_size = cv::Size(w, h);
   }
+  data::refuseOutputDir(o.out, "--out",
+                        {{o.left, "--left"},
+                         {o.right, "--right"},
+                         {o.calib, "--calib"},
+                         {o.xyz, "--xyz"},
+                         {o.depth_png, "--depth-png"}});
+  data::StagedDir staged(o.out, "rectify");
   if (!o.xyz.empty() && !o.depth_png.empty()) throw Error("give either --xyz or --depth-png, not both");
   ScaredFiles files{o.left, o.right, o.calib, o.xyz, o.depth_png, o.depth_scale};
   const Sample s = loadScaredKeyframe(files, ro);
@@ -61,8 +73,7 @@ void runRectify(const RectifyCmdOptions& o) {
   // Recompute the rectifier for the matrices (cheap next to the remap).
   const cv::Mat raw_left = readRgb8(o.left, "left image");
   const Rectifier rect(loadStereoCalib(o.calib), raw_left.size(), ro);
-  const fs::path out(o.out);
-  makeDirs(out);
+  const fs::path out = staged.path(), shown = staged.final();
   writeImage8(out / "left.png", s.left);
   writeImage8(out / "right.png", s.right);
   writeCalibJson(out / "calib.json", rect.calib());
@@ -70,23 +81,28 @@ void runRectify(const RectifyCmdOptions& o) {
   fmt::print(
       "rectified {}x{} -> {}x{}: fx {:.4f} fy {:.4f} cx {:.4f} cy {:.4f} baseline {:.6f} mm doffs {:.4f}\n",
       raw_left.cols, raw_left.rows, s.left.cols, s.left.rows, c.fx, c.fy, c.cx, c.cy, c.baseline_mm, c.doffs);
-  fmt::print("wrote {}, {}, {}\n", (out / "left.png").string(), (out / "right.png").string(),
-             (out / "calib.json").string());
+  fmt::print("wrote {}, {}, {}\n", (shown / "left.png").string(), (shown / "right.png").string(),
+             (shown / "calib.json").string());
   if (s.hasGt()) {
     writeExr(out / "depth.exr", s.depth_mm);
     writePfm(out / "disparity.pfm", s.disparity_px);
-    fmt::print("wrote {} (mm) and {} (px): {} valid GT pixels\n", (out / "depth.exr").string(),
-               (out / "disparity.pfm").string(), cv::countNonZero(s.valid));
+    fmt::print("wrote {} (mm) and {} (px): {} valid GT pixels\n", (shown / "depth.exr").string(),
+               (shown / "disparity.pfm").string(), cv::countNonZero(s.valid));
   }
-  if (o.no_check) return;
+  if (o.no_check) {
+    staged.commit();
+    return;
+  }
   const VerticalOffsetReport rep = checkVerticalOffset(s.left, s.right);
   fmt::print("{}\n", rep.summary());
   if (!rep.ok) {
     fmt::print(stderr,
                "endodepth: warning: {}: rectified rows do not line up (median vertical offset {:+.2f} px)\n",
                o.calib, rep.median_dy);
-    if (o.strict) throw Error(fmt::format("{}: calibration check failed (--strict)", o.calib));
+    if (o.strict)
+      throw Error(fmt::format("{}: calibration check failed (--strict); nothing was written", o.calib));
   }
+  staged.commit();
 }
 
 }  // namespace
@@ -101,7 +117,10 @@ void registerRectify(CLI::App& app) {
       ->check(CLI::ExistingFile);
   cmd->add_option("--left", o.left, "Raw left image")->required();
   cmd->add_option("--right", o.right, "Raw right image")->required();
-  cmd->add_option("--out", o.out, "Output folder (left.png, right.png, calib.json)")->required();
+  cmd->add_option("--out", o.out,
+                  "Output folder (left.png, right.png, calib.json): created, or replaced when an earlier "
+                  "rectify wrote it; it must not hold the inputs")
+      ->required();
   cmd->add_option("--alpha", o.alpha,
                   "stereoRectify alpha: -1 = OpenCV default, 0 = valid pixels only, 1 = keep all")
       ->capture_default_str();

@@ -95,9 +95,9 @@ void registerSelftest(CLI::App& app) {
                                  "Exercise the runtime end to end: fit a small network with autograd and "
                                  "AdamW on the chosen device");
   addDeviceFlags(*cmd, o.dev);
-  cmd->add_option("--steps", o.steps, "Optimizer steps")->check(CLI::PositiveNumber)->capture_default_str();
-  cmd->add_option("--batch", o.batch, "Samples")->check(CLI::PositiveNumber)->capture_default_str();
-  cmd->add_option("--hidden", o.hidden, "Hidden units")->check(CLI::PositiveNumber)->capture_default_str();
+  cmd->add_option("--steps", o.steps, "Optimizer steps")->check(Positive)->capture_default_str();
+  cmd->add_option("--batch", o.batch, "Samples")->check(Positive)->capture_default_str();
+  cmd->add_option("--hidden", o.hidden, "Hidden units")->check(Positive)->capture_default_str();
   cmd->add_option("--seed", o.seed, "Random seed")->capture_default_str();
   cmd->callback([] { runSelftest(o); });
 }

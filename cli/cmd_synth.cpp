@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "cli/common.h"
+#include "data/fs.h"
 #include "data/image_io.h"
 #include "data/synth.h"
 #include "data/visualize.h"
@@ -50,6 +51,8 @@ void runSynth(SynthCmdOptions& o) {
   if (std::sscanf(o.size.c_str(), "%d%c%d%c", &w, &x, &h, &extra) != 3 || x != 'x') {
     throw Error(fmt::format("--size must look like WxH (e.g. 320x256), got '{}'", o.size));
   }
+  if (w < 32 || h < 32 || w > 8192 || h > 8192)
+    throw Error(fmt::format("--size {}: each side must be in 32..8192 pixels", o.size));
   o.p.width = w;
   o.p.height = h;
   o.p.kind = data::parseSynthKind(o.kind);
@@ -74,7 +77,9 @@ void runSynth(SynthCmdOptions& o) {
                rate > 0 ? (total - done) / rate : 0.0);
     if (done == total) fmt::print(stderr, "\n");
   };
-  data::writeSynthDataset(o.out, o.p, o.count, o.seed, o.threads, progress);
+  data::StagedDir staged(o.out, "synth");
+  data::writeSynthDataset(staged.path(), o.p, o.count, o.seed, o.threads, progress);
+  staged.commit();
   const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (!o.quiet) fmt::print("synth: wrote {} pairs in {:.1f} s\n", o.count, el);
   if (!o.preview.empty()) {
@@ -92,13 +97,16 @@ void registerSynth(CLI::App& app) {
                          "Generate synthetic stereo pairs (laparoscopic scenes, generic solids, smooth "
                          "endoscopic surfaces) with exact depth/disparity GT, occlusion, clean/highlight "
                          "images and highlight masks");
-  cmd->add_option("--out", o.out, "Output folder")->required();
+  cmd->add_option("--out", o.out,
+                  "Output folder: created, or replaced when an earlier synth wrote it; written whole or not "
+                  "at all")
+      ->required();
   cmd->add_option("--kind", o.kind,
                   "Scene kind: laparoscopy (organs, instruments, camera effects), things (random solids, "
                   "pre-training), endo (smooth walls and tubes), wall, tube")
       ->check(CLI::IsMember({"laparoscopy", "things", "endo", "wall", "tube"}))
       ->capture_default_str();
-  cmd->add_option("--count", o.count, "Number of pairs")->check(CLI::PositiveNumber)->capture_default_str();
+  cmd->add_option("--count", o.count, "Number of pairs")->check(Positive)->capture_default_str();
   cmd->add_option("--size", o.size, "Image size WxH")->capture_default_str();
   cmd->add_option("--seed", o.seed, "Random seed (the output depends only on seed and parameters)")
       ->capture_default_str();

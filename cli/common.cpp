@@ -2,7 +2,9 @@
 
 #include <fmt/core.h>
 
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
 
 #include "runtime/error.h"
 
@@ -27,6 +29,40 @@ void printProfileIfEnabled(const DeviceFlags& flags) {
   auto& ctx = Context::global();
   ctx.finish();
   fmt::print(stderr, "\nper-kernel profile on {}:\n{}", ctx.device().name, ctx.profiler().report());
+}
+
+namespace {
+
+// The text as a finite double, or nothing.
+bool parseNumber(const std::string& text, double& v) {
+  char* end = nullptr;
+  v = std::strtod(text.c_str(), &end);
+  return end != text.c_str() && *end == '\0' && std::isfinite(v);
+}
+
+}  // namespace
+
+const CLI::Validator Positive(
+    [](std::string& text) -> std::string {
+      double v = 0;
+      if (!parseNumber(text, v)) return fmt::format("'{}' is not a number", text);
+      return v > 0 ? std::string() : fmt::format("must be greater than 0, got {}", text);
+    },
+    "POSITIVE");
+
+const CLI::Validator NonNegative(
+    [](std::string& text) -> std::string {
+      double v = 0;
+      if (!parseNumber(text, v)) return fmt::format("'{}' is not a number", text);
+      return v >= 0 ? std::string() : fmt::format("must not be negative, got {}", text);
+    },
+    "NONNEGATIVE");
+
+void checkUnsignedOptions(CLI::App& app) {
+  for (CLI::Option* opt : app.get_options()) {
+    if (opt->get_type_name().rfind("UINT", 0) == 0) opt->check(NonNegative);
+  }
+  for (CLI::App* sub : app.get_subcommands([](const CLI::App*) { return true; })) checkUnsignedOptions(*sub);
 }
 
 std::pair<int, int> parseHxW(const std::string& text, const std::string& flag) {

@@ -28,6 +28,15 @@ void printProfileIfEnabled(const DeviceFlags& flags);
 // Adds --despecular none|classical|net and --despecular-weights FILE (cli/cmd_despecular.cpp).
 void addDespecularFlags(CLI::App& app, specular::StageConfig& config);
 
+// Validators with plain messages ("must be at least 1"), instead of CLI11's PositiveNumber / NonNegativeNumber,
+// whose message prints the range up to the largest double.
+extern const CLI::Validator Positive;     // a number > 0
+extern const CLI::Validator NonNegative;  // a number >= 0
+
+// Gives every option of unsigned type (CLI11 type name UINT...) in `app` and its subcommands the NonNegative check:
+// CLI11 would otherwise read "--seed -1" as 2^64 - 1.
+void checkUnsignedOptions(CLI::App& app);
+
 // "HxW" -> (h, w); throws naming `flag`.
 std::pair<int, int> parseHxW(const std::string& text, const std::string& flag);
 

@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
 #include <opencv2/calib3d.hpp>
@@ -32,7 +33,10 @@ cv::Mat readMatKey(const cv::FileStorage& fsto, const fs::path& path,
     try {
       node >> m;
     } catch (const cv::Exception& e) {
-      throw Error(fmt::format("{}: key '{}' is not a matrix: {}", path.string(), n, e.what()));
+      throw Error(fmt::format("{}: key '{}' is not a valid opencv-matrix: {}", path.string(), n,
+                              e.err.find("nelems") != std::string::npos
+                                  ? std::string("the number of values in 'data' is not rows x cols")
+                                  : e.err));
     }
     if (m.empty())
       throw Error(fmt::format("{}: key '{}' is empty or not an opencv-matrix", path.string(), n));
@@ -145,11 +149,15 @@ void validateStereoCalib(const StereoCalib& c) {
 
 StereoCalib loadStereoCalib(const fs::path& path) {
   requireFile(path, "stereo calibration");
+  std::error_code ec;
+  if (fs::file_size(path, ec) == 0 && !ec)
+    throw Error(fmt::format("{}: the calibration file is empty", path.string()));
   cv::FileStorage fsto;
   try {
     fsto.open(path.string(), cv::FileStorage::READ);
   } catch (const cv::Exception& e) {
-    throw Error(fmt::format("{}: cannot parse calibration file: {}", path.string(), e.what()));
+    // e.err is OpenCV's own words ("Missing , between the elements"), without its source location.
+    throw Error(fmt::format("{}: cannot parse calibration file: {}", path.string(), e.err));
   }
   if (!fsto.isOpened()) throw Error(fmt::format("{}: cannot parse calibration file", path.string()));
   StereoCalib c;
@@ -187,6 +195,19 @@ void Camera::validate(std::string_view what) const {
   if (!(baseline_mm > 0))
     throw Error(fmt::format("{}: baseline must be positive (got {})", what, baseline_mm));
   if (width < 0 || height < 0) throw Error(fmt::format("{}: negative image size", what));
+  // Plausibility: values far beyond any camera are a unit mix-up or a corrupt file, and would give depths of
+  // 1e30 mm or nonsense without any other error.
+  const double side = std::max({1e4, static_cast<double>(width), static_cast<double>(height)});
+  if (fx > 1e6 || fy > 1e6)
+    throw Error(fmt::format("{}: focal lengths of {} / {} px are implausible (at most 1e6)", what, fx, fy));
+  if (std::abs(cx) > 10 * side || std::abs(cy) > 10 * side)
+    throw Error(fmt::format("{}: principal point ({}, {}) px is implausible", what, cx, cy));
+  if (baseline_mm > 1e4)
+    throw Error(fmt::format("{}: a baseline of {} mm is implausible (at most 10 m)", what, baseline_mm));
+  if (std::abs(doffs) > 10 * side)
+    throw Error(
+        fmt::format("{}: doffs {} px is implausible (the principal points' difference, at most {} px)", what,
+                    doffs, 10 * side));
 }
 
 void writeCalibJson(const fs::path& path, const RectifiedCalib& calib) {

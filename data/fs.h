@@ -42,4 +42,45 @@ std::vector<fs::path> listFiles(const fs::path& dir, const std::vector<std::stri
 // Lower-case extension with the dot (".png"); "" when none.
 std::string lowerExt(const fs::path& path);
 
+// An input of a command, for the checks below: its path and the flag (or description) that named it.
+struct NamedPath {
+  fs::path path;
+  std::string flag;
+};
+
+// Throws, before anything is written, when the output file `out` (given by `out_flag`) is one of the inputs (the
+// same file, also through links or another spelling of the path).
+void refuseOverwrite(const fs::path& out, std::string_view out_flag, const std::vector<NamedPath>& inputs);
+
+// Throws when the output folder `dir` is, or holds, one of the inputs (a command that writes files into `dir`
+// could replace them).
+void refuseOutputDir(const fs::path& dir, std::string_view dir_flag, const std::vector<NamedPath>& inputs);
+
+// An output folder written all at once. Files go to a hidden sibling "<parent>/.<name>.partial-<pid>"; commit()
+// puts it in place of `dir`. A StagedDir destroyed without commit() (an error) removes the partial folder, so a
+// failed run leaves nothing behind and an earlier result stays untouched.
+//
+// `dir` may be absent, an empty folder, or a folder an earlier commit() of the same `command` wrote (it holds the
+// marker file ".endodepth-output"); such a folder is replaced whole. Any other folder is refused by the
+// constructor, so a user's own files are never deleted.
+class StagedDir {
+ public:
+  StagedDir(fs::path dir, std::string command, std::string_view flag = "--out");
+  ~StagedDir();
+  StagedDir(const StagedDir&) = delete;
+  StagedDir& operator=(const StagedDir&) = delete;
+
+  // Where to write now (the partial folder, created on first use).
+  const fs::path& path();
+  // Where the files will be after commit() (the folder the user named), for messages and summaries.
+  const fs::path& final() const { return shown_; }
+  // Moves the partial folder into place.
+  void commit();
+
+ private:
+  fs::path shown_, dir_, partial_;  // as given, absolute, the partial folder
+  std::string command_;
+  bool created_ = false, committed_ = false;
+};
+
 }  // namespace endodepth::data

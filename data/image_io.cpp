@@ -1,17 +1,88 @@
 #include "data/image_io.h"
 
 #include <fmt/format.h>
+#include <unistd.h>
 
+#include <cstdio>
+#include <mutex>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "runtime/error.h"
 
 namespace endodepth::data {
+namespace {
+
+// Runs `f` with the process's stderr sent to a temporary file and returns what was written there. Decoding is
+// serialised by the mutex (no part of endodepth decodes images from several threads at once).
+template <typename F>
+std::string captureStderr(F&& f) {
+  static std::mutex mutex;
+  std::lock_guard<std::mutex> lock(mutex);
+  std::FILE* tmp = std::tmpfile();
+  if (tmp == nullptr) {
+    f();
+    return {};
+  }
+  std::fflush(stderr);
+  const int saved = ::dup(STDERR_FILENO);
+  ::dup2(::fileno(tmp), STDERR_FILENO);
+  auto restore = [&] {
+    std::fflush(stderr);
+    ::dup2(saved, STDERR_FILENO);
+    ::close(saved);
+  };
+  try {
+    f();
+  } catch (...) {
+    restore();
+    std::fclose(tmp);
+    throw;
+  }
+  restore();
+  std::string text;
+  std::rewind(tmp);
+  char buf[512];
+  std::size_t n = 0;
+  while ((n = std::fread(buf, 1, sizeof buf, tmp)) > 0 && text.size() < 4096) text.append(buf, n);
+  std::fclose(tmp);
+  while (!text.empty() && (text.back() == '\n' || text.back() == '\r')) text.pop_back();
+  for (char& c : text)
+    if (c == '\n') c = ';';
+  return text;
+}
+
+}  // namespace
+
+cv::Mat decodeImage(const fs::path& path, int flags, std::string_view what, std::string* why) {
+  requireFile(path, what);
+  cv::Mat m;
+  std::string cv_error;
+  const std::string said = captureStderr([&] {
+    try {
+      m = cv::imread(path.string(), flags);
+    } catch (const cv::Exception& e) {
+      cv_error = e.err.empty() ? e.what() : e.err;
+    }
+  });
+  if (!cv_error.empty()) {
+    const bool too_big = cv_error.find("CV_IO_MAX_IMAGE_PIXELS") != std::string::npos;
+    throw Error(fmt::format("{}: cannot decode {}: {}", what, path.string(),
+                            too_big ? "the image is larger than OpenCV's limit of 2^30 pixels "
+                                      "(OPENCV_IO_MAX_IMAGE_PIXELS)"
+                                    : cv_error));
+  }
+  if (m.empty()) {
+    if (why != nullptr) *why = said;
+    if (!said.empty()) throw Error(fmt::format("{}: cannot decode {}: {}", what, path.string(), said));
+    return m;
+  }
+  if (!said.empty()) std::fprintf(stderr, "endodepth: note: %s: %s\n", path.string().c_str(), said.c_str());
+  return m;
+}
 
 cv::Mat readRgb8(const fs::path& path, std::string_view what, bool allow_gray) {
-  requireFile(path, what);
-  cv::Mat raw = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
+  cv::Mat raw = decodeImage(path, cv::IMREAD_UNCHANGED, what);
   if (raw.empty()) throw Error(fmt::format("{}: cannot decode image {}", what, path.string()));
   if (raw.depth() == CV_16U) {
     raw.convertTo(raw, CV_8U, 1.0 / 257.0);
@@ -42,8 +113,7 @@ cv::Mat readRgb8(const fs::path& path, std::string_view what, bool allow_gray) {
 }
 
 cv::Mat readMask8(const fs::path& path, std::string_view what) {
-  requireFile(path, what);
-  cv::Mat raw = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
+  cv::Mat raw = decodeImage(path, cv::IMREAD_UNCHANGED, what);
   if (raw.empty()) throw Error(fmt::format("{}: cannot decode image {}", what, path.string()));
   if (raw.channels() != 1) {
     throw Error(

@@ -8,6 +8,12 @@
 
 namespace endodepth::data {
 
+// cv::imread with the problems named: an OpenCV exception (e.g. an image over OpenCV's pixel limit) becomes an
+// Error naming the file, and what the codec libraries print on stderr while decoding ("libpng error: ...") goes
+// into the error message instead of appearing on its own. Returns an empty Mat when the file cannot be decoded
+// and the codec said nothing; `why` then holds the codec's words, if any.
+cv::Mat decodeImage(const fs::path& path, int flags, std::string_view what, std::string* why = nullptr);
+
 // Reads a colour image (PNG, JPG, TIFF, ...) as CV_8UC3 RGB. Accepts 3- and 4-channel files (alpha is
 // dropped) and 16-bit colour (scaled to 8 bit). A greyscale file is an error unless `allow_gray` (then it is
 // replicated to 3 channels). `what` names the role of the file in error messages ("left image").

@@ -15,6 +15,7 @@
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
+#include "data/image_io.h"
 #include "runtime/error.h"
 
 namespace endodepth::data {
@@ -104,7 +105,14 @@ cv::Mat readExr(const fs::path& path) {
   try {
     Imf::InputFile file(path.string().c_str());
     const Imath::Box2i dw = file.header().dataWindow();
-    const int w = dw.max.x - dw.min.x + 1, h = dw.max.y - dw.min.y + 1;
+    const std::int64_t w64 = std::int64_t{dw.max.x} - dw.min.x + 1,
+                       h64 = std::int64_t{dw.max.y} - dw.min.y + 1;
+    if (w64 <= 0 || h64 <= 0 || w64 > 65536 || h64 > 65536 || w64 * h64 > (std::int64_t{1} << 28)) {
+      fail(path,
+           fmt::format("EXR data window of {}x{} pixels is empty or implausibly large (corrupt header?)", w64,
+                       h64));
+    }
+    const int w = static_cast<int>(w64), h = static_cast<int>(h64);
     const Imf::ChannelList& channels = file.header().channels();
     std::string name;
     for (const char* c : {"Z", "Y", "R"}) {
@@ -158,8 +166,7 @@ void writeExr(const fs::path& path, const cv::Mat& map) {
 
 // ---------------------------------------------------------------------------------------------------- TIFF
 cv::Mat readFloatTiff(const fs::path& path) {
-  requireFile(path, "TIFF");
-  cv::Mat m = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
+  cv::Mat m = decodeImage(path, cv::IMREAD_UNCHANGED, "TIFF");
   if (m.empty()) fail(path, "cannot decode TIFF");
   if (m.depth() != CV_32F) {
     fail(path, fmt::format("expected a 32-bit float TIFF, got OpenCV depth code {} with {} channels",
@@ -193,7 +200,7 @@ void writeFloatTiff(const fs::path& path, const cv::Mat& map) {
 cv::Mat readPng16(const fs::path& path, double scale) {
   requireFile(path, "16-bit PNG");
   if (!(scale > 0) || !std::isfinite(scale)) fail(path, "PNG depth scale must be a positive number");
-  cv::Mat m = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
+  cv::Mat m = decodeImage(path, cv::IMREAD_UNCHANGED, "16-bit PNG");
   if (m.empty()) fail(path, "cannot decode PNG");
   if (m.channels() != 1)
     fail(path, fmt::format("expected a single-channel 16-bit PNG, got {} channels", m.channels()));

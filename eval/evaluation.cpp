@@ -137,6 +137,40 @@ void checkPrediction(const Prediction& p, const data::Sample& s) {
     throw Error(fmt::format("{}: the prediction mask must be CV_8UC1 of the frame's size", s.name));
 }
 
+// Loads every selected frame once before the first is evaluated, so that a missing or truncated file, a pair of
+// different sizes or a frame without GT stops the run before any result is written.
+void checkFrames(const data::Dataset& dataset, const std::vector<std::size_t>& selected, bool progress) {
+  const auto t0 = Clock::now();
+  for (std::size_t k = 0; k < selected.size(); ++k) {
+    const std::size_t i = selected[k];
+    data::Sample s;
+    try {
+      s = dataset.load(i);
+    } catch (const Error& e) {
+      throw Error(fmt::format("{} frame {} ('{}'): {}", dataset.kind(), i, dataset.name(i), e.what()));
+    }
+    if (!s.hasGt()) {
+      throw Error(fmt::format("{} sample '{}' (frame {}): no ground truth to evaluate against",
+                              dataset.kind(), s.name, i));
+    }
+    if (s.right.size() != s.left.size()) {
+      throw Error(fmt::format("{} sample '{}' (frame {}): the left view is {}x{} but the right is {}x{}",
+                              dataset.kind(), s.name, i, s.left.cols, s.left.rows, s.right.cols,
+                              s.right.rows));
+    }
+    for (const auto& [what, m] : {std::pair<const char*, const cv::Mat*>{"depth", &s.depth_mm},
+                                  std::pair<const char*, const cv::Mat*>{"disparity", &s.disparity_px}}) {
+      if (!m->empty() && m->size() != s.left.size()) {
+        throw Error(fmt::format("{} sample '{}' (frame {}): the GT {} is {}x{} but the images are {}x{}",
+                                dataset.kind(), s.name, i, what, m->cols, m->rows, s.left.cols, s.left.rows));
+      }
+    }
+    if (progress && secondsSince(t0) > 2.0 && (k + 1 == selected.size() || k % 50 == 0)) {
+      std::fprintf(stderr, "%s\n", fmt::format("checked {}/{} frames", k + 1, selected.size()).c_str());
+    }
+  }
+}
+
 // ------------------------------------------------------------------------------------------------ SGBM
 int sgbmModeOf(const std::string& m) {
   if (m == "sgbm") return cv::StereoSGBM::MODE_SGBM;
@@ -386,6 +420,7 @@ EvalResult evaluate(const data::Dataset& dataset, Predictor& predictor, const Ev
     selected.push_back(i);
   }
   if (selected.empty()) throw Error("evaluate: the dataset has no frame to evaluate");
+  checkFrames(dataset, selected, o.progress);
   const std::vector<std::size_t> save =
       o.out.empty() ? std::vector<std::size_t>{} : savedIndices(selected.size(), o.save_frames);
   std::map<std::string, std::size_t> seq_index;
@@ -451,6 +486,11 @@ EvalResult evaluate(const data::Dataset& dataset, Predictor& predictor, const Ev
         std::fflush(stderr);
       }
     }
+  }
+  if (r.all.depth.count == 0 && r.all.disp.count == 0) {
+    throw Error(fmt::format(
+        "{}: no pixel of the {} evaluated frame(s) had valid ground truth{} to score {} against", whole, n,
+        o.max_depth > 0 ? fmt::format(" within {} mm", o.max_depth) : std::string(), r.model));
   }
   for (SequenceResult& s : r.sequences) finishMeans(s);
   finishMeans(r.all);
@@ -586,12 +626,18 @@ std::string formatTable(const std::vector<TableRow>& rows, const TableOptions& o
     for (int metric = 0; metric < 2; ++metric) {
       for (const std::string& name : seqs) {
         const SequenceResult* s = seqOf(name);
-        c.push_back(s == nullptr ? "-" : f(metric == 0 ? tableMae(*s, w) : tableRmse(*s, w)));
+        c.push_back(s == nullptr          ? "-"
+                    : s->depth.count == 0 ? "n/a"
+                                          : f(metric == 0 ? tableMae(*s, w) : tableRmse(*s, w)));
       }
-      c.push_back(f(metric == 0 ? tableMae(row.result.all, w) : tableRmse(row.result.all, w)));
+      c.push_back(row.result.all.depth.count == 0
+                      ? "n/a"
+                      : f(metric == 0 ? tableMae(row.result.all, w) : tableRmse(row.result.all, w)));
     }
-    c.push_back(f(tableEpe(row.result.all, w)));
-    c.push_back(f(100.0 * tableBad3(row.result.all, w)));
+    // No scored pixel is "n/a", never a perfect 0.
+    const bool disp = row.result.all.disp.count > 0;
+    c.push_back(disp ? f(tableEpe(row.result.all, w)) : "n/a");
+    c.push_back(disp ? f(100.0 * tableBad3(row.result.all, w)) : "n/a");
     body.push_back(std::move(c));
   }
   const std::size_t k = heads.size();  // columns per depth metric

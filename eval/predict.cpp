@@ -45,6 +45,17 @@ SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, co
   SttrPrediction p;
   p.disparity = toMat(out.disp.toHost(), H, W);
   p.occlusion = toMat(out.occ.toHost(), H, W);
+  // Finite weights and 8-bit images give finite outputs; anything else is a defect to report, never a result.
+  for (const auto& [what, m] : {std::pair<const char*, const cv::Mat*>{"disparity", &p.disparity},
+                                std::pair<const char*, const cv::Mat*>{"occlusion", &p.occlusion}}) {
+    cv::Point at;
+    if (!cv::checkRange(*m, true, &at)) {
+      throw Error(
+          fmt::format("STTR-light produced a non-finite {} at pixel ({}, {}) of the {}x{} pair; "
+                      "the weights or the device's kernels are broken",
+                      what, at.x, at.y, W, H));
+    }
+  }
   p.depth = depthFromDisparity(p.disparity, camera);
   return p;
 }

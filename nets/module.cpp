@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "runtime/error.h"
@@ -87,13 +88,29 @@ void Module::loadStateDict(const SafetensorsFile& file) {
     list("wrong shape", misshaped);
     throw Error(msg);
   }
+  const std::string what = file.path.empty() ? "weights" : file.path;
+  auto content = file.metadata.find("content");
+  if (content != file.metadata.end() && content->second != "weights") {
+    throw Error(fmt::format("{}: holds {} (metadata content={}), not weights", what, content->second,
+                            content->second));
+  }
   for (const auto& [name, p] : params) {
     const HostTensor& h = file.tensors.at(name);
+    std::vector<float> v;
     try {
-      p.copyFromHost(h.toFloat());
+      v = h.toFloat();
     } catch (const Error& e) {
-      throw Error(fmt::format("{}: tensor '{}': {}", file.path, name, e.what()));
+      throw Error(fmt::format("{}: tensor '{}': {}", what, name, e.what()));
     }
+    // A NaN or Inf weight makes every prediction NaN: refuse the file instead of running on it.
+    const auto bad = std::find_if(v.begin(), v.end(), [](float x) { return !std::isfinite(x); });
+    if (bad != v.end()) {
+      throw Error(
+          fmt::format("{}: tensor '{}' holds a non-finite value ({} at element {}); the weights are "
+                      "corrupt or come from a diverged run",
+                      what, name, *bad, bad - v.begin()));
+    }
+    p.copyFromHost(v);
   }
 }
 

@@ -81,6 +81,9 @@ const HostTensor& SafetensorsFile::at(const std::string& name) const {
 
 SafetensorsFile readSafetensors(const fs::path& path) {
   const std::string p = path.string();
+  std::error_code fec;
+  if (fs::is_directory(path, fec)) throw Error(fmt::format("{}: is a folder, not a safetensors file", p));
+  if (!fs::exists(path, fec)) throw Error(fmt::format("{}: file not found", p));
   std::ifstream in(path, std::ios::binary);
   if (!in) throw Error(fmt::format("{}: cannot open safetensors file", p));
   in.seekg(0, std::ios::end);
@@ -119,13 +122,30 @@ SafetensorsFile readSafetensors(const fs::path& path) {
     try {
       HostTensor t;
       t.dtype = v.at("dtype").get<std::string>();
-      for (auto d : v.at("shape")) t.shape.push_back(d.get<std::int64_t>());
-      const auto offs = v.at("data_offsets");
-      const auto b = offs.at(0).get<std::uint64_t>(), e = offs.at(1).get<std::uint64_t>();
+      // Sizes and offsets must be JSON integers >= 0: nlohmann would convert 1e30 or -1 to an unsigned
+      // integer without complaint (undefined for a double out of range).
+      const auto& shape = v.at("shape");
+      if (!shape.is_array()) throw Error("shape is not a list");
+      std::uint64_t numel = 1;
+      for (const auto& d : shape) {
+        if (!d.is_number_unsigned())
+          throw Error(fmt::format("shape {}: dimensions must be integers >= 0", shape.dump()));
+        const auto n = d.get<std::uint64_t>();
+        if (n > (std::uint64_t{1} << 40) || (n > 0 && numel > (std::uint64_t{1} << 40) / n))
+          throw Error(fmt::format("shape {} is too large", shape.dump()));
+        numel *= n;
+        t.shape.push_back(static_cast<std::int64_t>(n));
+      }
+      const auto& offs = v.at("data_offsets");
+      if (!offs.is_array() || offs.size() != 2 || !offs[0].is_number_unsigned() ||
+          !offs[1].is_number_unsigned())
+        throw Error(fmt::format("data_offsets {}: must be two integers >= 0", offs.dump()));
+      const auto b = offs[0].get<std::uint64_t>(), e = offs[1].get<std::uint64_t>();
       const std::size_t es = dtypeSize(t.dtype);
       if (es == 0) throw Error(fmt::format("unknown dtype {}", t.dtype));
-      if (e < b || e > data_size) throw Error(fmt::format("data offsets [{}, {}) outside the data", b, e));
-      if (e - b != static_cast<std::uint64_t>(shapeNumel(t.shape)) * es) {
+      if (e < b || e > data_size)
+        throw Error(fmt::format("data offsets [{}, {}) outside the {} bytes of data", b, e, data_size));
+      if (e - b != numel * es) {
         throw Error(fmt::format("{} bytes for shape {} of {}", e - b, shapeString(t.shape), t.dtype));
       }
       t.data.assign(blob.begin() + static_cast<std::ptrdiff_t>(b),
@@ -152,6 +172,9 @@ void writeSafetensors(const fs::path& path, const SafetensorsFile& file) {
     j[name] = {{"dtype", t.dtype}, {"shape", t.shape}, {"data_offsets", {offset, offset + t.data.size()}}};
     offset += t.data.size();
   }
+  std::error_code dec;
+  if (fs::is_directory(path, dec))
+    throw Error(fmt::format("{}: is a folder; give a file name for the safetensors file", path.string()));
   std::string header = j.dump();
   while ((8 + header.size()) % 8 != 0) header.push_back(' ');  // align the data to 8 bytes
   const fs::path tmp = fs::path(path.string() + fmt::format(".tmp.{}", ::getpid()));
@@ -174,9 +197,9 @@ void writeSafetensors(const fs::path& path, const SafetensorsFile& file) {
   std::error_code ec;
   fs::rename(tmp, path, ec);
   if (ec) {
+    const std::string why = ec.message();
     fs::remove(tmp, ec);
-    throw Error(
-        fmt::format("{}: cannot rename the temporary file into place: {}", path.string(), ec.message()));
+    throw Error(fmt::format("{}: cannot rename the temporary file into place: {}", path.string(), why));
   }
 }
 

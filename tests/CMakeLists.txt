@@ -78,6 +78,13 @@ endodepth_add_test(test_nets SOURCES nets/test_module.cpp nets/test_checkpoint.c
 
 # --- command line ----------------------------------------------------------------------------------------------------
 endodepth_add_test(test_cli SOURCES cli/test_cli.cpp LABELS cli)
+
+# The bad-input battery (tests/robustness/): one CTest test per case; the fixture is built once per build tree.
+endodepth_add_test(test_robustness SOURCES robustness/test_robustness.cpp robustness/fixture.cpp
+                   LIBS endodepth_data LABELS robustness)
+target_compile_definitions(test_robustness PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>"
+  ENDODEPTH_ROBUSTNESS_DIR="${CMAKE_CURRENT_BINARY_DIR}/robustness" ENDODEPTH_KERNELS_SRC="${PROJECT_SOURCE_DIR}/kernels")
+add_dependencies(test_robustness endodepth)
 target_compile_definitions(test_cli PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_cli endodepth)
 # --- train -----------------------------------------------------------------------------------------------------------
@@ -109,7 +116,7 @@ target_compile_definitions(test_eval PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:end
 add_dependencies(test_eval endodepth)
 
 # --- data ------------------------------------------------------------------------------------------------------------
-endodepth_add_test(test_data SOURCES data/test_io_depth.cpp data/test_calib.cpp data/test_rectify.cpp
+endodepth_add_test(test_data SOURCES data/test_io_depth.cpp data/test_calib.cpp data/test_rectify.cpp data/test_fs.cpp
                    data/test_datasets.cpp data/test_synth.cpp data/test_plot.cpp LIBS endodepth_data LABELS data)
 # data/visualize.h: colour maps, error maps, PLY.
 endodepth_add_test(test_visualize SOURCES data/test_visualize.cpp LIBS endodepth_data LABELS data)

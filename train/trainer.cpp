@@ -671,11 +671,20 @@ TrainResult TrainingRun::finish() {
 TrainResult runTraining(const TrainConfig& config) {
   config.validate();
   TrainingRun run(config);
-  run.openRunFolder();
-  run.openData();
-  run.buildModel();
-  run.resumeIfAsked();
-  run.announce();
+  // A run folder this call creates is removed again when the setup fails (data, weights, device), so a failed
+  // start leaves nothing behind; once steps run, the folder holds the run's checkpoints and stays.
+  std::error_code ec;
+  const bool fresh = !config.out.empty() && !fs::exists(config.out, ec);
+  try {
+    run.openRunFolder();
+    run.openData();
+    run.buildModel();
+    run.resumeIfAsked();
+    run.announce();
+  } catch (...) {
+    if (fresh) fs::remove_all(config.out, ec);
+    throw;
+  }
   while (!run.done()) {
     const std::vector<data::Sample> batch = run.nextBatch();
     run.forward(batch);

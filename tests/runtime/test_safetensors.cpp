@@ -69,7 +69,26 @@ TEST(Safetensors, BadFilesGiveErrorsNamingThem) {
   const std::string hdr = R"({"x":{"dtype":"F32","shape":[4],"data_offsets":[0,16]}})";
   std::string len(8, '\0');
   len[0] = static_cast<char>(hdr.size());
-  expectError(len + hdr + std::string(8, '\0'), "outside the data");
+  expectError(len + hdr + std::string(8, '\0'), "outside the 8 bytes of data");
+  for (const auto& [h, needle] :
+       {std::pair<std::string, std::string>{R"({"x":{"dtype":"F32","shape":[4],"data_offsets":[0,1e30]}})",
+                                            "must be two integers >= 0"},
+        {R"({"x":{"dtype":"F32","shape":[4],"data_offsets":[-16,0]}})", "must be two integers >= 0"},
+        {R"({"x":{"dtype":"F32","shape":[-4],"data_offsets":[0,16]}})", "dimensions must be integers >= 0"},
+        {R"({"x":{"dtype":"F32","shape":[1099511627776,1099511627776],"data_offsets":[0,16]}})",
+         "too large"}}) {
+    std::string l(8, '\0');
+    l[0] = static_cast<char>(h.size());
+    expectError(l + h + std::string(16, '\0'), needle);
+  }
+  fs::create_directories(tempFile("folder.safetensors"));
+  try {
+    readSafetensors(tempFile("folder.safetensors"));
+    ADD_FAILURE() << "a folder was read";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("is a folder"), std::string::npos) << e.what();
+  }
+  fs::remove(tempFile("folder.safetensors"));
   const std::string junk = "{not json";
   len[0] = static_cast<char>(junk.size());
   expectError(len + junk, "bad safetensors header");
