@@ -133,8 +133,8 @@ void runAblation(AblationFlags& f) {
       }
     }
   }
-  data::fs::create_directories(out);
   applyDeviceFlags(f.dev);
+  data::fs::create_directories(out);
   const auto t0 = std::chrono::steady_clock::now();
 
   std::string init = f.init;

@@ -22,6 +22,7 @@ void addDeviceFlags(CLI::App& app, DeviceFlags& flags) {
 
 void applyDeviceFlags(const DeviceFlags& flags) {
   Context::configure(ContextOptions{flags.device, flags.profile});
+  Context::global();  // opens the device now: a bad --device is an error before any output exists
 }
 
 void printProfileIfEnabled(const DeviceFlags& flags) {

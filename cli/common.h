@@ -19,7 +19,8 @@ struct DeviceFlags {
 // Adds --device and --profile to a subcommand.
 void addDeviceFlags(CLI::App& app, DeviceFlags& flags);
 
-// Configures the global device context from the flags (call before the first tensor op).
+// Configures the global device context from the flags and opens the device (call before the first tensor op and
+// before writing outputs, so that a device that cannot be opened stops the command first).
 void applyDeviceFlags(const DeviceFlags& flags);
 
 // Prints the per-kernel profile table to stderr when --profile was given.

@@ -171,6 +171,13 @@ const Case kCases[] = {
     {"TrainDataMissing", "train --dataset synthetic --data {F}/nope --out {O} --steps 1", 1, "{F}/nope"},
     {"TrainInitNaN", "train --dataset synthetic --data {F}/s --init {F}/nan.safetensors --out {O} --steps 1", 1, "non-finite value"},
     {"TrainInitGradients", "train --dataset synthetic --data {F}/s --init {F}/grad.safetensors --out {O} --steps 1", 1, "holds gradients"},
+    {"AblationBadDevice", "ablation --data {F}/s --test {F}/s --out {O} --device 7:7", 1, "matches no OpenCL device"},
+    {"DespecularTrainBadDevice", "despecular-train --data {F}/s --out {O} --steps 1 --device 7:7", 1, "matches no OpenCL device"},
+    {"TrainBadDevice", "train --dataset synthetic --data {F}/s --out {O} --steps 1 --device 7:7", 1, "matches no OpenCL device"},
+    {"DemoBadDevice", "demo --out {O} --device 7:7", 1, "matches no OpenCL device"},
+    {"BenchBadDevice", "bench --what infer --size 128x128 --device 7:7", 1, "matches no OpenCL device"},
+    {"EvalWrongLayout", "eval --dataset scared --data {F}/s --out {O}", 1, "holds no sample"},
+    {"InferSpecularWeightsAreSttr", "infer --left {F}/left.png --right {F}/right.png --out {O} --despecular net --despecular-weights {F}/w.safetensors", 1, "not a specularity network"},
     {"DespecularTrainDataMissing", "despecular-train --data {F}/nope --out {O} --steps 1", 1, "{F}/nope"},
 };
 // clang-format on
