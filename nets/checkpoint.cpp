@@ -3,6 +3,8 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <regex>
 
@@ -69,61 +71,196 @@ void saveCheckpoint(const fs::path& path, const Module& model, const AdamW& opti
   writeSafetensors(path, f);
 }
 
+namespace {
+
+// The first non-finite value of a floating-point tensor, as "<value> at index <i>"; empty when all are finite
+// (and for integer tensors).
+std::string firstNonFinite(const HostTensor& t) {
+  if (t.dtype != "F32" && t.dtype != "F64") return {};
+  const std::vector<double> v = t.toDouble();
+  const auto bad = std::find_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); });
+  return bad == v.end() ? std::string() : fmt::format("{} at index {}", *bad, bad - v.begin());
+}
+
+void checkFormat(const SafetensorsFile& f, const std::string& where) {
+  const auto it = f.metadata.find("format");
+  if (it != f.metadata.end() && it->second == "endodepth-checkpoint-1") return;
+  if (looksLikeGradientFile(f.metadata)) {
+    throw Error(fmt::format("{}: a gradient file (written by `endodepth grad`), not a checkpoint", where));
+  }
+  throw Error(
+      fmt::format("{}: not an endodepth checkpoint (weights only?); use it with --init instead", where));
+}
+
+std::int64_t parseStep(const SafetensorsFile& f, const std::string& where) {
+  try {
+    std::size_t used = 0;
+    const std::string& s = f.metadata.at("train.step");
+    const long long v = std::stoll(s, &used);
+    if (used != s.size() || v < 0) throw Error("bad");
+    return v;
+  } catch (const std::exception&) {
+    throw Error(fmt::format("{}: checkpoint without a valid train.step", where));
+  }
+}
+
+}  // namespace
+
+bool looksLikeGradientFile(const std::map<std::string, std::string>& metadata) {
+  // cli/cmd_grad.cpp writes {model, weights, left, right}
+  return metadata.count("weights") != 0 && metadata.count("left") != 0 && metadata.count("right") != 0 &&
+         metadata.count("format") == 0;
+}
+
+void verifyCheckpoint(const fs::path& path) {
+  const SafetensorsFile f = readSafetensors(path);  // checksum
+  checkFormat(f, path.string());
+  parseStep(f, path.string());
+  for (const auto& [name, t] : f.tensors) {
+    if (const std::string bad = firstNonFinite(t); !bad.empty()) {
+      throw Error(fmt::format("{}: tensor '{}' holds a non-finite value ({})", path.string(), name, bad));
+    }
+  }
+}
+
 TrainState loadCheckpoint(const fs::path& path, Module& model, AdamW& optimizer) {
   checkPairing(model, optimizer, path.string());
-  const SafetensorsFile f = readSafetensors(path);
-  if (f.metadata.count("format") == 0 || f.metadata.at("format") != "endodepth-checkpoint-1") {
-    throw Error(fmt::format("{}: not an endodepth checkpoint (weights only?); use it with --init instead",
-                            path.string()));
+  const std::string where = path.string();
+  const SafetensorsFile f = readSafetensors(path);  // verifies the checksum when there is one
+  checkFormat(f, where);
+  if (f.metadata.count(kChecksumKey) == 0) {
+    fmt::print(stderr,
+               "note: {}: a checkpoint without a checksum (written by an older version); loaded unverified\n",
+               where);
   }
-  model.loadStateDict(f);
-  const auto params = model.namedParameters();
-  auto& st = optimizer.state();
-  for (std::size_t i = 0; i < params.size(); ++i) {
-    const std::string base = std::string(kPrefix) + params[i].first;
-    const auto step = f.tensors.find(base + "/step");
-    if (step == f.tensors.end()) {
-      throw Error(fmt::format("{}: optimizer state of '{}' is missing", path.string(), params[i].first));
-    }
-    st[i].step = static_cast<std::int64_t>(step->second.toDouble().at(0));
-    const auto m = f.tensors.find(base + "/exp_avg");
-    const auto v = f.tensors.find(base + "/exp_avg_sq");
-    if (m != f.tensors.end() && v != f.tensors.end()) {
-      const Shape& shape = params[i].second.shape();
-      if (m->second.shape != shape || v->second.shape != shape) {
-        throw Error(
-            fmt::format("{}: optimizer state of '{}' has the wrong shape", path.string(), params[i].first));
-      }
-      st[i].m = Tensor::fromHost(m->second.toFloat(), shape);
-      st[i].v = Tensor::fromHost(v->second.toFloat(), shape);
-    } else {
-      st[i].m = Tensor();
-      st[i].v = Tensor();
-    }
-  }
+  // Everything is read and checked before the model or the optimizer changes.
   TrainState s;
-  try {
-    s.step = std::stoll(f.metadata.at("train.step"));
-  } catch (const std::exception&) {
-    throw Error(fmt::format("{}: checkpoint without a valid train.step", path.string()));
-  }
+  s.step = parseStep(f, where);
   if (auto it = f.metadata.find("train.rng"); it != f.metadata.end()) s.rng = it->second;
+  AdamWOptions options;
   try {
-    optimizer.setOptions(
-        AdamWOptions{std::stof(f.metadata.at("adamw.lr")), std::stof(f.metadata.at("adamw.beta1")),
-                     std::stof(f.metadata.at("adamw.beta2")), std::stof(f.metadata.at("adamw.eps")),
-                     std::stof(f.metadata.at("adamw.weight_decay"))});
+    options = AdamWOptions{std::stof(f.metadata.at("adamw.lr")), std::stof(f.metadata.at("adamw.beta1")),
+                           std::stof(f.metadata.at("adamw.beta2")), std::stof(f.metadata.at("adamw.eps")),
+                           std::stof(f.metadata.at("adamw.weight_decay"))};
   } catch (const std::exception&) {
-    throw Error(fmt::format("{}: checkpoint without valid AdamW settings (adamw.*)", path.string()));
+    throw Error(fmt::format("{}: checkpoint without valid AdamW settings (adamw.*)", where));
   }
   if (auto it = f.metadata.find("train.best_metric"); it != f.metadata.end()) {
-    s.best_metric = std::stod(it->second);
+    try {
+      s.best_metric = std::stod(it->second);
+    } catch (const std::exception&) {
+      throw Error(fmt::format("{}: checkpoint with a malformed train.best_metric", where));
+    }
     s.has_best = true;
   }
   for (const auto& [k, v] : f.metadata) {
     if (k.rfind("extra.", 0) == 0) s.extra[k.substr(6)] = v;
   }
+  struct Moments {
+    std::int64_t step = 0;
+    bool present = false;  // exp_avg and exp_avg_sq (absent before the parameter's first step)
+    std::vector<float> m, v;
+  };
+  const auto params = model.namedParameters();
+  std::vector<Moments> moments(params.size());
+  for (std::size_t i = 0; i < params.size(); ++i) {
+    const std::string& name = params[i].first;
+    const std::string base = std::string(kPrefix) + name;
+    const auto step = f.tensors.find(base + "/step");
+    if (step == f.tensors.end()) {
+      throw Error(fmt::format("{}: optimizer state of '{}' is missing", where, name));
+    }
+    const std::vector<double> sv = step->second.toDouble();
+    if (sv.size() != 1 || !std::isfinite(sv[0]) || sv[0] < 0) {
+      throw Error(fmt::format("{}: optimizer step count of '{}' is malformed", where, name));
+    }
+    moments[i].step = static_cast<std::int64_t>(sv[0]);
+    const auto m = f.tensors.find(base + "/exp_avg");
+    const auto v = f.tensors.find(base + "/exp_avg_sq");
+    if (m != f.tensors.end() && v != f.tensors.end()) {
+      const Shape& shape = params[i].second.shape();
+      if (m->second.shape != shape || v->second.shape != shape) {
+        throw Error(fmt::format("{}: optimizer state of '{}' has the wrong shape", where, name));
+      }
+      for (const auto* t : {&m->second, &v->second}) {
+        if (const std::string bad = firstNonFinite(*t); !bad.empty()) {
+          throw Error(fmt::format("{}: tensor '{}' holds a non-finite value ({}); the checkpoint is unusable",
+                                  where, t == &m->second ? base + "/exp_avg" : base + "/exp_avg_sq", bad));
+        }
+      }
+      moments[i].present = true;
+      moments[i].m = m->second.toFloat();
+      moments[i].v = v->second.toFloat();
+      if (std::any_of(moments[i].v.begin(), moments[i].v.end(), [](float x) { return x < 0; })) {
+        throw Error(fmt::format(
+            "{}: tensor '{}/exp_avg_sq' holds negative values; the checkpoint is unusable", where, base));
+      }
+    }
+  }
+  model.loadStateDict(f);  // checks every weight before changing any
+  auto& st = optimizer.state();
+  for (std::size_t i = 0; i < params.size(); ++i) {
+    st[i].step = moments[i].step;
+    if (moments[i].present) {
+      const Shape& shape = params[i].second.shape();
+      st[i].m = Tensor::fromHost(moments[i].m, shape);
+      st[i].v = Tensor::fromHost(moments[i].v, shape);
+    } else {
+      st[i].m = Tensor();
+      st[i].v = Tensor();
+    }
+  }
+  optimizer.setOptions(options);
   return s;
+}
+
+ResumeChoice resumeNewestValid(const fs::path& arg, const std::function<void(const fs::path&)>& load,
+                               const std::string& flag) {
+  ResumeChoice choice;
+  if (fs::is_directory(arg)) {
+    auto all = CheckpointKeeper(arg, 1).list();
+    if (all.empty()) {
+      throw Error(
+          fmt::format("{} {}: no checkpoint (ckpt_<step>.safetensors) in this folder", flag, arg.string()));
+    }
+    for (auto it = all.rbegin(); it != all.rend(); ++it) {
+      try {
+        load(*it);
+        choice.checkpoint = *it;
+        return choice;
+      } catch (const Error& e) {
+        choice.skipped.emplace_back(*it, e.what());
+      }
+    }
+    std::string msg =
+        fmt::format("{} {}: none of its {} checkpoints is usable:", flag, arg.string(), all.size());
+    for (const auto& [p, why] : choice.skipped) msg += fmt::format("\n  {}: {}", p.filename().string(), why);
+    throw Error(msg);
+  }
+  try {
+    load(arg);
+    choice.checkpoint = arg;
+    return choice;
+  } catch (const Error& e) {
+    std::string msg = fmt::format("{} {}: cannot resume from this file: {}", flag, arg.string(), e.what());
+    const fs::path dir = arg.parent_path().empty() ? fs::path(".") : arg.parent_path();
+    std::error_code ec;
+    if (fs::is_directory(dir, ec)) {
+      const auto all = CheckpointKeeper(dir, 1).list();
+      for (auto it = all.rbegin(); it != all.rend(); ++it) {
+        if (fs::equivalent(*it, arg, ec)) continue;
+        try {
+          verifyCheckpoint(*it);
+        } catch (const Error&) {
+          continue;
+        }
+        msg += fmt::format("\n  the newest valid checkpoint in its folder is {} (--resume {})", it->string(),
+                           it->string());
+        break;
+      }
+    }
+    throw Error(msg);
+  }
 }
 
 CheckpointKeeper::CheckpointKeeper(fs::path dir, int keep_last)
@@ -153,6 +290,18 @@ std::optional<fs::path> CheckpointKeeper::latest() const {
   const auto all = list();
   if (all.empty()) return std::nullopt;
   return all.back();
+}
+
+std::optional<fs::path> CheckpointKeeper::latestValid() const {
+  const auto all = list();
+  for (auto it = all.rbegin(); it != all.rend(); ++it) {
+    try {
+      verifyCheckpoint(*it);
+      return *it;
+    } catch (const Error&) {
+    }
+  }
+  return std::nullopt;
 }
 
 fs::path CheckpointKeeper::save(const Module& model, const AdamW& optimizer, TrainState& state,

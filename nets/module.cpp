@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
 
 #include "runtime/error.h"
@@ -87,14 +88,25 @@ void Module::loadStateDict(const SafetensorsFile& file) {
     list("wrong shape", misshaped);
     throw Error(msg);
   }
+  // Every value is converted and checked before any parameter changes: a refused file leaves the module as it was.
+  std::vector<std::vector<float>> values;
   for (const auto& [name, p] : params) {
     const HostTensor& h = file.tensors.at(name);
     try {
-      p.copyFromHost(h.toFloat());
+      values.push_back(h.toFloat());
     } catch (const Error& e) {
       throw Error(fmt::format("{}: tensor '{}': {}", file.path, name, e.what()));
     }
+    const std::vector<float>& v = values.back();
+    const auto bad = std::find_if(v.begin(), v.end(), [](float x) { return !std::isfinite(x); });
+    if (bad != v.end()) {
+      throw Error(
+          fmt::format("{}: tensor '{}' holds a non-finite value ({} at index {}); refusing these weights",
+                      file.path.empty() ? "weights" : file.path, name, *bad, bad - v.begin()));
+    }
   }
+  std::size_t i = 0;
+  for (const auto& [name, p] : params) p.copyFromHost(values[i++]);
 }
 
 void Module::zeroGrad() const {

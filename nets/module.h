@@ -39,6 +39,7 @@ class Module {
   // Copies every tensor of `file` into the parameter of the same name. Throws endodepth::Error naming every
   // missing, unexpected or mis-shaped tensor (all of them, not only the first) and the file. Names starting with
   // "__" are reserved for non-parameter content (a checkpoint's optimizer state) and ignored.
+  // A tensor holding NaN or Inf is refused (naming it) before any parameter changes.
   void loadStateDict(const SafetensorsFile& file);
 
   void zeroGrad() const;

@@ -208,7 +208,8 @@ double sttrInitNormal(std::uint64_t seed, const std::string& name, std::uint64_t
 
 // Loads a safetensors weight file (official names). Accepts and ignores exactly the official BatchNorm
 // `<bn>.num_batches_tracked` buffers; every other missing, unexpected or mis-shaped tensor is an error
-// naming it.
+// naming it. The file's checksum is verified when it has one; non-finite values and gradient files (`endodepth
+// grad`) are refused.
 void loadSttrWeights(SttrLight& model, const std::filesystem::path& path);
 // The shipped weights (models/sttr-light-endo.safetensors, found by findShippedModel), what infer and eval use
 // without --weights. Throws endodepth::Error naming the search path when they are missing.

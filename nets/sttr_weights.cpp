@@ -6,6 +6,7 @@
 #include <cstring>
 #include <set>
 
+#include "nets/checkpoint.h"
 #include "nets/sttr.h"
 #include "runtime/error.h"
 #include "runtime/kernel_source.h"
@@ -106,7 +107,10 @@ void initSttrWeights(SttrLight& model, std::uint64_t seed) {
 }
 
 void loadSttrWeights(SttrLight& model, const std::filesystem::path& path) {
-  SafetensorsFile f = readSafetensors(path);
+  SafetensorsFile f = readSafetensors(path);  // verifies the checksum when the file has one
+  if (looksLikeGradientFile(f.metadata)) {
+    throw Error(fmt::format("{}: a gradient file (written by `endodepth grad`), not weights", path.string()));
+  }
   for (const std::string& bn : model.batchNormNames()) f.tensors.erase(bn + ".num_batches_tracked");
   model.loadStateDict(f);
 }

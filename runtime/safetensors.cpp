@@ -71,6 +71,38 @@ HostTensor HostTensor::fromFloat(const std::vector<float>& v, const Shape& shape
   return t;
 }
 
+std::uint64_t fnv1a64(const void* data, std::size_t n, std::uint64_t h) {
+  const auto* p = static_cast<const std::uint8_t*>(data);
+  for (std::size_t i = 0; i < n; ++i) {
+    h ^= p[i];
+    h *= 0x100000001b3ull;
+  }
+  return h;
+}
+
+std::string safetensorsChecksum(const SafetensorsFile& file) {
+  std::uint64_t h = 0xcbf29ce484222325ull;
+  auto text = [&](const std::string& s) { h = fnv1a64(s.data(), s.size() + 1, h); };  // with its '\0'
+  for (const auto& [k, v] : file.metadata) {
+    if (k == kChecksumKey) continue;
+    text("m");
+    text(k);
+    text(v);
+  }
+  for (const auto& [name, t] : file.tensors) {
+    text("t");
+    text(name);
+    text(t.dtype);
+    std::string shape;
+    for (const auto d : t.shape) shape += std::to_string(d) + ",";
+    text(shape);
+    const std::uint64_t bytes = t.data.size();
+    h = fnv1a64(&bytes, 8, h);
+    h = fnv1a64(t.data.data(), t.data.size(), h);
+  }
+  return fmt::format("fnv1a64:{:016x}", h);
+}
+
 const HostTensor& SafetensorsFile::at(const std::string& name) const {
   auto it = tensors.find(name);
   if (it == tensors.end()) {
@@ -135,12 +167,21 @@ SafetensorsFile readSafetensors(const fs::path& path) {
       throw Error(fmt::format("{}: tensor '{}': {}", p, name, ex.what()));
     }
   }
+  if (const auto it = out.metadata.find(kChecksumKey); it != out.metadata.end()) {
+    const std::string found = safetensorsChecksum(out);
+    if (it->second != found) {
+      throw Error(
+          fmt::format("{}: corrupt file: checksum mismatch (expected {}, found {})", p, it->second, found));
+    }
+  }
   return out;
 }
 
 void writeSafetensors(const fs::path& path, const SafetensorsFile& file) {
   nlohmann::json j = nlohmann::json::object();
-  if (!file.metadata.empty()) j["__metadata__"] = file.metadata;
+  std::map<std::string, std::string> metadata = file.metadata;
+  metadata[kChecksumKey] = safetensorsChecksum(file);
+  j["__metadata__"] = metadata;
   std::uint64_t offset = 0;
   for (const auto& [name, t] :
        file.tensors) {  // std::map: sorted names, as the reference implementation writes

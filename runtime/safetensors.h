@@ -35,11 +35,20 @@ struct SafetensorsFile {
   std::string path;  // where it was read from (for messages)
 };
 
-// Reads a whole file. Errors (missing file, truncated data, bad JSON, offsets out of range) name the file.
+// The metadata entry holding a file's checksum, "fnv1a64:<16 hex digits>": 64-bit FNV-1a over the metadata
+// (but this entry) and every tensor's name, dtype, shape and data, in name order (safetensorsChecksum).
+inline constexpr const char* kChecksumKey = "endodepth.checksum";
+std::string safetensorsChecksum(const SafetensorsFile& file);
+// 64-bit FNV-1a of `n` bytes continuing from `h` (0xcbf29ce484222325 to start).
+std::uint64_t fnv1a64(const void* data, std::size_t n, std::uint64_t h = 0xcbf29ce484222325ull);
+
+// Reads a whole file. Errors (missing file, truncated data, bad JSON, offsets out of range) name the file. A file
+// with a checksum (kChecksumKey) is verified: a mismatch is an error saying the file is corrupt; files without
+// one (older files, other writers) load unchecked.
 SafetensorsFile readSafetensors(const std::filesystem::path& path);
 
 // Writes atomically: to `<path>.tmp.<pid>` then rename, so an interrupted write leaves any previous file
-// intact.
+// intact. The checksum entry is computed and added (replacing one in `file.metadata`).
 void writeSafetensors(const std::filesystem::path& path, const SafetensorsFile& file);
 
 // Device tensor -> host F32 tensor (synchronises).

@@ -1,17 +1,24 @@
-// Checkpoints: exact resume, atomic writes under SIGKILL, the keeper's pruning and best file.
+// Checkpoints: exact resume, atomic writes under SIGKILL, the keeper's pruning and best file, the checksum and the
+// refusal of corrupt or non-finite files, and the newest-valid choice of --resume.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <filesystem>
+#include <fstream>
+#include <functional>
+#include <limits>
 #include <random>
 #include <sstream>
 #include <thread>
 
 #include "nets/checkpoint.h"
 #include "nets/layers.h"
+#include "nets/sttr.h"
 #include "runtime/error.h"
 #include "runtime/ops.h"
 #include "tests/support/compare.h"
@@ -182,6 +189,247 @@ TEST(Checkpoint, KillDuringWriteLeavesTheLastCompleteFile) {
     EXPECT_EQ(w.front(), v);
     EXPECT_EQ(w.back(), v);
   }
+  fs::remove_all(dir);
+}
+
+// --- integrity --------------------------------------------------------------------------------------------------
+
+bool has(const std::string& s, const std::string& what) {
+  return s.find(what) != std::string::npos;
+}
+
+// Flips one bit of the byte `from_end` bytes before the end of the file (the data section).
+void flipBit(const fs::path& p, std::uintmax_t from_end = 5) {
+  std::fstream f(p, std::ios::in | std::ios::out | std::ios::binary);
+  const auto off = static_cast<std::streamoff>(fs::file_size(p) - from_end);
+  f.seekg(off);
+  char c = 0;
+  f.get(c);
+  c = static_cast<char>(c ^ 0x10);
+  f.seekp(off);
+  f.put(c);
+}
+
+std::string errorOf(const std::function<void()>& fn) {
+  try {
+    fn();
+  } catch (const Error& e) {
+    return e.what();
+  }
+  return "(no error)";
+}
+
+// A checkpoint of a trained Mlp (seed 1, `steps` steps) at `path`.
+void writeCheckpoint(const fs::path& path, int steps) {
+  Initializer init(1);
+  Mlp m(init);
+  AdamW opt(m.parameters(), AdamWOptions{.lr = 1e-2f});
+  std::mt19937_64 rng(3);
+  for (int s = 0; s < steps; ++s) trainStep(m, opt, rng);
+  saveCheckpoint(path, m, opt, TrainState{steps, rngText(rng)});
+}
+
+TEST(Checksum, Fnv1a64KnownValuesAndEveryFileCarriesOne) {
+  EXPECT_EQ(fnv1a64("", 0), 0xcbf29ce484222325ull);
+  EXPECT_EQ(fnv1a64("a", 1), 0xaf63dc4c8601ec8cull);
+  EXPECT_EQ(fnv1a64("foobar", 6), 0x85944171f73967e8ull);
+  const fs::path dir = tmpDir("sum");
+  SafetensorsFile f;
+  f.metadata["k"] = "v";
+  f.tensors["w"] = HostTensor::fromFloat({1, 2, 3}, {3});
+  writeSafetensors(dir / "a.safetensors", f);
+  const SafetensorsFile back = readSafetensors(dir / "a.safetensors");
+  ASSERT_TRUE(back.metadata.count(kChecksumKey));
+  EXPECT_EQ(back.metadata.at(kChecksumKey), safetensorsChecksum(f));
+  EXPECT_TRUE(back.metadata.at(kChecksumKey).starts_with("fnv1a64:")) << back.metadata.at(kChecksumKey);
+  // The checksum covers values, names, shapes and metadata.
+  SafetensorsFile g = f;
+  g.tensors["w"].data[0] ^= 1;
+  EXPECT_NE(safetensorsChecksum(g), safetensorsChecksum(f));
+  g = f;
+  g.tensors["w"].shape = {3, 1};
+  EXPECT_NE(safetensorsChecksum(g), safetensorsChecksum(f));
+  g = f;
+  g.metadata["k"] = "w";
+  EXPECT_NE(safetensorsChecksum(g), safetensorsChecksum(f));
+  g = f;
+  g.metadata[kChecksumKey] = "anything";
+  EXPECT_EQ(safetensorsChecksum(g), safetensorsChecksum(f)) << "the checksum entry itself is left out";
+  fs::remove_all(dir);
+}
+
+TEST(Checksum, ABitFlipAnywhereInTheDataIsACorruptFile) {
+  const fs::path dir = tmpDir("flip");
+  const fs::path p = dir / "ckpt_00000003.safetensors";
+  writeCheckpoint(p, 3);
+  EXPECT_NO_THROW(verifyCheckpoint(p));
+  flipBit(p);
+  const std::string e = errorOf([&] { readSafetensors(p); });
+  EXPECT_TRUE(has(e, p.string() + ": corrupt file: checksum mismatch (expected fnv1a64:")) << e;
+  EXPECT_TRUE(has(e, ", found fnv1a64:")) << e;
+  EXPECT_TRUE(has(errorOf([&] { verifyCheckpoint(p); }), "corrupt")) << "verifyCheckpoint";
+  // loadCheckpoint refuses it and leaves the model and the optimizer as they were
+  Initializer init(2);
+  Mlp m(init);
+  AdamW opt(m.parameters(), AdamWOptions{.lr = 0.5f});
+  const std::vector<float> before = weights(m);
+  EXPECT_TRUE(has(errorOf([&] { loadCheckpoint(p, m, opt); }), "checksum mismatch"));
+  EXPECT_TRUE(testing::bitwiseEqual(weights(m), before, "weights after a refused load"));
+  EXPECT_FLOAT_EQ(opt.lr(), 0.5f);
+  EXPECT_FALSE(opt.state()[0].m.defined());
+  // a changed metadata value (the step) in the header is caught too
+  writeCheckpoint(p, 3);
+  {
+    std::fstream f(p, std::ios::in | std::ios::out | std::ios::binary);
+    std::string head(fs::file_size(p), '\0');  // the header and the data
+    f.read(head.data(), static_cast<std::streamsize>(head.size()));
+    const auto at = head.find("\"train.step\":\"3\"");
+    ASSERT_NE(at, std::string::npos);
+    f.clear();
+    f.seekp(static_cast<std::streamoff>(at + 14));
+    f.put('7');
+  }
+  EXPECT_TRUE(has(errorOf([&] { loadCheckpoint(p, m, opt); }), "checksum mismatch"));
+  fs::remove_all(dir);
+}
+
+TEST(Checksum, FilesWithoutOneLoadUnchecked) {
+  const fs::path dir = tmpDir("nosum");
+  // a safetensors file as other writers produce it: no __metadata__ at all
+  const std::string header = R"({"w":{"dtype":"F32","shape":[2],"data_offsets":[0,8]}})";
+  {
+    std::ofstream out(dir / "plain.safetensors", std::ios::binary);
+    const std::uint64_t n = header.size();
+    out.write(reinterpret_cast<const char*>(&n), 8);
+    out << header;
+    const float v[2] = {1.5f, -2.0f};
+    out.write(reinterpret_cast<const char*>(v), 8);
+  }
+  EXPECT_EQ(readSafetensors(dir / "plain.safetensors").at("w").toFloat(), (std::vector<float>{1.5f, -2.0f}));
+  fs::remove_all(dir);
+}
+
+// The checkpoint shipped in models/training/ predates checksums: it must keep loading (and resuming).
+TEST(Checksum, TheShippedOlderCheckpointStillLoads) {
+  const fs::path p = fs::path(ENDODEPTH_REFERENCE_DIR) / ".." / ".." / ".." / "models" / "training" /
+                     "finetune_ckpt_00001200.safetensors";
+  if (!fs::exists(p)) GTEST_SKIP() << p << " is not in this tree";
+  EXPECT_FALSE(readSafetensors(p).metadata.count(kChecksumKey));
+  Initializer init(0);
+  SttrLight m(init);
+  AdamW opt(m.parameters(), AdamWOptions{});
+  ::testing::internal::CaptureStderr();
+  TrainState st;
+  EXPECT_NO_THROW(st = loadCheckpoint(p, m, opt));
+  const std::string err = ::testing::internal::GetCapturedStderr();
+  EXPECT_EQ(st.step, 1200);
+  EXPECT_TRUE(has(err, "without a checksum")) << err;
+  EXPECT_NO_THROW(verifyCheckpoint(p));
+}
+
+TEST(Checkpoint, NonFiniteWeightsOrMomentsAreRefusedNamingTheTensor) {
+  const fs::path dir = tmpDir("nan");
+  writeCheckpoint(dir / "good.safetensors", 2);
+  const SafetensorsFile good = readSafetensors(dir / "good.safetensors");
+  Initializer init(2);
+  Mlp m(init);
+  AdamW opt(m.parameters(), AdamWOptions{});
+  const std::vector<float> before = weights(m);
+  // re-written with a valid checksum: only the finiteness check can catch these
+  const std::vector<std::pair<std::string, float>> cases = {
+      {"a.weight", std::numeric_limits<float>::quiet_NaN()},
+      {"b.bias", std::numeric_limits<float>::infinity()},
+      {"__optim__/a.bias/exp_avg", std::numeric_limits<float>::quiet_NaN()},
+      {"__optim__/b.weight/exp_avg_sq", -std::numeric_limits<float>::infinity()}};
+  for (const auto& [name, value] : cases) {
+    SafetensorsFile f = good;
+    ASSERT_TRUE(f.contains(name)) << name;
+    std::vector<float> v = f.tensors[name].toFloat();
+    v[1] = value;
+    f.tensors[name] = HostTensor::fromFloat(v, f.tensors[name].shape);
+    const fs::path p = dir / "bad.safetensors";
+    writeSafetensors(p, f);
+    const std::string e = errorOf([&] { loadCheckpoint(p, m, opt); });
+    EXPECT_TRUE(has(e, p.string())) << e;
+    EXPECT_TRUE(has(e, "'" + name + "'")) << e;
+    EXPECT_TRUE(has(e, "non-finite")) << e;
+    EXPECT_TRUE(has(errorOf([&] { verifyCheckpoint(p); }), "non-finite")) << name;
+    if (name.find("__") != 0) {
+      EXPECT_TRUE(has(errorOf([&] { loadWeights(m, p); }), "non-finite")) << "weight loading too: " << name;
+    }
+    EXPECT_TRUE(testing::bitwiseEqual(weights(m), before, "weights after a refused load"));
+  }
+  // negative second moments cannot come from AdamW either
+  SafetensorsFile f = good;
+  std::vector<float> v = f.tensors["__optim__/a.weight/exp_avg_sq"].toFloat();
+  v[0] = -1.0f;
+  f.tensors["__optim__/a.weight/exp_avg_sq"] =
+      HostTensor::fromFloat(v, f.tensors["__optim__/a.weight/exp_avg_sq"].shape);
+  writeSafetensors(dir / "neg.safetensors", f);
+  EXPECT_TRUE(has(errorOf([&] { loadCheckpoint(dir / "neg.safetensors", m, opt); }), "negative"))
+      << "exp_avg_sq";
+  EXPECT_NO_THROW(loadCheckpoint(dir / "good.safetensors", m, opt));
+  fs::remove_all(dir);
+}
+
+TEST(Checkpoint, GradientFilesAreNeitherWeightsNorCheckpoints) {
+  const fs::path dir = tmpDir("grad");
+  Initializer init(1);
+  Mlp m(init);
+  SafetensorsFile f;
+  f.metadata = {{"model", "mlp"}, {"weights", "w.safetensors"}, {"left", "l.png"}, {"right", "r.png"}};
+  for (const auto& [name, p] : m.namedParameters()) f.tensors.emplace(name, toHostTensor(p));
+  writeSafetensors(dir / "grad.safetensors", f);
+  EXPECT_TRUE(looksLikeGradientFile(readSafetensors(dir / "grad.safetensors").metadata));
+  AdamW opt(m.parameters(), AdamWOptions{});
+  EXPECT_TRUE(has(errorOf([&] { loadCheckpoint(dir / "grad.safetensors", m, opt); }), "a gradient file"));
+  EXPECT_FALSE(looksLikeGradientFile({{"format", "pt"}, {"model", "sttr-light"}}));
+  fs::remove_all(dir);
+}
+
+// --resume RUN: the newest checkpoint that loads; bad newer ones are skipped and reported.
+TEST(Checkpoint, ResumeTakesTheNewestValidCheckpoint) {
+  const fs::path dir = tmpDir("newest");
+  for (int s : {1, 2, 3, 4}) writeCheckpoint(dir / fmt::format("ckpt_{:08d}.safetensors", s), s);
+  fs::resize_file(dir / "ckpt_00000004.safetensors", fs::file_size(dir / "ckpt_00000004.safetensors") / 2);
+  flipBit(dir / "ckpt_00000003.safetensors");
+  CheckpointKeeper keeper(dir, 5);
+  EXPECT_EQ(keeper.latest()->filename(), "ckpt_00000004.safetensors");
+  EXPECT_EQ(keeper.latestValid()->filename(), "ckpt_00000002.safetensors");
+
+  Initializer init(5);
+  Mlp m(init);
+  AdamW opt(m.parameters(), AdamWOptions{});
+  TrainState st;
+  const auto load = [&](const fs::path& p) { st = loadCheckpoint(p, m, opt); };
+  const ResumeChoice c = resumeNewestValid(dir, load);
+  EXPECT_EQ(c.checkpoint.filename(), "ckpt_00000002.safetensors");
+  EXPECT_EQ(st.step, 2);
+  ASSERT_EQ(c.skipped.size(), 2u);
+  EXPECT_EQ(c.skipped[0].first.filename(), "ckpt_00000004.safetensors");
+  EXPECT_TRUE(has(c.skipped[0].second, "ckpt_00000004.safetensors")) << c.skipped[0].second;
+  EXPECT_EQ(c.skipped[1].first.filename(), "ckpt_00000003.safetensors");
+  EXPECT_TRUE(has(c.skipped[1].second, "checksum mismatch")) << c.skipped[1].second;
+
+  // a bad file named directly: an error naming it, pointing at the newest valid one
+  const std::string e = errorOf([&] { resumeNewestValid(dir / "ckpt_00000003.safetensors", load); });
+  EXPECT_TRUE(has(e, "--resume " + (dir / "ckpt_00000003.safetensors").string())) << e;
+  EXPECT_TRUE(has(e, "checksum mismatch")) << e;
+  EXPECT_TRUE(
+      has(e, "newest valid checkpoint in its folder is " + (dir / "ckpt_00000002.safetensors").string()))
+      << e;
+
+  // nothing valid: every one listed with its reason
+  flipBit(dir / "ckpt_00000002.safetensors");
+  fs::resize_file(dir / "ckpt_00000001.safetensors", 7);
+  const std::string none = errorOf([&] { resumeNewestValid(dir, load); });
+  EXPECT_TRUE(has(none, "none of its 4 checkpoints is usable")) << none;
+  for (int s : {1, 2, 3, 4}) EXPECT_TRUE(has(none, fmt::format("ckpt_{:08d}.safetensors: ", s))) << none;
+  EXPECT_TRUE(has(none, "shorter than 8 bytes")) << none;
+  EXPECT_FALSE(keeper.latestValid());
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  EXPECT_TRUE(has(errorOf([&] { resumeNewestValid(dir, load); }), "no checkpoint")) << "empty folder";
   fs::remove_all(dir);
 }
 
