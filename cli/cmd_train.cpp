@@ -73,7 +73,8 @@ void registerTrain(CLI::App& app) {
   cmd->add_option("--init", f.init,
                   "Start from these weights (a weight file or checkpoint; else seeded init)");
   cmd->add_option("--resume", f.resume,
-                  "Continue a run exactly: a run folder (its latest checkpoint) or a checkpoint file");
+                  "Continue a run exactly: a run folder (its newest checkpoint that verifies; bad ones are "
+                  "skipped with a warning) or a checkpoint file");
   auto* steps = cmd->add_option("--steps", c.steps,
                                 "Total optimizer steps of the run (a resumed run counts "
                                 "the steps before the interruption)");
@@ -124,7 +125,7 @@ void registerTrain(CLI::App& app) {
   cmd->add_option("--keep", c.keep_last, "Checkpoints kept (besides best.safetensors)")
       ->capture_default_str();
   cmd->add_option("--cache", c.cache_samples, "Decoded samples kept in memory")->capture_default_str();
-  cmd->add_flag("--quiet", c.quiet, "No terminal output");
+  cmd->add_flag("--quiet", c.quiet, "No progress output (warnings and errors still go to stderr)");
   addDeviceFlags(*cmd, f.dev);
   cmd->footer(
       "Testing only: ENDODEPTH_DEBUG_NAN_STEP=N makes the loss of step N NaN (to exercise the non-finite "

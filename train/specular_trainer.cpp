@@ -181,12 +181,16 @@ SpecularTrainResult trainSpecularNet(const SpecularTrainConfig& config) {
   };
 
   // --- run folder, data
-  std::optional<fs::path> resume_ckpt;
+  std::optional<fs::path> resume_ckpt;  // chosen below: the newest checkpoint that loads
   if (!cfg.resume.empty()) {
-    resume_ckpt = fs::is_directory(cfg.resume) ? nets::CheckpointKeeper(cfg.resume, 1).latest() : cfg.resume;
-    if (!resume_ckpt)
+    const bool dir = fs::is_directory(cfg.resume);
+    if (dir && !nets::CheckpointKeeper(cfg.resume, 1).latest())
       throw Error(fmt::format("--resume {}: no checkpoint in this folder", cfg.resume.string()));
-    if (cfg.out.empty()) cfg.out = resume_ckpt->parent_path();
+    if (cfg.out.empty()) {
+      cfg.out = dir                                ? cfg.resume
+                : cfg.resume.parent_path().empty() ? fs::path(".")
+                                                   : cfg.resume.parent_path();
+    }
   }
   std::size_t n = data::openDataset(cfg.data, "folder")->size();
   if (cfg.max_samples > 0) n = std::min(n, static_cast<std::size_t>(cfg.max_samples));
@@ -206,7 +210,7 @@ SpecularTrainResult trainSpecularNet(const SpecularTrainConfig& config) {
   }
   fs::create_directories(cfg.out);
   nets::CheckpointKeeper keeper(cfg.out, cfg.keep_last);
-  if (!resume_ckpt && keeper.latest()) {
+  if (cfg.resume.empty() && keeper.latest()) {
     throw Error(
         fmt::format("--out {}: the folder already holds checkpoints of a run; continue it with --resume {}",
                     cfg.out.string(), cfg.out.string()));
@@ -218,9 +222,19 @@ SpecularTrainResult trainSpecularNet(const SpecularTrainConfig& config) {
   AdamW opt(net.parameters(), AdamWOptions{.lr = cfg.lr, .beta1 = 0.5f, .weight_decay = cfg.weight_decay});
   TrainRng rng(cfg.seed);
   nets::TrainState st;
-  if (resume_ckpt) {
-    st = nets::loadCheckpoint(*resume_ckpt, net, opt);
-    rng.setState(st.rng);
+  if (!cfg.resume.empty()) {
+    const nets::ResumeChoice choice = nets::resumeNewestValid(cfg.resume, [&](const fs::path& p) {
+      nets::TrainState s = nets::loadCheckpoint(p, net, opt);
+      TrainRng r = rng;
+      r.setState(s.rng);
+      st = std::move(s);
+      rng = r;
+    });
+    for (const auto& [p, why] : choice.skipped) {
+      std::fflush(stdout);
+      fmt::print(stderr, "warning: --resume: skipped a checkpoint that does not load: {}\n", why);
+    }
+    resume_ckpt = choice.checkpoint;
   }
   const std::int64_t start = st.step;
   auto& ctx = Context::global();
@@ -261,16 +275,21 @@ SpecularTrainResult trainSpecularNet(const SpecularTrainConfig& config) {
     L.total.backward();
     Tensor norm;
     const Tensor coef = clipGradNorm(opt.params(), cfg.clip, &norm);
+    // Checked at every step, before the optimizer step: the weights (and the checkpoints) never see a NaN.
+    const double lt = L.total.item(), gn = norm.item();
+    if (!std::isfinite(lt) || !std::isfinite(gn)) {
+      clearTape();
+      const std::optional<fs::path> good = keeper.latestValid();
+      throw Error(
+          fmt::format("despecular-train: step {}: non-finite loss ({}) or gradient norm ({}); stopped before "
+                      "the optimizer "
+                      "step; last good checkpoint: {}",
+                      step, lt, gn, good ? good->string() : std::string("none")));
+    }
     opt.step(coef);
     // --- log
     if (step == start + 1 || step % cfg.log_every == 0 || step == cfg.steps) {
-      const double lt = L.total.item(), lb = L.bce.item(), ll = L.l1.item(), gn = norm.item();
-      if (!std::isfinite(lt) || !std::isfinite(gn)) {
-        throw Error(
-            fmt::format("despecular-train: step {}: non-finite loss ({}) or gradient norm ({}); last good "
-                        "checkpoint: {}",
-                        step, lt, gn, keeper.latest() ? keeper.latest()->string() : std::string("none")));
-      }
+      const double lb = L.bce.item(), ll = L.l1.item();
       log.row({static_cast<double>(step), lt, lb, ll, opt.lr(), gn,
                seconds(t0, std::chrono::steady_clock::now())});
       if (progress) progress->update(step, {{"loss", lt}, {"bce", lb}, {"l1", ll}, {"lr", opt.lr()}});

@@ -263,6 +263,7 @@ class TrainingRun {
   TrainResult finish();
 
  private:
+  // Progress and summaries: stdout, silenced by quiet.
   struct Say {
     const TrainConfig& cfg;
     void operator()(const std::string& text) const {
@@ -271,7 +272,13 @@ class TrainingRun {
       std::fflush(stdout);
     }
   };
-  [[noreturn]] void failNonFinite(const std::string& what, double value, double grad_norm);
+  // Warnings: stderr, never silenced (quiet silences progress only).
+  static void warn(const std::string& text) {
+    std::fflush(stdout);
+    std::fputs(("warning: " + text).c_str(), stderr);
+    std::fflush(stderr);
+  }
+  [[noreturn]] void failNonFinite(const std::string& what, double value);
   ValResult validate();
   void saveCheckpoint(const std::optional<ValResult>& val);
 
@@ -314,24 +321,24 @@ class TrainingRun {
 void TrainingRun::openRunFolder() {
   if (cfg_.dataset == "synthetic") cfg_.dataset = "folder";
   if (!cfg_.resume.empty()) {
+    // Which checkpoint resumes is decided in resumeIfAsked (the newest one that loads); here only the folder.
+    fs::path dir = cfg_.resume;
     if (fs::is_directory(cfg_.resume)) {
-      resume_ckpt_ = nets::CheckpointKeeper(cfg_.resume, 1).latest();
-      if (!resume_ckpt_) {
+      if (!nets::CheckpointKeeper(cfg_.resume, 1).latest()) {
         throw Error(fmt::format("--resume {}: no checkpoint (ckpt_<step>.safetensors) in this folder",
                                 cfg_.resume.string()));
       }
     } else {
-      resume_ckpt_ = cfg_.resume;
+      dir = cfg_.resume.parent_path().empty() ? fs::path(".") : cfg_.resume.parent_path();
     }
-    if (cfg_.out.empty())
-      cfg_.out = resume_ckpt_->parent_path().empty() ? fs::path(".") : resume_ckpt_->parent_path();
+    if (cfg_.out.empty()) cfg_.out = dir;
   }
   std::error_code ec;
   fs::create_directories(cfg_.out, ec);
   if (ec)
     throw Error(fmt::format("--out {}: cannot create the run folder: {}", cfg_.out.string(), ec.message()));
   keeper_ = std::make_unique<nets::CheckpointKeeper>(cfg_.out, cfg_.keep_last);
-  if (!resume_ckpt_ && keeper_->latest()) {
+  if (cfg_.resume.empty() && keeper_->latest()) {
     throw Error(
         fmt::format("--out {}: the folder already holds checkpoints of a run; continue it with --resume {} "
                     "or choose another --out",
@@ -382,7 +389,11 @@ void TrainingRun::buildModel() {
   nets::Initializer init0(0);
   model_ = std::make_unique<nets::SttrLight>(init0);
   if (!cfg_.init.empty()) {
-    nets::loadSttrWeights(*model_, cfg_.init);
+    try {
+      nets::loadSttrWeights(*model_, cfg_.init);
+    } catch (const Error& e) {
+      throw Error(fmt::format("--init: {}", e.what()));
+    }
   } else {
     nets::initSttrWeights(*model_, cfg_.seed);
   }
@@ -403,29 +414,50 @@ void TrainingRun::buildModel() {
 }
 
 void TrainingRun::resumeIfAsked() {
-  if (resume_ckpt_) {
-    st_ = nets::loadCheckpoint(*resume_ckpt_, *model_, *opt_);
-    const std::string where = resume_ckpt_->string();
-    if (st_.rng.empty()) throw Error(fmt::format("{}: the checkpoint has no RNG state (train.rng)", where));
-    rng_.setState(st_.rng);
-    std::size_t pos = 0;
-    try {
-      pos = st_.extra.count("pos") ? std::stoull(st_.extra.at("pos")) : 0;
-      skipped_ = st_.extra.count("skipped") ? std::stoll(st_.extra.at("skipped")) : 0;
-      best_step_ = st_.extra.count("best_step") ? std::stoll(st_.extra.at("best_step")) : -1;
-    } catch (const std::exception&) {
-      throw Error(fmt::format("{}: malformed trainer state (extra.pos / skipped / best_step)", where));
+  if (!cfg_.resume.empty()) {
+    // Loads one candidate completely (weights, AdamW state, the trainer's RNG, order and counters) or throws;
+    // the members change only when every part of it is good.
+    auto load = [&](const fs::path& path) {
+      const std::string where = path.string();
+      nets::TrainState st = nets::loadCheckpoint(path, *model_, *opt_);
+      if (st.rng.empty()) throw Error(fmt::format("{}: the checkpoint has no RNG state (train.rng)", where));
+      TrainRng rng = rng_;
+      rng.setState(st.rng);
+      std::size_t pos = 0;
+      std::int64_t skipped = 0, best_step = -1;
+      try {
+        pos = st.extra.count("pos") ? std::stoull(st.extra.at("pos")) : 0;
+        skipped = st.extra.count("skipped") ? std::stoll(st.extra.at("skipped")) : 0;
+        best_step = st.extra.count("best_step") ? std::stoll(st.extra.at("best_step")) : -1;
+      } catch (const std::exception&) {
+        throw Error(fmt::format("{}: malformed trainer state (extra.pos / skipped / best_step)", where));
+      }
+      EpochOrder order = *order_;
+      order.restore(st.extra.count("order") ? st.extra.at("order") : "", pos, where);
+      st_ = std::move(st);
+      rng_ = rng;
+      *order_ = order;
+      skipped_ = skipped;
+      best_step_ = best_step;
+      best_val_ = st_.extra.count("best_val") ? parseVal(st_.extra.at("best_val")) : ValResult{};
+    };
+    const nets::ResumeChoice choice = nets::resumeNewestValid(cfg_.resume, load);
+    for (const auto& [path, why] : choice.skipped) {  // `why` names the file
+      warn(fmt::format("--resume: skipped a checkpoint that does not load: {}\n", why));
     }
-    order_->restore(st_.extra.count("order") ? st_.extra.at("order") : "", pos, where);
-    if (st_.extra.count("best_val")) best_val_ = parseVal(st_.extra.at("best_val"));
+    resume_ckpt_ = choice.checkpoint;
+    if (!choice.skipped.empty()) {
+      warn(fmt::format("--resume: resuming from {} (step {}), the newest checkpoint that loads\n",
+                       resume_ckpt_->string(), st_.step));
+    }
     if (const auto it = st_.extra.find("config"); it != st_.extra.end()) {
       const auto before = nlohmann::json::parse(it->second, nullptr, false);
       const auto now = nlohmann::json::parse(describeConfig(cfg_));
       if (before.is_object()) {
         for (const auto& [k, v] : now.items()) {
           if (before.contains(k) && before[k] != v) {
-            say_(fmt::format(
-                "warning: --resume: {} was {} in the checkpoint and is {} now (the run will differ from an "
+            warn(fmt::format(
+                "--resume: {} was {} in the checkpoint and is {} now (the run will differ from an "
                 "uninterrupted one)\n",
                 k, before[k].dump(), v.dump()));
           }
@@ -503,7 +535,7 @@ void TrainingRun::forward(const std::vector<data::Sample>& samples) {
   if (cfg_.debug_nan_step == step_ + 1)
     total_loss_ = scale(total_loss_, std::numeric_limits<float>::quiet_NaN());
   loss_ = total_loss_.item();
-  if (!std::isfinite(loss_)) failNonFinite("loss", loss_, std::numeric_limits<double>::quiet_NaN());
+  if (!std::isfinite(loss_)) failNonFinite("loss", loss_);
 }
 
 void TrainingRun::backward() {
@@ -516,7 +548,7 @@ void TrainingRun::clip() {
   Tensor norm;
   clip_coef_ = clipGradNorm(opt_->params(), cfg_.clip, &norm);
   grad_norm_ = norm.item();
-  if (!std::isfinite(grad_norm_)) failNonFinite("gradient norm", grad_norm_, grad_norm_);
+  if (!std::isfinite(grad_norm_)) failNonFinite("gradient norm", grad_norm_);
 }
 
 void TrainingRun::optimizerStep() {
@@ -527,15 +559,17 @@ void TrainingRun::optimizerStep() {
   res_.last_loss = loss_;
 }
 
-// A non-finite loss or gradient norm: logged (loss, and the norm when known), reported, nothing stepped.
-void TrainingRun::failNonFinite(const std::string& what, double value, double grad_norm) {
+// A non-finite loss or gradient norm: reported with the newest checkpoint that verifies, nothing stepped and
+// nothing logged (log.csv keeps the good steps only).
+void TrainingRun::failNonFinite(const std::string& what, double value) {
   clearTape();
   const std::int64_t s = step_ + 1;
-  const double nan = std::numeric_limits<double>::quiet_NaN();
-  log_->row({static_cast<double>(s), epoch_, lr_, loss_, nan, nan, nan, nan, nan, nan, nan, grad_norm});
   writeCurves(res_.log_csv, res_.curves_png);
-  const std::string last =
-      keeper_->latest() ? keeper_->latest()->string() : std::string("none (no checkpoint was written yet)");
+  const std::optional<fs::path> good = keeper_->latestValid();
+  const std::string last = good ? good->string()
+                           : keeper_->latest()
+                               ? std::string("none (no checkpoint in the run folder verifies)")
+                               : std::string("none (no checkpoint was written yet)");
   throw NonFiniteError(
       fmt::format(
           "step {}: non-finite {} ({}) on sample {} of {}; training stopped before the optimizer step, "
@@ -642,7 +676,7 @@ void TrainingRun::checkpointIfDue(const std::optional<ValResult>& val) {
 
 TrainResult TrainingRun::finish() {
   if (start_ >= total_) {
-    say_(fmt::format("the run is already at step {} of {}; nothing to train\n", start_, total_));
+    warn(fmt::format("the run is already at step {} of {}; nothing to train\n", start_, total_));
   }
   nets::saveSttrWeights(*model_, res_.final_weights,
                         {{"step", std::to_string(step_)},

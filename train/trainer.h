@@ -48,9 +48,11 @@ struct TrainConfig {
 
   // --- model and run folder
   std::string model = "sttr-light";
-  std::filesystem::path out;     // run folder (may be empty with `resume`: the checkpoint's folder)
-  std::filesystem::path init;    // start from these weights (weight file or checkpoint); else initSttrWeights
-  std::filesystem::path resume;  // a run folder (its latest checkpoint) or a checkpoint file
+  std::filesystem::path out;   // run folder (may be empty with `resume`: the checkpoint's folder)
+  std::filesystem::path init;  // start from these weights (weight file or checkpoint); else initSttrWeights
+  // A run folder (its checkpoints newest first: those that fail to load - truncated, checksum mismatch,
+  // non-finite values - are skipped with a warning on stderr) or a checkpoint file.
+  std::filesystem::path resume;
 
   // --- schedule: exactly one of steps / epochs (one epoch = ceil(train samples / batch) steps)
   std::int64_t steps = 0;
@@ -79,7 +81,7 @@ struct TrainConfig {
   int checkpoint_every = 500;  // checkpoint every N steps (and at every validation and the last step)
   int keep_last = 3;           // checkpoints kept besides best.safetensors
   double progress_interval_s = 2.0;
-  bool quiet = false;  // no terminal output (the files are still written)
+  bool quiet = false;  // no progress output (warnings still go to stderr; the files are still written)
 
   // Testing only: make the loss of this step NaN (0 = never); `endodepth train` reads ENDODEPTH_DEBUG_NAN_STEP.
   std::int64_t debug_nan_step = 0;

@@ -12,6 +12,8 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <fstream>
+#include <limits>
 #include <map>
 #include <opencv2/imgcodecs.hpp>
 #include <string>
@@ -363,7 +365,7 @@ TEST(TrainCommand, KillWhileWritingACheckpointLeavesThePreviousOneLoadable) {
 }
 
 // A NaN loss (forced at step 3) stops training with a message naming the step and the sample, exit status 1,
-// and the last good checkpoint (step 2) stays loadable; nothing after it is written.
+// and the last good checkpoint (step 2) stays loadable; nothing after it is written, log.csv included.
 TEST(TrainCommand, NonFiniteLossStopsWithAClearMessage) {
   TmpDir tmp("nan");
   const fs::path data = writeSynth(tmp.path / "syn", 3);
@@ -384,9 +386,136 @@ TEST(TrainCommand, NonFiniteLossStopsWithAClearMessage) {
   AdamW opt(m.parameters(), {});
   EXPECT_EQ(nets::loadCheckpoint(runDir / "ckpt_00000002.safetensors", m, opt).step, 2);
   const auto [header, rows] = data::CsvLog::read(runDir / "log.csv");
-  ASSERT_EQ(rows.size(), 3u);
+  ASSERT_EQ(rows.size(), 2u) << "the failed step gets no row";
+  EXPECT_EQ(rows[1][0], 2.0);
   EXPECT_TRUE(std::isfinite(rows[1][3]));
-  EXPECT_TRUE(std::isnan(rows[2][3])) << "the failed step is logged as nan";
+}
+
+// --- integrity of the run folder --------------------------------------------------------------------------------
+
+void flipBit(const fs::path& p, std::uintmax_t from_end = 5) {
+  std::fstream f(p, std::ios::in | std::ios::out | std::ios::binary);
+  const auto off = static_cast<std::streamoff>(fs::file_size(p) - from_end);
+  f.seekg(off);
+  char c = 0;
+  f.get(c);
+  f.seekp(off);
+  f.put(static_cast<char>(c ^ 0x08));
+}
+
+std::string ckptName(int step) {
+  return fmt::format("ckpt_{:08d}.safetensors", step);
+}
+
+// A run of `steps` steps with a checkpoint at every step (all kept).
+TrainResult shortRun(const fs::path& data, const fs::path& out, int steps) {
+  TrainConfig c = smallConfig(data, out);
+  c.steps = steps;
+  c.checkpoint_every = 1;
+  c.keep_last = 10;
+  return runTraining(c);
+}
+
+// --resume RUN whose newest checkpoint is truncated: it is skipped with a warning (on stderr, even with --quiet),
+// the run resumes from the previous one and ends with the uninterrupted run's bits; a changed setting is warned
+// about on stderr despite --quiet, and stdout stays empty.
+TEST(TrainCommand, ResumeSkipsABadNewestCheckpointAndWarnsEvenWhenQuiet) {
+  TmpDir tmp("fallback");
+  const fs::path data = writeSynth(tmp.path / "syn", 3);
+  const fs::path runDir = tmp.path / "run";
+  shortRun(data, runDir, 3);
+  const fs::path last = runDir / ckptName(3);
+  fs::copy_file(last, tmp.path / "uninterrupted.safetensors");
+  fs::resize_file(last, fs::file_size(last) / 2);
+  // the same samples at another path: a changed setting (data) that leaves the numbers as they were
+  fs::copy(data, tmp.path / "syn2", fs::copy_options::recursive);
+  const Result r =
+      testing::runCli(ENDODEPTH_BINARY,
+                      "train --data " + (tmp.path / "syn2").string() + " --resume " + runDir.string() +
+                          " --steps 3 --checkpoint-every 1 --keep 10 --quiet " + kSmallFlags,
+                      "", /*split_stderr=*/true);
+  ASSERT_EQ(r.status, 0) << r.out << r.err;
+  EXPECT_TRUE(contains(r.err, "warning: --resume: skipped a checkpoint that does not load: " + last.string()))
+      << r.err;
+  EXPECT_TRUE(
+      contains(r.err, "warning: --resume: resuming from " + (runDir / ckptName(2)).string() + " (step 2)"))
+      << r.err;
+  EXPECT_TRUE(contains(r.err, "warning: --resume: data was"))
+      << "a changed setting, despite --quiet: " << r.err;
+  EXPECT_EQ(r.out, "") << "--quiet: nothing on stdout";
+  expectSameTensors(last, tmp.path / "uninterrupted.safetensors");
+  EXPECT_NO_THROW(nets::verifyCheckpoint(last));
+  const auto [header, rows] = data::CsvLog::read(runDir / "log.csv");
+  ASSERT_EQ(rows.size(), 3u);
+  for (std::size_t i = 0; i < rows.size(); ++i) EXPECT_EQ(rows[i][0], static_cast<double>(i + 1));
+}
+
+// A bit-flipped newest checkpoint is not resumed from, and when the run then stops on a NaN the message names the
+// newest checkpoint that verifies, not the corrupt one; log.csv gains no NaN row.
+TEST(TrainCommand, NonFiniteStopNamesTheNewestCheckpointThatVerifies) {
+  TmpDir tmp("nanbad");
+  const fs::path data = writeSynth(tmp.path / "syn", 3);
+  const fs::path runDir = tmp.path / "run";
+  shortRun(data, runDir, 3);
+  flipBit(runDir / ckptName(3));
+  const Result r = run("train --data " + data.string() + " --resume " + runDir.string() +
+                           " --steps 5 --checkpoint-every 1 --keep 10 " + kSmallFlags,
+                       "ENDODEPTH_DEBUG_NAN_STEP=3");
+  EXPECT_EQ(r.status, 1) << r.out;
+  EXPECT_TRUE(contains(r.out, ckptName(3) + ": corrupt file: checksum mismatch")) << r.out;
+  EXPECT_TRUE(contains(r.out, "step 3: non-finite loss (nan)")) << r.out;
+  EXPECT_TRUE(contains(r.out, "Last good checkpoint: " + (runDir / ckptName(2)).string())) << r.out;
+  const auto [header, rows] = data::CsvLog::read(runDir / "log.csv");
+  ASSERT_EQ(rows.size(), 2u) << "rows up to the resumed checkpoint, no NaN row";
+  for (const auto& row : rows) EXPECT_TRUE(std::isfinite(row[3]));
+}
+
+// Bad files given to --resume / --init: clear errors naming the file, never a silent load.
+TEST(TrainCommand, BadResumeAndInitFilesAreClearErrors) {
+  TmpDir tmp("badfiles");
+  const fs::path data = writeSynth(tmp.path / "syn", 3);
+  const fs::path runDir = tmp.path / "run";
+  const TrainResult base = shortRun(data, runDir, 2);
+  const std::string head = "train --data " + data.string() + " --steps 3 " + kSmallFlags + " ";
+  auto expectError = [&](const std::string& flags, const std::vector<std::string>& messages) {
+    const Result r = run(head + flags);
+    EXPECT_EQ(r.status, 1) << flags << "\n" << r.out;
+    EXPECT_TRUE(contains(r.out, "endodepth: error: ")) << r.out;
+    for (const auto& m : messages)
+      EXPECT_TRUE(contains(r.out, m)) << flags << "\nwanted: " << m << "\n" << r.out;
+  };
+  // weights and gradient files are not checkpoints; a gradient file is not weights either
+  SafetensorsFile grad;
+  grad.metadata = {{"model", "sttr-light"}, {"weights", "w"}, {"left", "l.png"}, {"right", "r.png"}};
+  grad.tensors = readSafetensors(base.final_weights).tensors;
+  writeSafetensors(tmp.path / "grad.safetensors", grad);
+  expectError("--resume " + base.final_weights.string(), {"not an endodepth checkpoint"});
+  expectError("--resume " + (tmp.path / "grad.safetensors").string(),
+              {"a gradient file (written by `endodepth grad`), not a checkpoint"});
+  expectError("--out " + (tmp.path / "o1").string() + " --init " + (tmp.path / "grad.safetensors").string(),
+              {"--init: ", "a gradient file (written by `endodepth grad`), not weights"});
+  // weights with a NaN, re-written with a valid checksum
+  SafetensorsFile nan = readSafetensors(base.final_weights);
+  const std::string name = "regression_head.cal.in_conv.bias";
+  ASSERT_TRUE(nan.contains(name));
+  std::vector<float> v = nan.tensors[name].toFloat();
+  v[0] = std::numeric_limits<float>::quiet_NaN();
+  nan.tensors[name] = HostTensor::fromFloat(v, nan.tensors[name].shape);
+  writeSafetensors(tmp.path / "nan.safetensors", nan);
+  expectError(
+      "--out " + (tmp.path / "o2").string() + " --init " + (tmp.path / "nan.safetensors").string(),
+      {"--init: " + (tmp.path / "nan.safetensors").string(), "tensor '" + name + "' holds a non-finite"});
+  // a corrupt checkpoint named directly: the error names it and points at the newest valid one
+  flipBit(runDir / ckptName(2));
+  expectError("--resume " + (runDir / ckptName(2)).string(),
+              {"--resume " + (runDir / ckptName(2)).string() + ": cannot resume from this file: ",
+               "corrupt file: checksum mismatch (expected fnv1a64:",
+               "the newest valid checkpoint in its folder is " + (runDir / ckptName(1)).string()});
+  // every checkpoint of the folder bad: each listed with its reason
+  fs::resize_file(runDir / ckptName(1), 100);
+  expectError("--resume " + runDir.string(),
+              {"--resume " + runDir.string() + ": none of its 2 checkpoints is usable:", ckptName(1) + ": ",
+               ckptName(2) + ": "});
 }
 
 // Samples without GT are skipped and counted; a dataset with none that has GT is an error.
