@@ -1,6 +1,7 @@
 // `endodepth selftest`: a short end-to-end exercise of the runtime - device choice, kernel loading, autograd
 // through matmul/ReLU/element-wise ops/mean, gradient clipping and AdamW - fitting a small two-layer network
-// to a random teacher network. It prints progress and checks that the loss fell.
+// to a random teacher network. It prints progress and checks that the loss fell: below the first step's loss for
+// any step count, and to at most half of it from kConvergenceSteps steps on.
 #include <fmt/core.h>
 
 #include <chrono>
@@ -14,6 +15,10 @@
 
 namespace endodepth::cli {
 namespace {
+
+// From this many steps on, the default problem's loss falls well below half of the first step's loss (about 20x in
+// 200 steps); fewer steps are only checked for a loss that fell at all.
+constexpr int kConvergenceSteps = 50;
 
 struct SelftestOptions {
   DeviceFlags dev;
@@ -53,7 +58,14 @@ void runSelftest(const SelftestOptions& o) {
   AdamW opt({W1, W2}, AdamWOptions{.lr = 1e-2f, .weight_decay = 1e-4f});
   const Tensor neg_target = scale(target, -1.0f);
 
-  float first = 0.0f, last = 0.0f;
+  // The loss is evaluated before each step (the first one at the starting weights) and once more after the last
+  // step, so that even one step can be judged.
+  auto lossNow = [&] {
+    NoGradGuard ng;
+    const Tensor diff = add(matmul(relu(matmul(X, W1)), W2), neg_target);
+    return mean(mul(diff, diff)).item();
+  };
+  float first = 0.0f;
   const auto t0 = std::chrono::steady_clock::now();
   for (int step = 1; step <= o.steps; ++step) {
     const Tensor pred = matmul(relu(matmul(X, W1)), W2);
@@ -66,25 +78,36 @@ void runSelftest(const SelftestOptions& o) {
     if (step == 1 || step % 25 == 0 || step == o.steps) {
       const float l = loss.item();  // synchronises; only when printing
       if (step == 1) first = l;
-      last = l;
       const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       const double rate = step / el;
       fmt::print("step {:4d}/{}  loss {:.6f}  {:.1f} steps/s  ETA {:.1f} s\n", step, o.steps, l, rate,
                  (o.steps - step) / rate);
     }
   }
+  const float last = lossNow();
   const auto stats = ctx.pool()->stats();
   fmt::print(
-      "loss {:.6f} -> {:.6f} ({:.1f}x lower); {} program builds; device memory peak {:.2f} MiB, {} driver "
-      "allocations, {} pool reuses\n",
-      first, last, first / std::max(last, 1e-30f), ctx.programBuilds(),
+      "loss {:.6f} -> {:.6f} after {} step{} ({:.1f}x lower); {} program builds; device memory peak "
+      "{:.2f} MiB, {} driver allocations, {} pool reuses\n",
+      first, last, o.steps, o.steps == 1 ? "" : "s", first / std::max(last, 1e-30f), ctx.programBuilds(),
       static_cast<double>(stats.peak_bytes_in_use) / (1 << 20), stats.driver_allocations, stats.reuses);
   printProfileIfEnabled(o.dev);
-  if (!(last < 0.5f * first)) {
-    throw Error(fmt::format("selftest: the loss did not fall ({} -> {}); the device's kernels may be broken",
-                            first, last));
+  if (!(last < first)) {  // NaN included
+    throw Error(fmt::format(
+        "selftest: the loss did not fall ({} -> {} in {} step{}); the device's kernels may be broken", first,
+        last, o.steps, o.steps == 1 ? "" : "s"));
   }
-  fmt::print("selftest OK\n");
+  if (o.steps >= kConvergenceSteps && !(last < 0.5f * first)) {
+    throw Error(fmt::format(
+        "selftest: the loss fell only {:.2f}x ({} -> {}) in {} steps; a correct device more than halves it "
+        "from {} steps on with the default --batch / --hidden, so its arithmetic may be inaccurate",
+        first / last, first, last, o.steps, kConvergenceSteps));
+  }
+  if (o.steps < kConvergenceSteps) {
+    fmt::print("selftest OK (the loss fell; the convergence check needs --steps >= {})\n", kConvergenceSteps);
+  } else {
+    fmt::print("selftest OK\n");
+  }
 }
 
 }  // namespace
@@ -95,7 +118,12 @@ void registerSelftest(CLI::App& app) {
                                  "Exercise the runtime end to end: fit a small network with autograd and "
                                  "AdamW on the chosen device");
   addDeviceFlags(*cmd, o.dev);
-  cmd->add_option("--steps", o.steps, "Optimizer steps")->check(CLI::PositiveNumber)->capture_default_str();
+  cmd->add_option("--steps", o.steps,
+                  fmt::format("Optimizer steps; the loss must fall, and from {} steps on fall below half of "
+                              "the first step's loss",
+                              kConvergenceSteps))
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   cmd->add_option("--batch", o.batch, "Samples")->check(CLI::PositiveNumber)->capture_default_str();
   cmd->add_option("--hidden", o.hidden, "Hidden units")->check(CLI::PositiveNumber)->capture_default_str();
   cmd->add_option("--seed", o.seed, "Random seed")->capture_default_str();

@@ -73,6 +73,20 @@ TEST(Cli, SelftestTrainsAndProfiles) {
   EXPECT_NE(r.out.find("adamw_step"), std::string::npos);
 }
 
+// Few steps are judged by the loss having fallen (the convergence check needs more steps), never as broken kernels.
+TEST(Cli, SelftestWithFewStepsJudgesTheLossHonestly) {
+  for (const char* steps : {"1", "3"}) {
+    const Result r = run(std::string("selftest --steps ") + steps);
+    ASSERT_EQ(r.status, 0) << r.out;
+    EXPECT_NE(r.out.find("selftest OK (the loss fell; the convergence check needs --steps >= 50)"),
+              std::string::npos)
+        << r.out;
+    EXPECT_EQ(r.out.find("broken"), std::string::npos) << r.out;
+  }
+  const Result h = run("selftest --help");
+  EXPECT_NE(h.out.find("from 50 steps on"), std::string::npos) << h.out;
+}
+
 TEST(Cli, MissingKernelFolderIsAClearError) {
   const Result r = run("selftest --steps 1", "ENDODEPTH_KERNELS=/nonexistent/kernels");
   EXPECT_EQ(r.status, 1);
