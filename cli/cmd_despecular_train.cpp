@@ -61,7 +61,8 @@ void registerDespecularTrain(CLI::App& app) {
   cmd->add_option("--out", o.out,
                   "Run folder: weights.safetensors, ckpt_<step>.safetensors, log.csv, metrics.json");
   cmd->add_option("--resume", o.resume,
-                  "Continue the run in this folder (or from this checkpoint) bit-exactly");
+                  "Continue the run in this folder (its newest checkpoint that loads; bad ones are skipped "
+                  "with a warning) or from this checkpoint, bit-exactly");
   cmd->add_option("--steps", o.cfg.steps, "Optimizer steps of the whole run (the cosine decay spans them)")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();

@@ -26,7 +26,7 @@ namespace endodepth::train {
 struct SpecularTrainConfig {
   std::filesystem::path data;    // a folder written by `endodepth synth`
   std::filesystem::path out;     // the run folder
-  std::filesystem::path resume;  // a run folder (its latest checkpoint) or a checkpoint file
+  std::filesystem::path resume;  // a run folder (its newest checkpoint that loads) or a checkpoint file
   std::int64_t steps = 2000;  // total optimizer steps (a resumed run stops where the uninterrupted one would)
   std::int64_t stop_after =
       0;  // > 0: this process stops after that step (checkpointed); continue with resume

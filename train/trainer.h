@@ -7,7 +7,7 @@
 //   const train::TrainResult r = train::runTraining(cfg);   // after applyDeviceFlags(...)
 //
 // The run folder holds ckpt_<step>.safetensors (the last `keep_last`; weights + AdamW state + step + RNG state,
-// written to a temporary file and renamed), best.safetensors (lowest validation MAE), final.safetensors (the
+// with a checksum verified on load, written to a temporary file and renamed), best.safetensors (lowest validation MAE), final.safetensors (the
 // weights at the last step, official names, as saveSttrWeights writes them), log.csv and curves.png. Every
 // checkpoint is also a weight file for `infer` / `eval` (loadSttrWeights ignores the optimizer state).
 //

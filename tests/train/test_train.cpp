@@ -26,6 +26,7 @@
 #include "nets/sttr.h"
 #include "runtime/safetensors.h"
 #include "tests/support/cli_run.h"
+#include "train/specular_trainer.h"
 #include "train/trainer.h"
 
 #ifndef ENDODEPTH_BINARY
@@ -597,6 +598,42 @@ TEST(Train, LossFallsAndTheRunFolderIsComplete) {
   nets::SttrLight m(init);
   EXPECT_NO_THROW(nets::loadSttrWeights(m, r.final_weights));
   EXPECT_TRUE(std::isfinite(r.seconds_per_step));
+}
+
+// despecular-train --resume RUN: the same newest-valid choice (a bit-flipped newest checkpoint is skipped with a
+// warning) and the uninterrupted run's bits.
+TEST(SpecularTrain, ResumeSkipsACorruptNewestCheckpoint) {
+  TmpDir tmp("specfallback");
+  data::SynthParams p;
+  p.kind = data::SynthKind::Endo;
+  p.width = 64;
+  p.height = 64;
+  data::writeSynthDataset(tmp.path / "syn", p, 3, 5, 1);
+  SpecularTrainConfig c;
+  c.data = tmp.path / "syn";
+  c.out = tmp.path / "run";
+  c.steps = 2;
+  c.crop_h = c.crop_w = 32;
+  c.batch = 2;
+  c.net.depth = 3;
+  c.net.base_channels = 4;
+  c.net.max_channels = 8;
+  c.checkpoint_every = 1;
+  c.keep_last = 5;
+  c.quiet = true;
+  trainSpecularNet(c);
+  const fs::path last = c.out / ckptName(2);
+  fs::copy_file(last, tmp.path / "uninterrupted.safetensors");
+  flipBit(last);
+  c.resume = c.out;
+  ::testing::internal::CaptureStderr();
+  const SpecularTrainResult r = trainSpecularNet(c);
+  const std::string err = ::testing::internal::GetCapturedStderr();
+  EXPECT_EQ(r.start_step, 1);
+  EXPECT_TRUE(contains(err, "warning: --resume: skipped a checkpoint that does not load: " + last.string()))
+      << err;
+  EXPECT_TRUE(contains(err, "checksum mismatch")) << err;
+  expectSameTensors(last, tmp.path / "uninterrupted.safetensors");
 }
 
 }  // namespace
