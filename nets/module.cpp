@@ -94,15 +94,17 @@ void Module::loadStateDict(const SafetensorsFile& file) {
     throw Error(fmt::format("{}: holds {} (metadata content={}), not weights", what, content->second,
                             content->second));
   }
+  // Every value is converted and checked before any parameter changes: a refused file leaves the module as it was.
+  std::vector<std::vector<float>> values;
   for (const auto& [name, p] : params) {
     const HostTensor& h = file.tensors.at(name);
-    std::vector<float> v;
     try {
-      v = h.toFloat();
+      values.push_back(h.toFloat());
     } catch (const Error& e) {
       throw Error(fmt::format("{}: tensor '{}': {}", what, name, e.what()));
     }
     // A NaN or Inf weight makes every prediction NaN: refuse the file instead of running on it.
+    const std::vector<float>& v = values.back();
     const auto bad = std::find_if(v.begin(), v.end(), [](float x) { return !std::isfinite(x); });
     if (bad != v.end()) {
       throw Error(
@@ -110,8 +112,9 @@ void Module::loadStateDict(const SafetensorsFile& file) {
                       "corrupt or come from a diverged run",
                       what, name, *bad, bad - v.begin()));
     }
-    p.copyFromHost(v);
   }
+  std::size_t i = 0;
+  for (const auto& [name, p] : params) p.copyFromHost(values[i++]);
 }
 
 void Module::zeroGrad() const {

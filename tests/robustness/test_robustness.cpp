@@ -84,7 +84,7 @@ const Case kCases[] = {
     {"InferWeightsHugeOffsets", "infer --weights {F}/offsets.safetensors --left {F}/left.png --right {F}/right.png --out {O}", 1, "data_offsets [0,1e+30]: must be two integers"},
     {"InferWeightsNegativeShape", "infer --weights {F}/negshape.safetensors --left {F}/left.png --right {F}/right.png --out {O}", 1, "dimensions must be integers >= 0"},
     {"InferWeightsNaN", "infer --weights {F}/nan.safetensors --left {F}/left.png --right {F}/right.png --out {O}", 1, "holds a non-finite value"},
-    {"InferWeightsAreGradients", "infer --weights {F}/grad.safetensors --left {F}/left.png --right {F}/right.png --out {O}", 1, "holds gradients"},
+    {"InferWeightsAreGradients", "infer --weights {F}/grad.safetensors --left {F}/left.png --right {F}/right.png --out {O}", 1, "a gradient file (written by `endodepth grad`)"},
     {"InferWeightsOtherModel", "infer --weights {F}/othermodel.safetensors --left {F}/left.png --right {F}/right.png --out {O}", 1, "do not fit the model"},
     {"InferNoShippedModel", "infer --left {F}/left.png --right {F}/right.png --out {O}", 1, "ENDODEPTH_MODELS", "ENDODEPTH_MODELS={T}/none"},
     // --- infer: calibration, flags, output -------------------------------------------------------------------
@@ -170,7 +170,7 @@ const Case kCases[] = {
     {"BenchUnknownWhat", "bench --what bogus --size 128x128", 1, "--what"},
     {"TrainDataMissing", "train --dataset synthetic --data {F}/nope --out {O} --steps 1", 1, "{F}/nope"},
     {"TrainInitNaN", "train --dataset synthetic --data {F}/s --init {F}/nan.safetensors --out {O} --steps 1", 1, "non-finite value"},
-    {"TrainInitGradients", "train --dataset synthetic --data {F}/s --init {F}/grad.safetensors --out {O} --steps 1", 1, "holds gradients"},
+    {"TrainInitGradients", "train --dataset synthetic --data {F}/s --init {F}/grad.safetensors --out {O} --steps 1", 1, "a gradient file (written by `endodepth grad`)"},
     {"AblationBadDevice", "ablation --data {F}/s --test {F}/s --out {O} --device 7:7", 1, "matches no OpenCL device"},
     {"DespecularTrainBadDevice", "despecular-train --data {F}/s --out {O} --steps 1 --device 7:7", 1, "matches no OpenCL device"},
     {"TrainBadDevice", "train --dataset synthetic --data {F}/s --out {O} --steps 1 --device 7:7", 1, "matches no OpenCL device"},
@@ -178,6 +178,11 @@ const Case kCases[] = {
     {"BenchBadDevice", "bench --what infer --size 128x128 --device 7:7", 1, "matches no OpenCL device"},
     {"EvalWrongLayout", "eval --dataset scared --data {F}/s --out {O}", 1, "holds no sample"},
     {"InferSpecularWeightsAreSttr", "infer --left {F}/left.png --right {F}/right.png --out {O} --despecular net --despecular-weights {F}/w.safetensors", 1, "not a specularity network"},
+    {"TrainResumeNoValidCheckpoint", "train --resume {T}/run --dataset synthetic --data {F}/s --steps 2", 1, "none of its 2 checkpoints is usable", "",
+     "mkdir {T}/run && cp {F}/garbage.safetensors {T}/run/ckpt_00000002.safetensors && cp {F}/trunc.safetensors {T}/run/ckpt_00000001.safetensors"},
+    {"TrainResumeBadFile", "train --resume {F}/w.safetensors --dataset synthetic --data {F}/s --out {O} --steps 2", 1, "cannot resume from this file"},
+    {"TrainResumeGradients", "train --resume {F}/grad.safetensors --dataset synthetic --data {F}/s --out {O} --steps 2", 1, "a gradient file"},
+    {"SelftestOneStepIsHonest", "selftest --steps 1", 0, "selftest OK (the loss fell"},
     {"DespecularTrainDataMissing", "despecular-train --data {F}/nope --out {O} --steps 1", 1, "{F}/nope"},
 };
 // clang-format on
