@@ -81,16 +81,17 @@ void runRectify(const RectifyCmdOptions& o) {
   fmt::print(
       "rectified {}x{} -> {}x{}: fx {:.4f} fy {:.4f} cx {:.4f} cy {:.4f} baseline {:.6f} mm doffs {:.4f}\n",
       raw_left.cols, raw_left.rows, s.left.cols, s.left.rows, c.fx, c.fy, c.cx, c.cy, c.baseline_mm, c.doffs);
-  fmt::print("wrote {}, {}, {}\n", (shown / "left.png").string(), (shown / "right.png").string(),
-             (shown / "calib.json").string());
+  std::string wrote = fmt::format("wrote {}, {}, {}\n", (shown / "left.png").string(),
+                                  (shown / "right.png").string(), (shown / "calib.json").string());
   if (s.hasGt()) {
     writeExr(out / "depth.exr", s.depth_mm);
     writePfm(out / "disparity.pfm", s.disparity_px);
-    fmt::print("wrote {} (mm) and {} (px): {} valid GT pixels\n", (shown / "depth.exr").string(),
-               (shown / "disparity.pfm").string(), cv::countNonZero(s.valid));
+    wrote += fmt::format("wrote {} (mm) and {} (px): {} valid GT pixels\n", (shown / "depth.exr").string(),
+                         (shown / "disparity.pfm").string(), cv::countNonZero(s.valid));
   }
   if (o.no_check) {
     staged.commit();
+    fmt::print("{}", wrote);
     return;
   }
   const VerticalOffsetReport rep = checkVerticalOffset(s.left, s.right);
@@ -103,6 +104,7 @@ void runRectify(const RectifyCmdOptions& o) {
       throw Error(fmt::format("{}: calibration check failed (--strict); nothing was written", o.calib));
   }
   staged.commit();
+  fmt::print("{}", wrote);
 }
 
 }  // namespace

@@ -1,11 +1,14 @@
 #include "data/fs.h"
 
 #include <fmt/format.h>
+#include <signal.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
 #include <cctype>
+#include <cerrno>
+#include <cstdlib>
 #include <fstream>
 #include <sstream>
 
@@ -182,6 +185,21 @@ StagedDir::StagedDir(fs::path dir, std::string command, std::string_view flag)
     throw Error(fmt::format("{} {}: cannot write into the root folder", flag, shown_.string()));
   partial_ = dir_.parent_path() /
              fmt::format(".{}.partial-{}", dir_.filename().string(), static_cast<long>(::getpid()));
+  // Partial or old folders of runs that were killed (their process is gone) are removed.
+  for (const char* kind : {".partial-", ".old-"}) {
+    const std::string prefix = fmt::format(".{}{}", dir_.filename().string(), kind);
+    for (const auto& e : fs::directory_iterator(dir_.parent_path(), ec)) {
+      const std::string name = e.path().filename().string();
+      if (name.rfind(prefix, 0) != 0) continue;
+      char* end = nullptr;
+      const long pid = std::strtol(name.c_str() + prefix.size(), &end, 10);
+      if (end == nullptr || *end != '\0' || pid <= 0) continue;
+      if (::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH) {
+        std::error_code rec;
+        fs::remove_all(e.path(), rec);
+      }
+    }
+  }
 }
 
 StagedDir::~StagedDir() {

@@ -95,6 +95,18 @@ TEST(DataFs, StagedDirReplacesItsOwnCommandsOutputWhole) {
   EXPECT_FALSE(fs::exists(d / "out/frames")) << "stale results of the earlier run are gone";
 }
 
+TEST(DataFs, StagedDirRemovesWhatKilledRunsLeft) {
+  ScratchDir d;
+  touch(d / ".out.partial-999999999/a.txt");  // no such process
+  touch(d / ".out.old-999999999/b.txt");
+  const std::string live = ".out.partial-1";  // pid 1 is alive: its partial folder is kept
+  touch(d / live / "d.txt");
+  StagedDir s(d / "out", "infer");
+  EXPECT_FALSE(fs::exists(d / ".out.partial-999999999"));
+  EXPECT_FALSE(fs::exists(d / ".out.old-999999999"));
+  EXPECT_TRUE(fs::exists(d / live));
+}
+
 TEST(DataFs, StagedDirRefusesFoldersItDidNotWrite) {
   ScratchDir d;
   touch(d / "mine/notes.txt");
