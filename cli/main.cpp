@@ -2,6 +2,7 @@
 #include <fmt/format.h>
 
 #include <cstdio>
+#include <new>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
@@ -104,6 +105,11 @@ int main(int argc, char** argv) {
   } catch (const cl::Error& e) {
     fmt::print(stderr, "endodepth: error: OpenCL call {} failed: {}\n", e.what(),
                endodepth::clErrorName(e.err()));
+    status = 1;
+  } catch (const std::bad_alloc&) {
+    fmt::print(stderr,
+               "endodepth: error: out of host memory; the input may be too large for this machine (infer and "
+               "eval take --scale to run on a resized pair)\n");
     status = 1;
   } catch (const std::exception& e) {
     fmt::print(stderr, "endodepth: error: {}\n", e.what());
