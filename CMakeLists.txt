@@ -13,6 +13,7 @@ endif()
 option(ENDODEPTH_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(ENDODEPTH_BUILD_BENCHMARKS "Build the Google Benchmark binary endodepth_bench" ON)
 option(ENDODEPTH_WERROR "Treat warnings in our code as errors" OFF)
+option(ENDODEPTH_SANITIZE "Build every target with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 
 include(GNUInstallDirs)
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
@@ -28,11 +29,23 @@ find_package(Threads REQUIRED)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
 find_package(OpenEXR 3 REQUIRED)
 
+# ASan + UBSan for every target of this project (libraries, endodepth, tests, benchmarks); a UB report aborts.
+# Use a build folder of its own; the run-time options the tests get are in tests/CMakeLists.txt (docs/testing.md).
+if(ENDODEPTH_SANITIZE)
+  set(ENDODEPTH_SANITIZER_FLAGS -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_compile_options(${ENDODEPTH_SANITIZER_FLAGS})
+  add_link_options(${ENDODEPTH_SANITIZER_FLAGS})
+endif()
+
 # Warnings for our own targets only.
 add_library(endodepth_warnings INTERFACE)
 target_compile_options(endodepth_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow -Wno-missing-field-initializers)
 if(ENDODEPTH_WERROR)
   target_compile_options(endodepth_warnings INTERFACE -Werror)
+endif()
+# GCC's -Wmaybe-uninitialized gives false positives under -fsanitize=address (std::regex, std::function).
+if(ENDODEPTH_SANITIZE AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  target_compile_options(endodepth_warnings INTERFACE -Wno-maybe-uninitialized)
 endif()
 
 # Where the kernels are found at run time: ENDODEPTH_KERNELS, next to the binary (installed layout

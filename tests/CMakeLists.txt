@@ -21,19 +21,30 @@ else()
   set(ENDODEPTH_TEST_ENV "ENDODEPTH_POOL_GUARD=0")
 endif()
 
+# With ENDODEPTH_SANITIZE (a build with ASan + UBSan, top-level CMakeLists.txt) every test, and every endodepth
+# command a test starts (it inherits the environment), runs with these options: leaks are reported, except those
+# whose stack is in the uninstrumented OpenCL driver (PoCL, its LLVM) or the ICD loader (lsan_suppressions.txt);
+# UBSan prints a stack and stops at the first report. See docs/testing.md, "Sanitizers".
+if(ENDODEPTH_SANITIZE)
+  list(APPEND ENDODEPTH_TEST_ENV
+       "ASAN_OPTIONS=detect_leaks=1:check_initialization_order=1"
+       "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan_suppressions.txt:print_suppressions=0"
+       "UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
+endif()
+
 # endodepth_add_test(<name> SOURCES <files...> [LIBS <targets...>] [LABELS <labels...>])
 # One GoogleTest executable; each TEST becomes its own CTest test (discovered when ctest runs).
 function(endodepth_add_test name)
   cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})
   add_executable(${name} ${T_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/support/pool_guard.cpp)
   target_link_libraries(${name} PRIVATE endodepth_testing GTest::gtest_main endodepth_warnings ${T_LIBS})
-  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60
-                       PROPERTIES TIMEOUT 600 ENVIRONMENT "${ENDODEPTH_TEST_ENV}")
-  # Labels are set after discovery: gtest_discover_tests' PROPERTIES flattens a list, so only the first label of
-  # "LABELS a b" would survive.
+  gtest_discover_tests(${name} DISCOVERY_MODE PRE_TEST DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  # Labels and the environment are set after discovery: gtest_discover_tests' PROPERTIES flattens a list, so only
+  # the first label of "LABELS a b" (or the first variable of the environment) would survive.
   set(labels_file "${CMAKE_CURRENT_BINARY_DIR}/${name}_labels.cmake")
   file(WRITE "${labels_file}" "foreach(t IN LISTS ${name}_TESTS)\n"
-                              "  set_tests_properties(\"\${t}\" PROPERTIES LABELS \"${T_LABELS}\")\n"
+                              "  set_tests_properties(\"\${t}\" PROPERTIES LABELS \"${T_LABELS}\"\n"
+                              "                       ENVIRONMENT \"${ENDODEPTH_TEST_ENV}\")\n"
                               "endforeach()\n")
   set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES "${labels_file}")
 endfunction()
