@@ -14,6 +14,7 @@ option(ENDODEPTH_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(ENDODEPTH_BUILD_BENCHMARKS "Build the Google Benchmark binary endodepth_bench" ON)
 option(ENDODEPTH_WERROR "Treat warnings in our code as errors" OFF)
 option(ENDODEPTH_SANITIZE "Build every target with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(ENDODEPTH_LIBFUZZER "With clang: also build the parser fuzz targets as libFuzzer binaries" OFF)
 
 include(GNUInstallDirs)
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
@@ -35,6 +36,15 @@ if(ENDODEPTH_SANITIZE)
   set(ENDODEPTH_SANITIZER_FLAGS -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_compile_options(${ENDODEPTH_SANITIZER_FLAGS})
   add_link_options(${ENDODEPTH_SANITIZER_FLAGS})
+endif()
+# libFuzzer binaries of the parsers (tests/fuzz/): coverage for libFuzzer in every target, ASan + UBSan.
+if(ENDODEPTH_LIBFUZZER)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "ENDODEPTH_LIBFUZZER needs clang (e.g. -DCMAKE_CXX_COMPILER=clang++-14)")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
 endif()
 
 # Warnings for our own targets only.

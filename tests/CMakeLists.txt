@@ -159,6 +159,10 @@ endodepth_add_test(test_sttr SOURCES nets/test_sttr.cpp LIBS endodepth_nets endo
 target_compile_definitions(test_sttr PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_sttr endodepth)
 
+# --- fuzzing ---------------------------------------------------------------------------------------------------------
+# The file parsers under a seeded mutation loop, a few seconds each (tests/fuzz/, label fuzz).
+add_subdirectory(fuzz)
+
 # --- layout ----------------------------------------------------------------------------------------------------------
 # Every include points down the layers (runtime, data, nets, loss, specular, eval, train, cli); tests/ and
 # benchmarks/ include libraries only, never cli/.
