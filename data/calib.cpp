@@ -2,10 +2,11 @@
 
 #include <fmt/format.h>
 
+#include <cctype>
 #include <cmath>
+#include <cstdlib>
 #include <nlohmann/json.hpp>
 #include <opencv2/calib3d.hpp>
-#include <regex>
 #include <sstream>
 
 #include "runtime/error.h"
@@ -28,6 +29,17 @@ cv::Mat readMatKey(const cv::FileStorage& fsto, const fs::path& path,
   for (const char* n : names) {
     const cv::FileNode node = fsto[n];
     if (node.empty() || node.isNone()) continue;
+    // OpenCV allocates rows x cols (a missing or non-numeric 'rows' reads as INT_MAX) or 'sizes' before it
+    // compares them with the number of values: check the claimed size first.
+    if (node.isMap()) {
+      const int rows = static_cast<int>(node["rows"]), cols = static_cast<int>(node["cols"]);
+      const std::size_t values = node["data"].size();
+      if (!node["sizes"].empty() || rows < 0 || cols < 0 ||
+          static_cast<std::uint64_t>(rows) * static_cast<std::uint64_t>(cols) > values) {
+        throw Error(fmt::format("{}: key '{}' is not a 2-D matrix of its values ({}x{}, {} values)",
+                                path.string(), n, rows, cols, values));
+      }
+    }
     cv::Mat m;
     try {
       node >> m;
@@ -36,6 +48,10 @@ cv::Mat readMatKey(const cv::FileStorage& fsto, const fs::path& path,
     }
     if (m.empty())
       throw Error(fmt::format("{}: key '{}' is empty or not an opencv-matrix", path.string(), n));
+    if (m.channels() != 1) {
+      throw Error(fmt::format("{}: key '{}' must be a single-channel matrix, got {} channels", path.string(),
+                              n, m.channels()));
+    }
     cv::Mat d;
     m.convertTo(d, CV_64F);
     return d;
@@ -98,13 +114,59 @@ double jsonNumber(const nlohmann::json& j, const fs::path& path, const char* key
   return v;
 }
 
-// All numbers in a text (for Hamlyn's loosely formatted intrinsics.txt).
+// An image size read as a double, as an int; a value outside int's range (undefined behaviour in a cast) is an
+// error. Negative values are left to Camera::validate.
+int imageSize(double v, const std::string& where, const char* key) {
+  if (!(v > -2147483648.0 && v < 2147483648.0)) {
+    throw Error(fmt::format("{}: key '{}' is not an image size (got {})", where, key, v));
+  }
+  return static_cast<int>(v);
+}
+
+// All numbers in a text (for Hamlyn's loosely formatted intrinsics.txt): [-+]digits[.digits][e[-+]digits],
+// [-+].digits, [-+]nan, [-+]inf (not followed by a letter, digit or '_'). Scanned by hand: std::regex recurses
+// once per character and overflows the stack on a long run of digits, and std::stod throws std::out_of_range
+// for 1e999; strtod gives +-inf (rejected as non-finite by the callers) or a denormal.
 std::vector<double> numbersIn(const std::string& text) {
-  static const std::regex re(R"([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|[-+]?(?:nan|inf)\b)",
-                             std::regex::icase);
+  const std::size_t n = text.size();
+  auto digit = [&](std::size_t k) { return k < n && std::isdigit(static_cast<unsigned char>(text[k])) != 0; };
+  auto word = [&](std::size_t k) {
+    return k < n && (std::isalnum(static_cast<unsigned char>(text[k])) != 0 || text[k] == '_');
+  };
+  auto named = [&](std::size_t k, const char* w) {
+    for (int i = 0; i < 3; ++i) {
+      if (k + i >= n || std::tolower(static_cast<unsigned char>(text[k + i])) != w[i]) return false;
+    }
+    return !word(k + 3);
+  };
   std::vector<double> out;
-  for (auto it = std::sregex_iterator(text.begin(), text.end(), re); it != std::sregex_iterator(); ++it) {
-    out.push_back(std::stod(it->str()));
+  std::size_t i = 0;
+  while (i < n) {
+    std::size_t j = i + ((text[i] == '-' || text[i] == '+') ? 1 : 0);
+    std::size_t end = j;
+    if (digit(j) || (j < n && text[j] == '.' && digit(j + 1))) {
+      while (digit(end)) ++end;
+      if (end < n && text[end] == '.') {
+        ++end;
+        while (digit(end)) ++end;
+      }
+      std::size_t e = end;
+      if (e < n && (text[e] == 'e' || text[e] == 'E')) {
+        ++e;
+        if (e < n && (text[e] == '-' || text[e] == '+')) ++e;
+        if (digit(e)) {
+          while (digit(e)) ++e;
+          end = e;
+        }
+      }
+    } else if (named(j, "nan") || named(j, "inf")) {
+      end = j + 3;
+    } else {
+      ++i;
+      continue;
+    }
+    out.push_back(std::strtod(text.substr(i, end - i).c_str(), nullptr));
+    i = end;
   }
   return out;
 }
@@ -170,7 +232,8 @@ StereoCalib loadStereoCalib(const fs::path& path) {
   const cv::Mat size = readMatKey(fsto, path, {"image_size"}, false);
   if (!size.empty() && size.total() == 2 && allFinite(size)) {
     // The SCARED toolkit stores [height, width].
-    c.image_size = cv::Size(static_cast<int>(size.at<double>(1)), static_cast<int>(size.at<double>(0)));
+    c.image_size = cv::Size(imageSize(size.at<double>(1), c.source, "image_size"),
+                            imageSize(size.at<double>(0), c.source, "image_size"));
   }
   validateStereoCalib(c);
   return c;
@@ -243,11 +306,15 @@ RectifiedCalib readCalibJson(const fs::path& path) {
     throw Error(fmt::format("{}: missing calibration key 'baseline_mm'", path.string()));
   }
   if (j.contains("doffs")) c.doffs = jsonNumber(j, path, "doffs");
-  if (j.contains("width")) c.width = static_cast<int>(jsonNumber(j, path, "width"));
-  if (j.contains("height")) c.height = static_cast<int>(jsonNumber(j, path, "height"));
+  if (j.contains("width")) c.width = imageSize(jsonNumber(j, path, "width"), path.string(), "width");
+  if (j.contains("height")) c.height = imageSize(jsonNumber(j, path, "height"), path.string(), "height");
   if (j.contains("image_size_wh") && j["image_size_wh"].is_array() && j["image_size_wh"].size() == 2) {
-    c.width = j["image_size_wh"][0].get<int>();
-    c.height = j["image_size_wh"][1].get<int>();
+    const nlohmann::json& wh = j["image_size_wh"];
+    if (!wh[0].is_number() || !wh[1].is_number()) {
+      throw Error(fmt::format("{}: key 'image_size_wh' must be two numbers", path.string()));
+    }
+    c.width = imageSize(wh[0].get<double>(), path.string(), "image_size_wh");
+    c.height = imageSize(wh[1].get<double>(), path.string(), "image_size_wh");
   }
   for (auto [m, k, r, cl] :
        {std::tuple{&out.R1, "R1", 3, 3}, std::tuple{&out.R2, "R2", 3, 3}, std::tuple{&out.P1, "P1", 3, 4},
@@ -303,8 +370,8 @@ Camera loadMiddleburyCalib(const fs::path& path) {
   c.cy = cam0[5];
   c.doffs = scalar("doffs");
   c.baseline_mm = scalar("baseline");
-  if (kv.count("width")) c.width = static_cast<int>(scalar("width"));
-  if (kv.count("height")) c.height = static_cast<int>(scalar("height"));
+  if (kv.count("width")) c.width = imageSize(scalar("width"), path.string(), "width");
+  if (kv.count("height")) c.height = imageSize(scalar("height"), path.string(), "height");
   if (std::abs((cam1[2] - cam0[2]) - c.doffs) > 1e-3) {
     throw Error(fmt::format("{}: doffs {} disagrees with cam1.cx - cam0.cx = {}", path.string(), c.doffs,
                             cam1[2] - cam0[2]));
