@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <unistd.h>
 
+#include <cstdint>
 #include <cstring>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -119,13 +120,27 @@ SafetensorsFile readSafetensors(const fs::path& path) {
     try {
       HostTensor t;
       t.dtype = v.at("dtype").get<std::string>();
-      for (auto d : v.at("shape")) t.shape.push_back(d.get<std::int64_t>());
+      // Dimensions and offsets are non-negative integers (a JSON 1e300 or -1 would be cast into nonsense), and the
+      // element count may not overflow (shapeNumel multiplies signed 64-bit values).
+      std::uint64_t numel = 1;
+      bool overflow = false;
+      for (const auto& d : v.at("shape")) {
+        if (!d.is_number_unsigned())
+          throw Error(fmt::format("shape {} is not a list of sizes", v.at("shape").dump()));
+        const auto dim = d.get<std::uint64_t>();
+        overflow = overflow || dim > static_cast<std::uint64_t>(INT64_MAX) ||
+                   __builtin_mul_overflow(numel, dim, &numel);
+        t.shape.push_back(static_cast<std::int64_t>(dim));
+      }
       const auto offs = v.at("data_offsets");
+      if (!offs.at(0).is_number_unsigned() || !offs.at(1).is_number_unsigned()) {
+        throw Error(fmt::format("data offsets {} are not two byte offsets", offs.dump()));
+      }
       const auto b = offs.at(0).get<std::uint64_t>(), e = offs.at(1).get<std::uint64_t>();
       const std::size_t es = dtypeSize(t.dtype);
       if (es == 0) throw Error(fmt::format("unknown dtype {}", t.dtype));
       if (e < b || e > data_size) throw Error(fmt::format("data offsets [{}, {}) outside the data", b, e));
-      if (e - b != static_cast<std::uint64_t>(shapeNumel(t.shape)) * es) {
+      if (overflow || numel > data_size || e - b != numel * es) {
         throw Error(fmt::format("{} bytes for shape {} of {}", e - b, shapeString(t.shape), t.dtype));
       }
       t.data.assign(blob.begin() + static_cast<std::ptrdiff_t>(b),
