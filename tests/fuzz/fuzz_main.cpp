@@ -62,7 +62,9 @@ void say(const char* s) {
   (void)r;
 }
 
-void dumpInput(const char* why) {
+// The input about to run goes to the finding file first, so that any death (a UBSan report, a stack overflow, a
+// kill from CTest's timeout) leaves it there; a clean end removes the file.
+void writeInput() {
   if (g_input == nullptr || g_crash_path[0] == 0) return;
   const int fd = ::open(g_crash_path, O_WRONLY | O_CREAT | O_TRUNC, 0644);
   if (fd >= 0) {
@@ -70,6 +72,10 @@ void dumpInput(const char* why) {
     (void)r;
     ::close(fd);
   }
+}
+
+void dumpInput(const char* why) {
+  if (g_input == nullptr || g_crash_path[0] == 0) return;
   say("\nFINDING: ");
   say(why);
   say("; input written to ");
@@ -453,6 +459,7 @@ enum class Outcome { kAccepted, kRejected };
 Outcome runOne(const endodepth::fuzz::Target& t, const std::string& input, const Options& o,
                std::string* message) {
   g_input = &input;
+  writeInput();
   ::alarm(o.timeout_s);
   g_in_parser = 1;
   std::string finding;
@@ -530,20 +537,42 @@ int main(int argc, char** argv) {
   const fs::path crash = fs::absolute(o.out) / ("finding-" + o.target + "-seed" + std::to_string(o.seed) +
                                                 "-pid" + std::to_string(::getpid()) + ".bin");
   std::snprintf(g_crash_path, sizeof g_crash_path, "%s", crash.c_str());
-  for (int sig : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT, SIGALRM}) ::signal(sig, onSignal);
+  std::printf("fuzz %s: a crash leaves its input in %s\n", o.target.c_str(), g_crash_path);
+  std::fflush(stdout);
+  // On an alternate stack, so that a stack overflow is reported too. With ASan its own handler reports SEGV, BUS
+  // and FPE (and the death callback prints the path).
+  static std::vector<char> alt_stack(1 << 16);
+  stack_t ss{};
+  ss.ss_sp = alt_stack.data();
+  ss.ss_size = alt_stack.size();
+  ::sigaltstack(&ss, nullptr);
+  struct sigaction sa {};
+  sa.sa_handler = onSignal;
+  sa.sa_flags = SA_ONSTACK;
 #ifdef ENDODEPTH_FUZZ_ASAN
+  for (int sig : {SIGABRT, SIGALRM}) ::sigaction(sig, &sa, nullptr);
   __sanitizer_set_death_callback(onSanitizerDeath);
+#else
+  for (int sig : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT, SIGALRM}) ::sigaction(sig, &sa, nullptr);
 #endif
 
   // 1. Replays: --replay files, else the regression folder.
   const std::vector<fs::path> replays = o.replay.empty() ? filesIn(o.regressions) : o.replay;
   for (const auto& p : replays) {
     const std::string bytes = readBytes(p);
-    runOne(*t, bytes, o, nullptr);
+    std::string message;
+    const Outcome r = runOne(*t, bytes, o, &message);
+    if (!o.replay.empty()) {
+      std::printf("%s: %s%s\n", p.c_str(),
+                  r == Outcome::kAccepted ? "accepted" : "rejected: ", message.c_str());
+    }
   }
   std::printf("fuzz %s: replayed %zu inputs from %s\n", o.target.c_str(), replays.size(),
               o.replay.empty() ? o.regressions.c_str() : "--replay");
-  if (!o.replay.empty()) return 0;
+  if (!o.replay.empty()) {
+    std::remove(g_crash_path);
+    return 0;
+  }
 
   // 2. The mutation loop.
   std::vector<std::string> pool = t->seeds();
@@ -576,5 +605,6 @@ int main(int argc, char** argv) {
       o.target.c_str(), iterations, elapsed(), static_cast<unsigned long long>(o.seed), seeds, pool.size(),
       accepted);
   std::printf("fuzz %s: %zu distinct rejection messages\n", o.target.c_str(), messages.size());
+  std::remove(g_crash_path);
   return 0;
 }
