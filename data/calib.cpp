@@ -43,7 +43,7 @@ cv::Mat readMatKey(const cv::FileStorage& fsto, const fs::path& path,
     cv::Mat m;
     try {
       node >> m;
-    } catch (const cv::Exception& e) {
+    } catch (const std::exception& e) {
       throw Error(fmt::format("{}: key '{}' is not a matrix: {}", path.string(), n, e.what()));
     }
     if (m.empty())
@@ -210,7 +210,7 @@ StereoCalib loadStereoCalib(const fs::path& path) {
   cv::FileStorage fsto;
   try {
     fsto.open(path.string(), cv::FileStorage::READ);
-  } catch (const cv::Exception& e) {
+  } catch (const std::exception& e) {  // cv::Exception, or std::length_error from OpenCV 4.6's YAML parser
     throw Error(fmt::format("{}: cannot parse calibration file: {}", path.string(), e.what()));
   }
   if (!fsto.isOpened()) throw Error(fmt::format("{}: cannot parse calibration file", path.string()));
