@@ -207,6 +207,16 @@ void validateStereoCalib(const StereoCalib& c) {
 
 StereoCalib loadStereoCalib(const fs::path& path) {
   requireFile(path, "stereo calibration");
+  {
+    // OpenCV 4.6's XML parser reads a null pointer when the file ends inside a tag (after "type_id="): an XML file
+    // must end with a tag.
+    const std::string text = readFile(path, "stereo calibration");
+    const auto first = text.find_first_not_of(" \t\r\n"), last = text.find_last_not_of(" \t\r\n");
+    if (first != std::string::npos && text.compare(first, 5, "<?xml") == 0 && text[last] != '>') {
+      throw Error(fmt::format("{}: cannot parse calibration file: truncated XML (it does not end with a tag)",
+                              path.string()));
+    }
+  }
   cv::FileStorage fsto;
   try {
     fsto.open(path.string(), cv::FileStorage::READ);
