@@ -406,7 +406,7 @@ struct Options {
   std::uint64_t seed = 1;
   std::vector<fs::path> corpus;
   fs::path regressions;
-  fs::path out = "fuzz-findings";
+  fs::path out = fs::temp_directory_path() / "endodepth-fuzz-findings";
   std::size_t max_len = 8192;
   unsigned timeout_s = 10;
   std::vector<fs::path> replay;
