@@ -3,6 +3,7 @@
 //
 //   endodepth_fuzz --target pfm --seconds 12 --seed 1 [--corpus DIR] [--regressions DIR] [--out DIR]
 //   endodepth_fuzz --target pfm --replay FILE...
+//   endodepth_fuzz --target pfm --write-seeds DIR     (the seeds as files, e.g. a libFuzzer corpus)
 //
 // First every file in the regression folder (default tests/fuzz/regressions/<target>/) is replayed, then the
 // seeds (generated in code, plus --corpus DIR) are mutated for --seconds: byte flips, random bytes, insertions,
@@ -410,6 +411,7 @@ struct Options {
   std::size_t max_len = 8192;
   unsigned timeout_s = 10;
   std::vector<fs::path> replay;
+  fs::path write_seeds;  // write the generated seeds there (a libFuzzer corpus) and stop
 };
 
 [[noreturn]] void usage(const std::string& why) {
@@ -417,7 +419,7 @@ struct Options {
   std::fprintf(stderr,
                "usage: endodepth_fuzz --target NAME [--seconds S] [--seed N] [--corpus DIR]... "
                "[--regressions DIR] [--out DIR] [--max-len BYTES] [--max-alloc-mb MB] [--timeout S] "
-               "[--replay FILE...]\ntargets:");
+               "[--write-seeds DIR] [--replay FILE...]\ntargets:");
   for (const auto& t : endodepth::fuzz::targets()) std::fprintf(stderr, " %s", t.name);
   std::fprintf(stderr, "\n");
   std::exit(2);
@@ -519,6 +521,8 @@ int main(int argc, char** argv) {
 #endif
     } else if (a == "--timeout") {
       o.timeout_s = static_cast<unsigned>(std::stoul(value()));
+    } else if (a == "--write-seeds") {
+      o.write_seeds = value();
     } else if (a == "--replay") {
       while (i + 1 < argc && std::strncmp(argv[i + 1], "--", 2) != 0) o.replay.emplace_back(argv[++i]);
     } else {
@@ -528,6 +532,16 @@ int main(int argc, char** argv) {
   if (o.target.empty()) usage("--target is required");
   const endodepth::fuzz::Target* t = endodepth::fuzz::findTarget(o.target);
   if (t == nullptr) usage("unknown target " + o.target);
+  if (!o.write_seeds.empty()) {
+    std::error_code mk;
+    fs::create_directories(o.write_seeds, mk);
+    std::size_t k = 0;
+    for (const auto& s : t->seeds()) {
+      std::ofstream(o.write_seeds / ("seed-" + std::to_string(k++)), std::ios::binary) << s;
+    }
+    std::printf("fuzz %s: %zu seeds written to %s\n", o.target.c_str(), k, o.write_seeds.c_str());
+    return 0;
+  }
 #ifdef ENDODEPTH_FUZZ_REGRESSIONS_DIR
   if (o.regressions.empty()) o.regressions = fs::path(ENDODEPTH_FUZZ_REGRESSIONS_DIR) / o.target;
 #endif
