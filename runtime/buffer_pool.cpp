@@ -11,6 +11,17 @@
 
 #include "runtime/error.h"
 
+#if defined(__SANITIZE_ADDRESS__)
+#define ENDODEPTH_LSAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define ENDODEPTH_LSAN 1
+#endif
+#endif
+#ifdef ENDODEPTH_LSAN
+#include <sanitizer/lsan_interface.h>
+#endif
+
 namespace endodepth {
 namespace {
 
@@ -50,6 +61,9 @@ BufferPool::~BufferPool() {
   resolveGuards(g_exiting ? kNoWait : 0);
   if (!pending_.empty()) {
     [[maybe_unused]] const auto* leaked = new std::deque<PendingGuard>(std::move(pending_));
+#ifdef ENDODEPTH_LSAN
+    __lsan_ignore_object(leaked);  // not a leak for LeakSanitizer (ENDODEPTH_SANITIZE builds)
+#endif
   }
   if (!guard_failures_.empty()) {
     std::fprintf(stderr,

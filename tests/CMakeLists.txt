@@ -28,7 +28,7 @@ endif()
 if(ENDODEPTH_SANITIZE)
   list(APPEND ENDODEPTH_TEST_ENV
        "ASAN_OPTIONS=detect_leaks=1:check_initialization_order=1"
-       "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan_suppressions.txt:print_suppressions=0"
+       "LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan_suppressions.txt:print_suppressions=0:use_tls=0"
        "UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1")
 endif()
 
