@@ -224,6 +224,11 @@ StereoCalib loadStereoCalib(const fs::path& path) {
     throw Error(fmt::format("{}: cannot parse calibration file: {}", path.string(), e.what()));
   }
   if (!fsto.isOpened()) throw Error(fmt::format("{}: cannot parse calibration file", path.string()));
+  // fsto[key] asserts (cv::Exception) when the top level is a sequence.
+  if (!fsto.root().isMap()) {
+    throw Error(
+        fmt::format("{}: cannot parse calibration file: the top level is not a map of keys", path.string()));
+  }
   StereoCalib c;
   c.source = path.string();
   c.M1 = readMatKey(fsto, path, {"M1", "K1"});
