@@ -130,7 +130,7 @@ const Case kCases[] = {
      "cp {F}/stereo.yaml {T}/ && cp {F}/left.png {T}/l.png && cp {F}/right.png {T}/r.png"},
     {"RectifyHugeSize", "rectify --calib {F}/stereo.yaml --left {F}/left.png --right {F}/right.png --out {O} --size 100000x100000", 1, "--size 100000x100000: each side"},
     {"RectifyEmptyYaml", "rectify --calib {F}/empty.yaml --left {F}/left.png --right {F}/right.png --out {O}", 1, "{F}/empty.yaml: the calibration file is empty"},
-    {"RectifyDistortionDataMismatch", "rectify --calib {F}/dcount.yaml --left {F}/left.png --right {F}/right.png --out {O}", 1, "'D1' is not a valid opencv-matrix: the number of values"},
+    {"RectifyDistortionDataMismatch", "rectify --calib {F}/dcount.yaml --left {F}/left.png --right {F}/right.png --out {O}", 1, "'D1' is not a 2-D matrix of its values (1x5, 4 values)"},
     {"RectifyDistortionCount", "rectify --calib {F}/dthree.yaml --left {F}/left.png --right {F}/right.png --out {O}", 1, "'D1' must be a vector of 4, 5, 8, 12 or 14"},
     {"RectifyGarbageYaml", "rectify --calib {F}/garbage.yaml --left {F}/left.png --right {F}/right.png --out {O}", 1, "{F}/garbage.yaml: cannot parse calibration file"},
     {"RectifyCalibMissing", "rectify --calib {F}/nope.yaml --left {F}/left.png --right {F}/right.png --out {O}", 1, "{F}/nope.yaml"},
