@@ -22,11 +22,14 @@
 #include "runtime/error.h"
 #include "runtime/ops.h"
 #include "tests/support/compare.h"
+#include "tests/support/fixtures.h"
 
 namespace fs = std::filesystem;
 
 namespace endodepth::nets {
 namespace {
+
+using endodepth::testing::flipBit;
 
 class Mlp : public Module {
  public:
@@ -196,18 +199,6 @@ TEST(Checkpoint, KillDuringWriteLeavesTheLastCompleteFile) {
 
 bool has(const std::string& s, const std::string& what) {
   return s.find(what) != std::string::npos;
-}
-
-// Flips one bit of the byte `from_end` bytes before the end of the file (the data section).
-void flipBit(const fs::path& p, std::uintmax_t from_end = 5) {
-  std::fstream f(p, std::ios::in | std::ios::out | std::ios::binary);
-  const auto off = static_cast<std::streamoff>(fs::file_size(p) - from_end);
-  f.seekg(off);
-  char c = 0;
-  f.get(c);
-  c = static_cast<char>(c ^ 0x10);
-  f.seekp(off);
-  f.put(c);
 }
 
 std::string errorOf(const std::function<void()>& fn) {

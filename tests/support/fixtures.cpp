@@ -1,6 +1,7 @@
 #include "tests/support/fixtures.h"
 
 #include <cstdlib>
+#include <fstream>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -47,6 +48,16 @@ std::optional<fs::path> sharedDataDir() {
   const fs::path p(ENDODEPTH_SHARED_DATA_DIR);
   if (fs::is_directory(p)) return fs::weakly_canonical(p);
   return std::nullopt;
+}
+
+void flipBit(const fs::path& p, std::uintmax_t from_end, unsigned char mask) {
+  std::fstream f(p, std::ios::in | std::ios::out | std::ios::binary);
+  const auto off = static_cast<std::streamoff>(fs::file_size(p) - from_end);
+  f.seekg(off);
+  char c = 0;
+  f.get(c);
+  f.seekp(off);
+  f.put(static_cast<char>(c ^ static_cast<char>(mask)));
 }
 
 }  // namespace endodepth::testing

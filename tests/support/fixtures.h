@@ -2,6 +2,7 @@
 // tests/reference/) and to the optional real-data fixtures (../shared/data or $ENDODEPTH_TEST_DATA).
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
 #include <optional>
 #include <string>
@@ -24,5 +25,9 @@ Shape fixtureShape(const std::string& file, const std::string& name);
 // The real-data folder: $ENDODEPTH_TEST_DATA if set, else ../shared/data beside the checkout; nullopt if
 // absent.
 std::optional<std::filesystem::path> sharedDataDir();
+
+// Corrupts a file in place: XORs the byte `from_end` bytes before its end (in a safetensors file, the data section)
+// with `mask`.
+void flipBit(const std::filesystem::path& p, std::uintmax_t from_end = 5, unsigned char mask = 0x10);
 
 }  // namespace endodepth::testing

@@ -26,6 +26,7 @@
 #include "nets/sttr.h"
 #include "runtime/safetensors.h"
 #include "tests/support/cli_run.h"
+#include "tests/support/fixtures.h"
 #include "train/specular_trainer.h"
 #include "train/trainer.h"
 
@@ -37,6 +38,8 @@ namespace fs = std::filesystem;
 
 namespace endodepth::train {
 namespace {
+
+using endodepth::testing::flipBit;
 
 struct TmpDir {
   fs::path path;
@@ -393,16 +396,6 @@ TEST(TrainCommand, NonFiniteLossStopsWithAClearMessage) {
 }
 
 // --- integrity of the run folder --------------------------------------------------------------------------------
-
-void flipBit(const fs::path& p, std::uintmax_t from_end = 5) {
-  std::fstream f(p, std::ios::in | std::ios::out | std::ios::binary);
-  const auto off = static_cast<std::streamoff>(fs::file_size(p) - from_end);
-  f.seekg(off);
-  char c = 0;
-  f.get(c);
-  f.seekp(off);
-  f.put(static_cast<char>(c ^ 0x08));
-}
 
 std::string ckptName(int step) {
   return fmt::format("ckpt_{:08d}.safetensors", step);
