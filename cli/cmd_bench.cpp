@@ -42,6 +42,7 @@ struct BenchOptions {
   std::uint64_t seed = 1;
   int profile_top = 15;
   bool memory_stages = false;
+  std::string memory_budget = "1.5G";  // infer: nets::SttrInferOptions::memory_budget
   DeviceFlags device;
 };
 
@@ -113,7 +114,7 @@ void runBench(const BenchOptions& o) {
   };
 
   const auto t_setup = clock::now();
-  train::SttrBenchStep step(kind, H, W, o.op_weight, o.seed);
+  train::SttrBenchStep step(kind, H, W, o.op_weight, o.seed, memoryBudgetOf(o.memory_budget));
   const double setup_s = seconds(t_setup, clock::now());
 
   const int builds_before = ctx.programBuilds();
@@ -171,11 +172,15 @@ void runBench(const BenchOptions& o) {
     j["lr"] = 1e-5;
   } else {
     j["mean_disparity_px"] = value;
+    j["memory_budget_bytes"] = step.memory().memory_budget;
+    j["transformer_chunks"] = step.lastInferStats().chunks;
+    j["cal_tiles"] = step.lastInferStats().tiles;
   }
-  if (o.memory_stages && kind == train::SttrBenchStep::Kind::kTrain) {
+  if (o.memory_stages) {
     if (ctx.profiler().enabled()) ctx.profiler().setEnabled(false);  // the table is of the timed steps only
     nlohmann::ordered_json m = nlohmann::ordered_json::array();
-    for (const auto& [name, bytes] : step.trainMemoryStages())
+    for (const auto& [name, bytes] :
+         kind == train::SttrBenchStep::Kind::kTrain ? step.trainMemoryStages() : step.inferMemoryStages())
       m.push_back({{"stage", name}, {"bytes", bytes}});
     j["memory_stages"] = m;
     ctx.profiler().setEnabled(o.device.profile);
@@ -222,8 +227,10 @@ void registerBench(CLI::App& app) {
   cmd->add_option("--profile-top", o.profile_top, "With --profile: kernels listed in the JSON (default 15)");
   cmd->add_flag(
       "--memory-stages", o.memory_stages,
-      "train-step: one more step with the forward split into its stages; adds the device bytes in use "
-      "after each (above those before the step) as `memory_stages`");
+      "One more step with the forward split into its stages; adds the device bytes in use after each "
+      "(train-step) or the peak during and the bytes in use after each (infer), above those before the step, "
+      "as `memory_stages`");
+  addMemoryBudgetFlag(*cmd, o.memory_budget);
   addDeviceFlags(*cmd, o.device);
   cmd->callback([] { runBench(o); });
 }

@@ -29,7 +29,8 @@ struct EvalCliOptions {
   double hamlyn_baseline_mm = data::kHamlynDefaultBaselineMm, hamlyn_depth_scale = 1.0, png_depth_scale = 1.0;
   bool quiet = false;
   eval::SgbmParams sgbm;
-  double scale = 1.0;          // sttr-light: input scale of eval::predictSttr
+  double scale = 1.0;  // sttr-light: input scale of eval::predictSttr
+  std::string memory_budget = "1.5G";
   bool fill_occluded = false;  // sttr-light: eval::fillOccluded
   DeviceFlags device;
   specular::StageConfig despecular;
@@ -49,6 +50,7 @@ void runEval(const EvalCliOptions& o) {
     throw Error(fmt::format("--dataset {}: unknown dataset kind (one of {})", o.dataset, joined(kKinds)));
   if (o.model != "sttr-light" && o.model != "sgbm")
     throw Error(fmt::format("--model {}: unknown model (sttr-light, sgbm)", o.model));
+  const nets::SttrInferOptions memory = memoryBudgetOf(o.memory_budget);
   const std::string weights =
       o.model == "sttr-light" && o.weights.empty() ? nets::shippedSttrWeights().string() : o.weights;
   if (!weights.empty()) data::requireFile(weights, "--weights");
@@ -96,7 +98,7 @@ void runEval(const EvalCliOptions& o) {
   } else {
     predictor =
         std::make_unique<eval::SttrPredictor>(std::shared_ptr<nets::SttrLight>(nets::loadSttrModel(weights)),
-                                              "sttr-light", o.scale, o.fill_occluded);
+                                              "sttr-light", o.scale, o.fill_occluded, memory);
   }
 
   eval::EvalOptions eo;
@@ -224,6 +226,7 @@ void registerEval(CLI::App& app) {
          "--sgbm-invalid", o.sgbm_invalid,
          "SGBM pixels without a disparity: fill (nearest valid to the left) or skip (left out, counted)")
       ->capture_default_str();
+  addMemoryBudgetFlag(*cmd, o.memory_budget);
   addDespecularFlags(*cmd, o.despecular);
   addDeviceFlags(*cmd, o.device);
   cmd->callback([] { runEval(o); });

@@ -32,12 +32,14 @@ struct InferOptions {
   double scale = 1.0;     // input scale of eval::predictSttr
   int sgbm_num_disp = 0;  // --model sgbm: numDisparities (0 = width / 4, rounded up to 16)
   bool fill_occluded = false;
+  std::string memory_budget = "1.5G";  // nets::SttrInferOptions::memory_budget
   DeviceFlags device;
   specular::StageConfig despecular;  // --despecular none|classical|net, applied to both views before matching
 };
 
 void runInfer(InferOptions& o) {
   if (o.model != "sgbm") checkModelName(o.model);
+  const nets::SttrInferOptions memory = memoryBudgetOf(o.memory_budget);
   StereoPair pair = readSttrPair(o.left, o.right);
   data::Camera cam;
   if (!o.calib.empty()) {
@@ -77,7 +79,7 @@ void runInfer(InferOptions& o) {
   } else {
     auto model = nets::loadSttrModel(o.weights);
     model->eval();
-    p = eval::predictSttr(*model, pair.left, pair.right, cam, o.scale);
+    p = eval::predictSttr(*model, pair.left, pair.right, cam, o.scale, memory);
     if (o.fill_occluded) eval::fillOccluded(p, cam);
   }
   const cv::Mat& disp = p.disparity;
@@ -89,6 +91,13 @@ void runInfer(InferOptions& o) {
   j["model"] = o.model;
   if (!o.weights.empty()) j["weights"] = o.weights;
   j["scale"] = o.scale;
+  if (o.model != "sgbm") {
+    j["memory_budget_bytes"] = memory.memory_budget;
+    j["transformer_chunks"] = p.memory.chunks;
+    j["chunk_rows"] = p.memory.chunk_rows;
+    j["cal_tiles"] = p.memory.tiles;
+    j["tile_rows"] = p.memory.tile_rows;
+  }
   j["fill_occluded"] = o.fill_occluded;
   j["despecular"] = specular::despecularMethodName(stage.method());
   j["width"] = W;
@@ -150,6 +159,7 @@ void registerInfer(CLI::App& app) {
          "Run the network on the pair resized by this factor and resize the disparity back (e.g. 0.25 "
          "for 1280x1024 frames with the shipped model, which works best near 320x256)")
       ->capture_default_str();
+  addMemoryBudgetFlag(*cmd, o.memory_budget);
   addDespecularFlags(*cmd, o.despecular);
   addDeviceFlags(*cmd, o.device);
   cmd->callback([] { runInfer(o); });

@@ -2,6 +2,8 @@
 
 #include <fmt/core.h>
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -64,6 +66,53 @@ void checkUnsignedOptions(CLI::App& app) {
     if (opt->get_type_name().rfind("UINT", 0) == 0) opt->check(NonNegative);
   }
   for (CLI::App* sub : app.get_subcommands([](const CLI::App*) { return true; })) checkUnsignedOptions(*sub);
+}
+
+std::size_t parseByteSize(const std::string& text, const std::string& flag) {
+  const auto bad = [&](const std::string& why) {
+    return Error(fmt::format("{} '{}': {} (a byte count such as 1.5G, 800M or 0)", flag, text, why));
+  };
+  std::size_t digits = 0;
+  while (digits < text.size() &&
+         (std::isdigit(static_cast<unsigned char>(text[digits])) || text[digits] == '.'))
+    ++digits;
+  if (digits == 0 || std::count(text.begin(), text.begin() + static_cast<std::ptrdiff_t>(digits), '.') > 1)
+    throw bad("not a number");
+  std::string unit = text.substr(digits);
+  std::transform(unit.begin(), unit.end(), unit.begin(), [](unsigned char c) { return std::tolower(c); });
+  if (unit.size() > 1 && (unit.substr(1) == "b" || unit.substr(1) == "ib")) unit = unit.substr(0, 1);
+  double shift = 0;
+  if (unit.empty() || unit == "b") {
+    shift = 0;
+  } else if (unit == "k") {
+    shift = 10;
+  } else if (unit == "m") {
+    shift = 20;
+  } else if (unit == "g") {
+    shift = 30;
+  } else if (unit == "t") {
+    shift = 40;
+  } else {
+    throw bad(fmt::format("unknown unit '{}'", text.substr(digits)));
+  }
+  const double bytes =
+      std::ldexp(std::strtod(text.substr(0, digits).c_str(), nullptr), static_cast<int>(shift));
+  if (!std::isfinite(bytes) || bytes >= 0x1p62) throw bad("too large");
+  return static_cast<std::size_t>(std::llround(bytes));
+}
+
+void addMemoryBudgetFlag(CLI::App& app, std::string& text) {
+  app.add_option("--memory-budget", text,
+                 "Device memory for STTR-light inference (binary units: 1.5G = 1.5 x 2^30 bytes; 0 = no "
+                 "chunking). The transformer runs over chunks of rows and the context adjustment layer over "
+                 "tiles so that they fit; the results are the same at any budget")
+      ->capture_default_str();
+}
+
+nets::SttrInferOptions memoryBudgetOf(const std::string& text) {
+  nets::SttrInferOptions o;
+  o.memory_budget = parseByteSize(text, "--memory-budget");
+  return o;
 }
 
 std::pair<int, int> parseHxW(const std::string& text, const std::string& flag) {

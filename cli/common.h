@@ -2,8 +2,11 @@
 #pragma once
 
 #include <CLI/CLI.hpp>
+#include <cstddef>
 #include <string>
 #include <utility>
+
+#include "nets/sttr.h"
 
 namespace endodepth::specular {
 struct StageConfig;
@@ -37,6 +40,15 @@ extern const CLI::Validator NonNegative;  // a number >= 0
 // Gives every option of unsigned type (CLI11 type name UINT...) in `app` and its subcommands the NonNegative check:
 // CLI11 would otherwise read "--seed -1" as 2^64 - 1.
 void checkUnsignedOptions(CLI::App& app);
+
+// A byte count: a number with an optional binary unit, K, M, G or T (also KB / KiB ..., any case; 1.5G =
+// 1.5 x 2^30), or plain bytes; "0" allowed. Throws naming `flag`.
+std::size_t parseByteSize(const std::string& text, const std::string& flag);
+
+// --memory-budget SIZE (nets::SttrInferOptions::memory_budget, default 1.5G; 0 = unchunked) into `text`; parse it
+// with memoryBudgetOf.
+void addMemoryBudgetFlag(CLI::App& app, std::string& text);
+nets::SttrInferOptions memoryBudgetOf(const std::string& text);
 
 // "HxW" -> (h, w); throws naming `flag`.
 std::pair<int, int> parseHxW(const std::string& text, const std::string& flag);

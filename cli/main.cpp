@@ -3,6 +3,9 @@
 
 #include <cstdio>
 #include <new>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
@@ -63,6 +66,13 @@ int reportParseError(const CLI::App& app, const CLI::ParseError& e, int argc, ch
 }  // namespace
 
 int main(int argc, char** argv) {
+#if defined(__GLIBC__)
+  // Host allocations of 1 MiB and more get their own mappings, returned to the system when freed. On a CPU device
+  // the buffer pool's buffers are such allocations; with glibc's default, a threshold that rises to 32 MiB with the
+  // first large free, freed buffers stay in the heap and a 1280 x 1024 inference held 3.4 GB of resident memory
+  // for 1.3 GB of buffers (1.7 GB with this).
+  mallopt(M_MMAP_THRESHOLD, 1 << 20);
+#endif
   CLI::App app{
       "endodepth: stereo endoscopic depth estimation (STTR-light + Oriented Point loss) on OpenCL devices",
       "endodepth"};

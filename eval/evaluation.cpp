@@ -251,8 +251,12 @@ std::string latexEscape(const std::string& s) {
 
 // ----------------------------------------------------------------------------------------------- predictors
 SttrPredictor::SttrPredictor(std::shared_ptr<nets::SttrLight> model, std::string name, double scale,
-                             bool fill_occluded)
-    : model_(std::move(model)), name_(std::move(name)), scale_(scale), fill_occluded_(fill_occluded) {
+                             bool fill_occluded, nets::SttrInferOptions memory)
+    : model_(std::move(model)),
+      name_(std::move(name)),
+      scale_(scale),
+      fill_occluded_(fill_occluded),
+      memory_(memory) {
   if (!model_) throw Error("SttrPredictor: no model");
   if (!(scale_ > 0.0) || !std::isfinite(scale_)) throw Error(fmt::format("--scale {}: must be > 0", scale_));
   model_->eval();
@@ -263,12 +267,13 @@ std::string SttrPredictor::configJson() const {
                         {"mode", "eval"},
                         {"disp_min_px", 1e-2},
                         {"scale", scale_},
-                        {"fill_occluded", fill_occluded_}}
+                        {"fill_occluded", fill_occluded_},
+                        {"memory_budget_bytes", memory_.memory_budget}}
       .dump();
 }
 
 Prediction SttrPredictor::predict(const data::Sample& sample) {
-  SttrPrediction s = predictSttr(*model_, sample.left, sample.right, sample.camera, scale_);
+  SttrPrediction s = predictSttr(*model_, sample.left, sample.right, sample.camera, scale_, memory_);
   Prediction p;
   if (fill_occluded_) p.predicted = fillOccluded(s, sample.camera) & (s.depth > 0.0f);
   p.disparity = s.disparity;

@@ -60,8 +60,9 @@ class SttrPredictor final : public Predictor {
  public:
   // `scale`: the input scale of predictSttr (1 = the frame as it is). `fill_occluded`: fillOccluded (the
   // pixels it fills count as no prediction of the model's own, as SGBM's invalid pixels do).
+  // `memory`: the chunking of predictSttr (nets::SttrInferOptions; the same values at any budget).
   explicit SttrPredictor(std::shared_ptr<nets::SttrLight> model, std::string name = "sttr-light",
-                         double scale = 1.0, bool fill_occluded = false);
+                         double scale = 1.0, bool fill_occluded = false, nets::SttrInferOptions memory = {});
   std::string name() const override { return name_; }
   std::string configJson() const override;
   Prediction predict(const data::Sample& sample) override;
@@ -71,6 +72,7 @@ class SttrPredictor final : public Predictor {
   std::string name_;
   double scale_ = 1.0;
   bool fill_occluded_ = false;
+  nets::SttrInferOptions memory_;
 };
 
 // OpenCV's StereoSGBM, the classical baseline. 0 = derived from the frame (documented in docs/evaluation.md).

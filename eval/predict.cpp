@@ -35,14 +35,14 @@ cv::Mat toMat(const std::vector<float>& v, int h, int w) {
 }  // namespace
 
 SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, const cv::Mat& right,
-                           const data::Camera& camera) {
+                           const data::Camera& camera, const nets::SttrInferOptions& memory) {
   nets::checkSttrInputSize(left.rows, left.cols, right.rows, right.cols);
   NoGradGuard no_grad;
   const int H = left.rows, W = left.cols;
   const Tensor l = nets::sttrNormalizeImages({imageBytes(left)}, H, W);
   const Tensor r = nets::sttrNormalizeImages({imageBytes(right)}, H, W);
-  const nets::SttrOutput out = model.forward(l, r);
   SttrPrediction p;
+  const nets::SttrOutput out = model.infer(l, r, memory, &p.memory);
   p.disparity = toMat(out.disp.toHost(), H, W);
   p.occlusion = toMat(out.occ.toHost(), H, W);
   // Finite weights and 8-bit images give finite outputs; anything else is a defect to report, never a result.
@@ -61,9 +61,9 @@ SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, co
 }
 
 SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, const cv::Mat& right,
-                           const data::Camera& camera, double scale) {
+                           const data::Camera& camera, double scale, const nets::SttrInferOptions& memory) {
   if (!(scale > 0.0) || !std::isfinite(scale)) throw Error(fmt::format("--scale {}: must be > 0", scale));
-  if (scale == 1.0) return predictSttr(model, left, right, camera);
+  if (scale == 1.0) return predictSttr(model, left, right, camera, memory);
   const int W = left.cols, H = left.rows;
   const cv::Size small(std::max(1, static_cast<int>(std::lround(W * scale))),
                        std::max(1, static_cast<int>(std::lround(H * scale))));
@@ -75,7 +75,7 @@ SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, co
   cv::Mat l, r;
   cv::resize(left, l, small, 0, 0, interp);
   cv::resize(right, r, small, 0, 0, interp);
-  SttrPrediction p = predictSttr(model, l, r, camera);
+  SttrPrediction p = predictSttr(model, l, r, camera, memory);
   cv::Mat disp, occ;
   cv::resize(p.disparity, disp, left.size(), 0, 0, cv::INTER_LINEAR);
   cv::resize(p.occlusion, occ, left.size(), 0, 0, cv::INTER_LINEAR);

@@ -18,15 +18,17 @@ namespace endodepth::eval {
 
 // Host maps of one prediction (CV_32FC1, the image size).
 struct SttrPrediction {
-  cv::Mat disparity;  // px
-  cv::Mat occlusion;  // probability
-  cv::Mat depth;      // mm, 0 where the disparity is at or below the clamp (no meaningful depth)
+  cv::Mat disparity;            // px
+  cv::Mat occlusion;            // probability
+  cv::Mat depth;                // mm, 0 where the disparity is at or below the clamp (no meaningful depth)
+  nets::SttrInferStats memory;  // the chunks and tiles nets::SttrLight::infer used
 };
 
-// Eval-mode forward of one rectified pair (CV_8UC3 RGB, same size, >= 128 x 128) without a tape. The caller sets
+// Eval-mode forward of one rectified pair (CV_8UC3 RGB, same size, >= 128 x 128) without a tape, in the memory
+// that `memory` allows (nets::SttrLight::infer: the same values as the unchunked forward). The caller sets
 // model.eval() for the official inference rule.
 SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, const cv::Mat& right,
-                           const data::Camera& camera);
+                           const data::Camera& camera, const nets::SttrInferOptions& memory = {});
 
 // The same at an input scale: both views resized by `scale` (cv::INTER_AREA below 1, bilinear above; at least
 // 128 x 128 after it), predicted, and the disparity and occlusion resized back to the input size (bilinear), the
@@ -34,7 +36,8 @@ SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, co
 // and texture scale: a model trained at a quarter of SCARED's resolution runs on full frames at scale 0.25, for
 // 1/16 of the memory and time. Depth uses `camera` (the input's). scale 1 is predictSttr above, bit for bit.
 SttrPrediction predictSttr(const nets::SttrLight& model, const cv::Mat& left, const cv::Mat& right,
-                           const data::Camera& camera, double scale);
+                           const data::Camera& camera, double scale,
+                           const nets::SttrInferOptions& memory = {});
 
 // Fills invalid disparities (`valid` CV_8UC1 0) of each row with the nearest valid value to the left; a row's
 // leading invalid run takes the first valid value to its right; a row without a valid pixel becomes 0. Pixels

@@ -3,8 +3,12 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <cmath>
+#include <tuple>
 
+#include "runtime/autograd.h"
+#include "runtime/context.h"
 #include "runtime/error.h"
 #include "runtime/ops.h"
 #include "runtime/ops_activation.h"
@@ -282,24 +286,58 @@ RegressionHead::RegressionHead(Initializer& init) {
   cal = &registerModule("cal", std::make_unique<ContextAdjustmentLayer>(init));
 }
 
-SttrOutput RegressionHead::forward(const Tensor& raw, const Tensor& occ_mask_low, const Tensor& left) const {
-  const std::int64_t N = raw.size(0), h = raw.size(1), w = raw.size(2);
-  const std::int64_t H = left.size(2), W = left.size(3);
+SttrOutput RegressionHead::lowRes(const Tensor& raw, const Tensor& occ_mask_low) const {
   SttrOutput out;
   out.attn_ot = optimalTransport(raw, phi, 10);
   const DisparityRegression reg = disparityRegression(out.attn_ot, occ_mask_low, kScale, true);
   out.disp_low = reg.disparity;
   out.occ_low = reg.occlusion;
-  const Tensor d_up = resizeNearest(reshape(reg.disparity, {N, 1, h, w}), H, W);
-  const Tensor o_up = resizeNearest(reshape(reg.occlusion, {N, 1, h, w}), H, W);
+  return out;
+}
+
+std::pair<Tensor, Tensor> RegressionHead::fullRes(const Tensor& disp_low, const Tensor& occ_low,
+                                                  const Tensor& left, std::int64_t tile_rows) const {
+  const std::int64_t N = disp_low.size(0), h = disp_low.size(1), w = disp_low.size(2);
+  const std::int64_t H = left.size(2), W = left.size(3);
+  const Tensor d_up = resizeNearest(reshape(disp_low, {N, 1, h, w}), H, W);
+  const Tensor o_up = resizeNearest(reshape(occ_low, {N, 1, h, w}), H, W);
   // normalise by the tensor-wide statistics (std + 1e-6), occlusion to [-1, 1]
   const Tensor m = mean(d_up);
   const Tensor s = add(stddev(d_up), Tensor::full({}, 1e-6f));
   const Tensor dn = scalarNormalize(d_up, m, s);
   const Tensor on = add(scale(o_up, 2.0f), Tensor::full(o_up.shape(), -1.0f));
-  const auto [d_adj, occ] = cal->forward(dn, on, left);
-  out.disp = reshape(scalarDenormalize(d_adj, m, s), {N, H, W});
-  out.occ = reshape(occ, {N, H, W});
+  if (tile_rows <= 0 || tile_rows >= H) {
+    const auto [d_adj, occ] = cal->forward(dn, on, left);
+    return {reshape(scalarDenormalize(d_adj, m, s), {N, H, W}), reshape(occ, {N, H, W})};
+  }
+  // Tiles of rows [y0, y1) computed on [ya, yb) = the tile plus kSttrCalHalo rows each side (clipped at the
+  // image): the zero padding at ya and yb reaches one row further per convolution, 18 rows at most.
+  std::vector<Tensor> disp_n, occ_n;
+  for (std::int64_t n = 0; n < N; ++n) {
+    const auto one = [&](const Tensor& t) { return N == 1 ? t : narrow(t, 0, n, 1); };
+    const Tensor dn1 = one(dn), on1 = one(on), img1 = one(left);
+    std::vector<Tensor> disp_t, occ_t;
+    for (std::int64_t y0 = 0; y0 < H; y0 += tile_rows) {
+      const std::int64_t y1 = std::min(H, y0 + tile_rows);
+      const std::int64_t ya = std::max<std::int64_t>(0, y0 - kSttrCalHalo);
+      const std::int64_t yb = std::min(H, y1 + kSttrCalHalo);
+      const auto rows = [&](const Tensor& t) { return narrow(t, 2, ya, yb - ya); };
+      const auto [d_adj, occ] = cal->forward(rows(dn1), rows(on1), rows(img1));
+      disp_t.push_back(scalarDenormalize(narrow(d_adj, 2, y0 - ya, y1 - y0), m, s));
+      occ_t.push_back(narrow(occ, 2, y0 - ya, y1 - y0));
+    }
+    disp_n.push_back(concat(disp_t, 2));
+    occ_n.push_back(concat(occ_t, 2));
+  }
+  const auto all = [&](const std::vector<Tensor>& ts) {
+    return reshape(ts.size() == 1 ? ts[0] : concat(ts, 0), {N, H, W});
+  };
+  return {all(disp_n), all(occ_n)};
+}
+
+SttrOutput RegressionHead::forward(const Tensor& raw, const Tensor& occ_mask_low, const Tensor& left) const {
+  SttrOutput out = lowRes(raw, occ_mask_low);
+  std::tie(out.disp, out.occ) = fullRes(out.disp_low, out.occ_low, left);
   return out;
 }
 
@@ -327,14 +365,141 @@ void checkSttrInputSize(int left_h, int left_w, int right_h, int right_w) {
   }
 }
 
-SttrOutput SttrLight::forward(const Tensor& left, const Tensor& right, const Tensor& occ_mask,
-                              const StageHook& on_stage) const {
+namespace {
+
+void checkSttrInputs(const Tensor& left, const Tensor& right) {
   if (left.ndim() != 4 || left.size(1) != 3 || right.shape() != left.shape()) {
     throw Error(fmt::format("STTR-light: left {} and right {} must be equal [N, 3, H, W]", left.shapeStr(),
                             right.shapeStr()));
   }
   checkSttrInputSize(static_cast<int>(left.size(2)), static_cast<int>(left.size(3)),
                      static_cast<int>(right.size(2)), static_cast<int>(right.size(3)));
+}
+
+// [N, C, h, w] tokens -> [N h, w, C] epipolar rows.
+Tensor tokenRows(const Tensor& tokens) {
+  return reshape(permute(tokens, {0, 2, 3, 1}), {tokens.size(0) * tokens.size(2), tokens.size(3), kChannels});
+}
+
+// Sets the pool's cache limit for a scope and restores the previous one.
+class CacheLimitScope {
+ public:
+  CacheLimitScope(BufferPool& pool, std::size_t limit) : pool_(pool), previous_(pool.cacheLimit()) {
+    if (limit > 0) pool_.setCacheLimit(std::min(limit, previous_));
+  }
+  ~CacheLimitScope() { pool_.setCacheLimit(previous_); }
+  CacheLimitScope(const CacheLimitScope&) = delete;
+  CacheLimitScope& operator=(const CacheLimitScope&) = delete;
+
+ private:
+  BufferPool& pool_;
+  std::size_t previous_;
+};
+
+// Units of `per_unit` bytes that fit in half of what the budget leaves above the bytes in use now plus `extra`,
+// within [lo, hi]. The other half keeps the other stages' buffers in the pool's cache: under the cap a chunk
+// sized to all of it would evict them, and every frame would allocate its buffers anew (at 1280 x 1024 on PoCL,
+// 40 s a frame against 37 s).
+std::int64_t unitsInBudget(std::size_t budget, std::size_t per_unit, std::int64_t lo, std::int64_t hi,
+                           std::size_t extra = 0) {
+  const std::size_t in_use = Context::global().pool()->stats().bytes_in_use + extra;
+  const std::size_t left = budget > in_use ? (budget - in_use) / 2 : 0;
+  return std::clamp(static_cast<std::int64_t>(left / per_unit), lo, hi);
+}
+
+}  // namespace
+
+std::size_t sttrTransformerBytesPerRow(std::int64_t w) {
+  // Self-attention runs on both views' rows: 2 x 3 score maps of [heads, w, w]; the features in flight (the
+  // rows, their norms, QKV, the outputs) are about 16 x [w, C] per row; optimal transport holds raw [w, w] and
+  // its [w + 1, w + 1] result, below the self-attention's 24 w^2.
+  const std::size_t floats = std::size_t{2 * 3 * kHeads} * w * w + std::size_t{16} * w * kChannels;
+  return floats * sizeof(float) * 5 / 4;
+}
+
+std::size_t sttrCalBytesPerRow(std::int64_t W) {
+  // A residual block: feat 16, its concatenation with the disparity 17 and that padded 17, the expansion 64 and
+  // its padded copy 64, the block's output 16 and the sum 16, plus the normalised disparity, occlusion and image
+  // 5: 215 channels, the padded rows up to 24 columns wider.
+  return std::size_t{215} * static_cast<std::size_t>(W + 24) * sizeof(float) * 5 / 4;
+}
+
+SttrOutput SttrLight::infer(const Tensor& left, const Tensor& right, const SttrInferOptions& options,
+                            SttrInferStats* stats, const StageHook& on_stage) const {
+  if (training()) throw Error("STTR-light: infer() needs eval() mode (the official inference rule)");
+  checkSttrInputs(left, right);
+  if (options.chunk_rows < 0 || options.tile_rows < 0) {
+    throw Error(fmt::format("STTR-light: chunk rows {} / tile rows {} must be >= 0", options.chunk_rows,
+                            options.tile_rows));
+  }
+  NoGradGuard no_grad;
+  CacheLimitScope cap(*Context::global().pool(), options.memory_budget);
+  const auto stage = [&](const char* name) {
+    if (on_stage) on_stage(name);
+  };
+  const std::int64_t N = left.size(0), H = left.size(2), W = left.size(3);
+  const std::int64_t h = (H + 3) / 4, w = (W + 3) / 4, rows = N * h;
+  // Both views at once: STTR-light's BatchNorms normalise with the statistics of both (nets/layers.h).
+  Tensor tokens = tokenizer->forward(backbone->forward(concat({left, right}, 0)));  // [2N, C, h, w]
+  if (tokens.size(2) != h || tokens.size(3) != w) {
+    throw Error(
+        fmt::format("STTR-light: internal: tokens {} for an image of {}x{}", tokens.shapeStr(), W, H));
+  }
+  Tensor seq = tokenRows(tokens);
+  tokens = Tensor();
+  Tensor seq_l = narrow(seq, 0, 0, rows), seq_r = narrow(seq, 0, rows, rows);
+  seq = Tensor();
+  stage("features");
+
+  const std::size_t budget = options.memory_budget;
+  const std::int64_t R = options.chunk_rows > 0 ? std::min<std::int64_t>(options.chunk_rows, rows)
+                         : budget == 0          ? rows
+                                       : unitsInBudget(budget, sttrTransformerBytesPerRow(w), 1, rows);
+  const Tensor pos = relativePositionEncoding(static_cast<int>(w), kChannels, 10000.0f);
+  std::vector<Tensor> disp_c, occ_c;
+  for (std::int64_t r0 = 0; r0 < rows; r0 += R) {
+    const std::int64_t len = std::min(R, rows - r0);
+    const bool whole = len == rows;
+    Tensor raw = transformer->forward(whole ? seq_l : narrow(seq_l, 0, r0, len),
+                                      whole ? seq_r : narrow(seq_r, 0, r0, len), pos);
+    const SttrOutput low = regression_head->lowRes(reshape(raw, {1, len, w, w}), Tensor());
+    disp_c.push_back(low.disp_low);
+    occ_c.push_back(low.occ_low);
+  }
+  seq_l = seq_r = Tensor();
+  const auto lowMap = [&](const std::vector<Tensor>& c) {
+    return reshape(c.size() == 1 ? c[0] : concat(c, 1), {N, h, w});
+  };
+  SttrOutput out;
+  out.disp_low = lowMap(disp_c);
+  out.occ_low = lowMap(occ_c);
+  disp_c.clear();
+  occ_c.clear();
+  stage("transformer");
+
+  // The whole-image maps next to the tiles: the upsampled disparity and occlusion, both normalised, and the
+  // output tiles with their concatenation: 8 [N, H, W] maps.
+  const std::size_t maps = std::size_t{8} * N * H * W * sizeof(float) * 5 / 4;
+  const std::int64_t T = options.tile_rows > 0 ? std::min<std::int64_t>(options.tile_rows, H)
+                         : budget == 0         ? H
+                                       : std::max<std::int64_t>(unitsInBudget(budget, sttrCalBytesPerRow(W),
+                                                                              0, H + 2 * kSttrCalHalo, maps) -
+                                                                    2 * kSttrCalHalo,
+                                                                std::min<std::int64_t>(H, 2 * kSttrCalHalo));
+  std::tie(out.disp, out.occ) = regression_head->fullRes(out.disp_low, out.occ_low, left, T);
+  stage("context_adjustment");
+  if (stats != nullptr) {
+    stats->chunk_rows = R;
+    stats->chunks = (rows + R - 1) / R;
+    stats->tile_rows = T;
+    stats->tiles = (H + T - 1) / T;
+  }
+  return out;
+}
+
+SttrOutput SttrLight::forward(const Tensor& left, const Tensor& right, const Tensor& occ_mask,
+                              const StageHook& on_stage) const {
+  checkSttrInputs(left, right);
   const std::int64_t N = left.size(0), H = left.size(2), W = left.size(3);
   const std::int64_t h = (H + 3) / 4, w = (W + 3) / 4;
   Tensor occ_low;
@@ -365,7 +530,7 @@ SttrOutput SttrLight::forward(const Tensor& left, const Tensor& right, const Ten
         fmt::format("STTR-light: internal: tokens {} for an image of {}x{}", tokens.shapeStr(), W, H));
   }
   stage("tokenizer");
-  Tensor seq = reshape(permute(tokens, {0, 2, 3, 1}), {2 * N * h, w, kChannels});
+  Tensor seq = tokenRows(tokens);
   tokens = Tensor();
   Tensor raw = transformer->forward(narrow(seq, 0, 0, N * h), narrow(seq, 0, N * h, N * h),
                                     relativePositionEncoding(static_cast<int>(w), kChannels, 10000.0f));

@@ -13,6 +13,7 @@
 // low-res grid is ceil(H / 4) x ceil(W / 4).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <filesystem>
 #include <functional>
@@ -158,8 +159,55 @@ class RegressionHead : public Module {
   // raw [N, h, w, w]; occ_mask_low [N, h, w] (non-zero = occluded) or undefined (inference rule: a window
   // mass below 0.1 is replaced by 1); left [N, 3, H, W] normalised.
   SttrOutput forward(const Tensor& raw, const Tensor& occ_mask_low, const Tensor& left) const;
+  // forward() in its two halves. lowRes: optimal transport and regression, per row (attn_ot, disp_low, occ_low
+  // of the output). fullRes: nearest upsampling of disp_low / occ_low [N, h, w] to left's size, normalisation by
+  // the whole batch's statistics, the context adjustment layer and denormalisation -> {disp, occ} [N, H, W];
+  // with 0 < tile_rows < H the layer runs per image over tiles of tile_rows rows plus kSttrCalHalo rows of
+  // context each side (the same values: no output row sees a tile border).
+  SttrOutput lowRes(const Tensor& raw, const Tensor& occ_mask_low) const;
+  std::pair<Tensor, Tensor> fullRes(const Tensor& disp_low, const Tensor& occ_low, const Tensor& left,
+                                    std::int64_t tile_rows = 0) const;
   Tensor phi;  // dustbin score, shape [] (as the official scalar parameter)
   ContextAdjustmentLayer* cal;
+};
+
+// Bounded-memory inference (SttrLight::infer). STTR's attention, optimal transport and disparity regression act
+// on each epipolar row alone, and the context adjustment layer's 18 stacked 3 x 3 convolutions see 18 rows either
+// side, so in eval mode the model can run
+//   - the backbone and tokenizer on both views at once, as forward() (their BatchNorms use the statistics of the
+//     whole batch, both views, always: nothing there is row-local),
+//   - the transformer, optimal transport and regression over chunks of low-res rows,
+//   - the context adjustment layer over tiles of full-res rows with an 18-row halo each side, after the tensor-wide
+//     normalisation statistics of the whole upsampled disparity,
+// and give what forward() gives. Chunk and tile sizes follow from a budget of device bytes: what the buffer pool
+// has in use when the stage starts (the parameters, the inputs, the tokens) plus the estimates below times the
+// chunk fill half of the budget left (the other half holds the cached buffers of the other stages, so that a
+// run over many frames allocates nothing after the first). The backbone and tokenizer are not chunked; their peak grows with the image area (`endodepth bench
+// --what infer --memory-stages` gives it per size, docs/performance.md).
+inline constexpr std::size_t kSttrDefaultInferBudget = std::size_t{1536} << 20;  // 1.5 GiB
+inline constexpr int kSttrCalHalo =
+    18;  // rows of context each side of a CAL tile (its 3 x 3 convolution depth)
+
+struct SttrInferOptions {
+  // Device bytes the whole inference may have in use (parameters included); 0 = no chunking (one chunk and one
+  // tile: forward()'s memory). During infer() the buffer pool also caches at most this much
+  // (BufferPool::setCacheLimit), so the process holds at most about the budget from the driver.
+  std::size_t memory_budget = kSttrDefaultInferBudget;
+  int chunk_rows = 0;  // low-res rows per transformer chunk (> 0: fixed, overriding the budget)
+  int tile_rows = 0;   // full-res rows per CAL tile before the halo (> 0: fixed, overriding the budget)
+};
+
+// Upper bounds of the device bytes per unit of chunk, pool size-class slack (25%) included: one low-res row of
+// width w through the transformer (self-attention over both views' rows: 3 [heads, w, w] score maps each) and the
+// optimal transport; one full-res row of width W through the context adjustment layer (about 215 live channels
+// in a residual block, the padded copies of the direct convolutions included).
+std::size_t sttrTransformerBytesPerRow(std::int64_t w);
+std::size_t sttrCalBytesPerRow(std::int64_t W);
+
+// What one infer() call did (for summaries and tests).
+struct SttrInferStats {
+  std::int64_t chunks = 0, chunk_rows = 0;  // transformer chunks and low-res rows per chunk
+  std::int64_t tiles = 0, tile_rows = 0;  // CAL tiles per image and full-res rows per tile (without the halo)
 };
 
 class SttrLight : public Module {
@@ -178,6 +226,13 @@ class SttrLight : public Module {
   using StageHook = std::function<void(const char* stage)>;
   SttrOutput forward(const Tensor& left, const Tensor& right, const Tensor& occ_mask = {},
                      const StageHook& on_stage = {}) const;
+  // The eval-mode forward in bounded memory (SttrInferOptions): disp, occ, disp_low and occ_low as forward()
+  // without a mask in eval() mode, bit for bit (tests/nets/test_sttr_infer.cpp); attn_ot stays undefined (it is
+  // [N, h, w + 1, w + 1], what the chunks avoid holding). Records no tape. Throws in train() mode. Stages for
+  // `on_stage`: "features" (backbone and tokenizer), "transformer" (every chunk through the
+  // transformer, optimal transport and regression), "context_adjustment".
+  SttrOutput infer(const Tensor& left, const Tensor& right, const SttrInferOptions& options = {},
+                   SttrInferStats* stats = nullptr, const StageHook& on_stage = {}) const;
 
   SppBackbone* backbone;
   Tokenizer* tokenizer;

@@ -92,15 +92,24 @@ std::size_t BufferPool::sizeClass(std::size_t bytes) {
 }
 
 cl::Buffer BufferPool::acquire(std::size_t bytes, std::size_t* capacity) {
-  const std::size_t cls = sizeClass((bytes == 0 ? 1 : bytes) + (guard_ ? kGuardBytes : 0));
+  std::size_t cls = sizeClass((bytes == 0 ? 1 : bytes) + (guard_ ? kGuardBytes : 0));
   std::lock_guard<std::mutex> lock(mutex_);
   cl::Buffer b;
-  if (auto it = free_.find(cls); it != free_.end()) {
+  auto it = free_.find(cls);
+  if (it == free_.end() && cache_limit_ != std::numeric_limits<std::size_t>::max()) {
+    // Under a cap, a cached buffer of up to twice the size class serves the request too (best fit), so that
+    // stages with different shapes share buffers instead of the cap trading one set for another.
+    it = free_.lower_bound(cls);
+    if (it != free_.end() && it->first > 2 * cls) it = free_.end();
+  }
+  if (it != free_.end()) {
+    cls = it->first;
     b = std::move(it->second);
     free_.erase(it);
     stats_.bytes_cached -= cls;
     ++stats_.reuses;
   } else {
+    dropCachedAbove(cls);
     cl_int err = CL_SUCCESS;
     for (int attempt = 0; attempt < 2; ++attempt) {
       try {
@@ -130,6 +139,7 @@ cl::Buffer BufferPool::acquire(std::size_t bytes, std::size_t* capacity) {
   }
   stats_.bytes_in_use += cls;
   stats_.peak_bytes_in_use = std::max(stats_.peak_bytes_in_use, stats_.bytes_in_use);
+  stats_.peak_bytes_held = std::max(stats_.peak_bytes_held, stats_.bytes_in_use + stats_.bytes_cached);
   *capacity = cls;
   return b;
 }
@@ -153,6 +163,7 @@ void BufferPool::release(cl::Buffer buffer, std::size_t capacity, std::size_t by
   stats_.bytes_in_use -= capacity;
   stats_.bytes_cached += capacity;
   free_.emplace(capacity, std::move(buffer));
+  dropCachedAbove(0);
 }
 
 void BufferPool::resolveGuards(std::size_t max_pending) {
@@ -208,9 +219,33 @@ void BufferPool::trim() {
   stats_.bytes_cached = 0;
 }
 
+void BufferPool::setCacheLimit(std::size_t bytes) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  cache_limit_ = bytes;
+  dropCachedAbove(0);
+}
+
+std::size_t BufferPool::cacheLimit() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return cache_limit_;
+}
+
+void BufferPool::dropCachedAbove(std::size_t extra) {
+  const auto over = [&] {
+    const std::size_t held = stats_.bytes_in_use + stats_.bytes_cached;
+    return held > cache_limit_ || extra > cache_limit_ - held;
+  };
+  while (!free_.empty() && over()) {
+    auto largest = std::prev(free_.end());
+    stats_.bytes_cached -= largest->first;
+    free_.erase(largest);  // the driver frees it once the queued kernels that use it are done
+  }
+}
+
 void BufferPool::resetPeak() {
   std::lock_guard<std::mutex> lock(mutex_);
   stats_.peak_bytes_in_use = stats_.bytes_in_use;
+  stats_.peak_bytes_held = stats_.bytes_in_use + stats_.bytes_cached;
 }
 
 PoolStats BufferPool::stats() const {

@@ -13,6 +13,7 @@
 #include <array>
 #include <cstddef>
 #include <deque>
+#include <limits>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -27,6 +28,7 @@ struct PoolStats {
   std::size_t bytes_in_use = 0;        // capacity of buffers handed out and not yet returned
   std::size_t peak_bytes_in_use = 0;   // maximum of bytes_in_use since creation or resetPeak()
   std::size_t bytes_cached = 0;        // capacity of buffers sitting in free lists
+  std::size_t peak_bytes_held = 0;     // maximum of bytes_in_use + bytes_cached (what the driver has handed out)
   std::size_t driver_allocations = 0;  // clCreateBuffer calls
   std::size_t reuses = 0;              // requests served from a free list
 };
@@ -55,6 +57,12 @@ class BufferPool : public std::enable_shared_from_this<BufferPool> {
   void release(cl::Buffer buffer, std::size_t capacity, std::size_t bytes);
   // Drops every cached (free) buffer.
   void trim();
+  // Caps what the pool holds from the driver: bytes in use + cached stay at or below max(`bytes`, bytes in use).
+  // Before a driver allocation, and after a release, cached buffers are dropped, largest first, until the total
+  // fits or none is left (buffers in use are never touched, so a request larger than the cap still succeeds).
+  // Default: no cap (a training loop's steady state reuses everything). Setting it applies it at once.
+  void setCacheLimit(std::size_t bytes);
+  std::size_t cacheLimit() const;
   void resetPeak();
   PoolStats stats() const;
 
@@ -71,6 +79,8 @@ class BufferPool : public std::enable_shared_from_this<BufferPool> {
   };
   // Checks the completed read-backs, waiting for the oldest while more than max_pending are left; mutex_ held.
   void resolveGuards(std::size_t max_pending);
+  // Drops cached buffers, largest first, until bytes in use + cached + `extra` <= cache_limit_; mutex_ held.
+  void dropCachedAbove(std::size_t extra);
   void recordGuardFailure(std::string message);
 
   cl::Context context_;
@@ -78,6 +88,7 @@ class BufferPool : public std::enable_shared_from_this<BufferPool> {
   bool guard_ = false;
   mutable std::mutex mutex_;
   std::multimap<std::size_t, cl::Buffer> free_;
+  std::size_t cache_limit_ = std::numeric_limits<std::size_t>::max();
   PoolStats stats_;
   std::deque<PendingGuard> pending_;  // a deque: the read targets stay put while it grows
   std::vector<std::string> guard_failures_;

@@ -165,6 +165,9 @@ endodepth_add_test(test_sttr SOURCES nets/test_sttr.cpp LIBS endodepth_nets endo
                    nlohmann_json::nlohmann_json LABELS nets)
 target_compile_definitions(test_sttr PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_sttr endodepth)
+# Bounded-memory inference (SttrLight::infer) against forward(), bit for bit.
+endodepth_add_test(test_sttr_infer SOURCES nets/test_sttr_infer.cpp LIBS endodepth_nets endodepth_eval endodepth_data
+                   LABELS nets)
 
 # --- fuzzing ---------------------------------------------------------------------------------------------------------
 # The file parsers under a seeded mutation loop, a few seconds each (tests/fuzz/, label fuzz).

@@ -55,8 +55,10 @@ class SttrBenchStep {
  public:
   enum class Kind { kTrain, kInfer };
 
-  SttrBenchStep(Kind kind, int height, int width, float op_weight = 0.05f, std::uint64_t seed = 1)
-      : kind_(kind), sample_(synthBenchSample(height, width, seed)) {
+  // `memory`: the chunking of an inference step (eval::predictSttr).
+  SttrBenchStep(Kind kind, int height, int width, float op_weight = 0.05f, std::uint64_t seed = 1,
+                nets::SttrInferOptions memory = {})
+      : kind_(kind), sample_(synthBenchSample(height, width, seed)), memory_(memory) {
     nets::Initializer init(seed);
     model_ = std::make_unique<nets::SttrLight>(init);
     nets::initSttrWeights(*model_, seed);
@@ -90,7 +92,9 @@ class SttrBenchStep {
       Context::global().finish();
       return loss;
     }
-    const eval::SttrPrediction p = eval::predictSttr(*model_, sample_.left, sample_.right, sample_.camera);
+    const eval::SttrPrediction p =
+        eval::predictSttr(*model_, sample_.left, sample_.right, sample_.camera, memory_);
+    infer_stats_ = p.memory;
     Context::global().finish();
     double sum = 0.0;
     for (int y = 0; y < p.disparity.rows; ++y) {
@@ -136,8 +140,41 @@ class SttrBenchStep {
     return out;
   }
 
+  // Diagnostic (infer only; `endodepth bench --what infer --memory-stages`): one eval-mode inference reporting,
+  // per stage of SttrLight::infer (features, transformer, context_adjustment), the pool's peak bytes in use during the stage and the bytes in use after it, both
+  // above those before the step (the model's parameters), as "<stage>_peak" and "<stage>".
+  std::vector<std::pair<std::string, std::int64_t>> inferMemoryStages() {
+    std::vector<std::pair<std::string, std::int64_t>> out;
+    if (kind_ != Kind::kInfer) return out;
+    auto& ctx = Context::global();
+    auto& pool = *ctx.pool();
+    ctx.finish();
+    const auto base = static_cast<std::int64_t>(pool.stats().bytes_in_use);
+    pool.resetPeak();
+    const auto mark = [&](const char* name) {
+      ctx.finish();
+      const PoolStats s = pool.stats();
+      out.emplace_back(std::string(name) + "_peak", static_cast<std::int64_t>(s.peak_bytes_in_use) - base);
+      out.emplace_back(name, static_cast<std::int64_t>(s.bytes_in_use) - base);
+      pool.resetPeak();
+    };
+    {
+      NoGradGuard no_grad;
+      const int H = sample_.left.rows, W = sample_.left.cols;
+      const Tensor l = nets::sttrNormalizeImages({eval::imageBytes(sample_.left)}, H, W);
+      const Tensor r = nets::sttrNormalizeImages({eval::imageBytes(sample_.right)}, H, W);
+      mark("inputs");
+      const nets::SttrOutput o = model_->infer(l, r, memory_, nullptr, mark);
+      (void)o.disp.toHost();
+    }
+    ctx.finish();
+    return out;
+  }
+
   Kind kind() const { return kind_; }
   const nets::SttrLight& model() const { return *model_; }
+  const nets::SttrInferOptions& memory() const { return memory_; }
+  const nets::SttrInferStats& lastInferStats() const { return infer_stats_; }
 
  private:
   Kind kind_;
@@ -146,6 +183,8 @@ class SttrBenchStep {
   SttrBatch batch_;
   SttrLossConfig cfg_;
   std::unique_ptr<AdamW> opt_;
+  nets::SttrInferOptions memory_;
+  nets::SttrInferStats infer_stats_;
 };
 
 }  // namespace endodepth::train

@@ -83,6 +83,26 @@ TEST(Bench, InferJson) {
   EXPECT_TRUE(std::isfinite(j["mean_disparity_px"].get<double>()));
 }
 
+// --memory-stages for an inference step: the peak during and the bytes in use after each of SttrLight::infer's
+// stages; a budget below the unchunked peak gives several transformer chunks and CAL tiles.
+TEST(Bench, InferMemoryStagesUnderABudget) {
+  const nlohmann::json j =
+      benchJson("bench --what infer --size 256x320 --repeat 1 --memory-stages --memory-budget 70M");
+  EXPECT_EQ(j["memory_budget_bytes"], 70u << 20);
+  EXPECT_GT(j["transformer_chunks"].get<int>(), 1) << j.dump();
+  EXPECT_GT(j["cal_tiles"].get<int>(), 1) << j.dump();
+  std::vector<std::string> stages;
+  for (const auto& m : j.at("memory_stages")) {
+    stages.push_back(m.at("stage").get<std::string>());
+    EXPECT_GE(m.at("bytes").get<std::int64_t>(), 0) << m.dump();
+  }
+  const std::vector<std::string> want{
+      "inputs_peak",      "inputs",      "features_peak",           "features",
+      "transformer_peak", "transformer", "context_adjustment_peak", "context_adjustment"};
+  EXPECT_EQ(stages, want);
+  EXPECT_LE(j["peak_device_bytes"].get<std::int64_t>(), std::int64_t{70} << 20);
+}
+
 TEST(Bench, TrainStepJson) {
   const nlohmann::json j = benchJson("bench --what train-step --size 128x128 --repeat 2");
   expectCommonFields(j, "train-step", 2);
@@ -113,7 +133,10 @@ TEST(Bench, BadArgumentsNameTheFlag) {
         Case{"bench --what infer --size -128x128", "--size"},
         Case{"bench --what infer --size 128x128 --repeat 0", "--repeat"},
         Case{"bench --what infer --size 128x128 --repeat x", "--repeat"},
-        Case{"bench --size 128x128", "--what"}, Case{"bench --what infer", "--size"}}) {
+        Case{"bench --size 128x128", "--what"}, Case{"bench --what infer", "--size"},
+        Case{"bench --what infer --size 128x128 --memory-budget 1.5X", "--memory-budget"},
+        Case{"bench --what infer --size 128x128 --memory-budget -1G", "--memory-budget"},
+        Case{"bench --what infer --size 128x128 --memory-budget 1..5G", "--memory-budget"}}) {
     const Result r = run(c.args, true);
     EXPECT_NE(r.status, 0) << c.args << "\n" << r.out;
     EXPECT_NE(r.out.find(c.flag), std::string::npos) << c.args << "\n" << r.out;

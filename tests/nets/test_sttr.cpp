@@ -320,6 +320,25 @@ TEST(SttrCli, InitWeightsInferAndGradMatchTheReference) {
   for (int i = 0; i < H * W; ++i) within += std::fabs(disp.ptr<float>()[i] - ref[i]) <= 0.01f;
   EXPECT_GE(double(within) / (H * W), 0.99);
   EXPECT_TRUE(std::filesystem::exists(dir / "inf" / "occlusion.pfm"));
+  // --memory-budget: a budget below what the pair needs unchunked runs the transformer in chunks and the context
+  // adjustment layer in tiles, with the same bits; a malformed size names the flag.
+  EXPECT_EQ(nlohmann::json::parse(r.out)["transformer_chunks"], 1) << r.out;
+  r = runCli("infer --weights " + d + "w.safetensors --left " + d + "left.png --right " + d +
+                 "right.png --out " + d + "inf_chunked --memory-budget 40M",
+             dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  const auto jc = nlohmann::json::parse(r.out);
+  EXPECT_EQ(jc["memory_budget_bytes"], 40u << 20) << r.out;
+  EXPECT_GT(jc["transformer_chunks"].get<int>(), 1) << r.out;
+  EXPECT_GT(jc["cal_tiles"].get<int>(), 1) << r.out;
+  for (const char* f : {"disparity.pfm", "occlusion.pfm"}) {
+    EXPECT_EQ(testing::readFileBytes(dir / "inf_chunked" / f), testing::readFileBytes(dir / "inf" / f)) << f;
+  }
+  r = runCli("infer --weights " + d + "w.safetensors --left " + d + "left.png --right " + d +
+                 "right.png --out " + d + "inf_bad --memory-budget 2X",
+             dir);
+  EXPECT_EQ(r.status, 1);
+  EXPECT_NE(r.err.find("--memory-budget '2X': unknown unit"), std::string::npos) << r.err;
 
   // The specularity stage runs on both views before matching; a network without weights is an error.
   r = runCli("infer --model sttr-light --weights " + d + "w.safetensors --left " + d + "left.png --right " +

@@ -1,6 +1,8 @@
 // Tensors: host transfers, shape checks that name the op, the buffer pool and its guard zones.
 #include <gtest/gtest.h>
 
+#include <limits>
+
 #include <memory>
 #include <string>
 
@@ -103,6 +105,52 @@ TEST(BufferPool, FreedBuffersAreReused) {
   }
   pool->trim();
   EXPECT_EQ(pool->stats().bytes_cached, 0u);
+}
+
+TEST(BufferPool, CacheLimitDropsCachedBuffersLargestFirstAndNeverThoseInUse) {
+  auto& ctx = Context::global();
+  const auto pool = std::make_shared<BufferPool>(ctx.clContext(), ctx.queue(), false);
+  const std::size_t mb = 1u << 20;
+  std::size_t cap = 0;
+  const auto take = [&](std::size_t bytes) { return std::make_pair(pool->acquire(bytes, &cap), cap); };
+  const auto give = [&](const std::pair<cl::Buffer, std::size_t>& b) { pool->release(b.first, b.second, 1); };
+  {
+    auto a = take(8 * mb), b = take(4 * mb), c = take(2 * mb);
+    give(a);
+    give(b);
+    give(c);
+  }
+  EXPECT_EQ(pool->stats().bytes_cached, 14 * mb) << "no cap: everything stays cached";
+  pool->setCacheLimit(7 * mb);  // drops the 8 MB buffer only: 6 MB cached fit
+  EXPECT_EQ(pool->stats().bytes_cached, 6 * mb);
+  EXPECT_EQ(pool->cacheLimit(), 7 * mb);
+  // Under a cap a request takes the smallest cached buffer of up to twice its size class: 3 MB gets the 4 MB one.
+  const auto d = take(3 * mb);
+  EXPECT_EQ(d.second, 4 * mb);
+  EXPECT_EQ(pool->stats().reuses, 1u);
+  EXPECT_EQ(pool->stats().bytes_cached, 2 * mb);
+  // 5 MB: nothing cached fits; 4 + 2 + 5 MB would exceed the cap, so the 2 MB buffer goes first.
+  const auto e = take(5 * mb);
+  EXPECT_EQ(pool->stats().bytes_cached, 0u);
+  EXPECT_EQ(pool->stats().bytes_in_use, 9 * mb);
+  // A request above the cap still succeeds: buffers in use are never dropped.
+  const auto f = take(16 * mb);
+  EXPECT_EQ(pool->stats().bytes_in_use, 25 * mb);
+  EXPECT_EQ(pool->stats().peak_bytes_held, 25 * mb);
+  // Released buffers stay cached only while the total fits the cap.
+  give(e);
+  give(d);
+  EXPECT_EQ(pool->stats().bytes_cached, 0u) << "16 MB in use: nothing more fits";
+  give(f);
+  EXPECT_EQ(pool->stats().bytes_cached, 0u) << "16 MB alone exceeds the cap";
+  EXPECT_EQ(pool->stats().bytes_in_use, 0u);
+  // Below the cap, freed buffers are cached and reused as without one.
+  give(take(mb));
+  give(take(mb));
+  EXPECT_EQ(pool->stats().reuses, 2u);
+  EXPECT_EQ(pool->stats().bytes_cached, mb);
+  pool->setCacheLimit(std::numeric_limits<std::size_t>::max());
+  ctx.finish();
 }
 
 // A pool with guard zones on the global context's queue, whatever ENDODEPTH_POOL_GUARD says.

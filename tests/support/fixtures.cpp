@@ -2,6 +2,7 @@
 
 #include <cstdlib>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -48,6 +49,11 @@ std::optional<fs::path> sharedDataDir() {
   const fs::path p(ENDODEPTH_SHARED_DATA_DIR);
   if (fs::is_directory(p)) return fs::weakly_canonical(p);
   return std::nullopt;
+}
+
+std::string readFileBytes(const fs::path& p) {
+  std::ifstream f(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
 }
 
 void flipBit(const fs::path& p, std::uintmax_t from_end, unsigned char mask) {

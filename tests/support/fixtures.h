@@ -30,4 +30,7 @@ std::optional<std::filesystem::path> sharedDataDir();
 // with `mask`.
 void flipBit(const std::filesystem::path& p, std::uintmax_t from_end = 5, unsigned char mask = 0x10);
 
+// The bytes of a file ("" when it cannot be read).
+std::string readFileBytes(const std::filesystem::path& p);
+
 }  // namespace endodepth::testing
