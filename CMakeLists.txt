@@ -27,7 +27,7 @@ find_package(fmt REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Threads REQUIRED)
 # data/: image and depth I/O, rectification, feature matching (OpenCV); float EXR depth maps (OpenEXR).
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d videoio)
 find_package(OpenEXR 3 REQUIRED)
 
 # ASan + UBSan for every target of this project (libraries, endodepth, tests, benchmarks); a UB report aborts.

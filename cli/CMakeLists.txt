@@ -11,6 +11,7 @@ add_executable(endodepth
   cmd_train.cpp                                     # training
   cmd_eval.cpp                                      # evaluation (the paper's Table 1)
   cmd_bench.cpp                                     # whole-step benchmarks
+  cmd_video.cpp                                     # depth for stereo videos
 )
 target_link_libraries(endodepth PRIVATE endodepth_train endodepth_eval endodepth_specular endodepth_runtime
                       endodepth_nets endodepth_loss endodepth_data CLI11::CLI11 fmt::fmt nlohmann_json::nlohmann_json

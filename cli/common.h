@@ -69,5 +69,6 @@ void registerDespecularTrain(CLI::App& app);  // cli/cmd_despecular_train.cpp
 void registerTrain(CLI::App& app);            // cli/cmd_train.cpp
 void registerEval(CLI::App& app);             // cli/cmd_eval.cpp
 void registerBench(CLI::App& app);            // cli/cmd_bench.cpp
+void registerVideo(CLI::App& app);            // cli/cmd_video.cpp
 
 }  // namespace endodepth::cli

@@ -98,6 +98,7 @@ int main(int argc, char** argv) {
   endodepth::cli::registerTrain(app);
   endodepth::cli::registerEval(app);
   endodepth::cli::registerBench(app);
+  endodepth::cli::registerVideo(app);
   endodepth::cli::checkUnsignedOptions(app);
   int status = 0;
   try {

@@ -11,6 +11,7 @@ add_library(endodepth_data STATIC
   rectify.cpp
   run_log.cpp
   sanity.cpp
+  stereo_video.cpp  # stereo video / image-folder input, MPEG-4 output (video)
   synth.cpp
   synth_noise.cpp
   synth_raycast.cpp

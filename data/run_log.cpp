@@ -15,10 +15,11 @@ namespace fs = std::filesystem;
 
 namespace endodepth::data {
 
-Progress::Progress(std::int64_t total, std::int64_t start_step, double interval_s)
+Progress::Progress(std::int64_t total, std::int64_t start_step, double interval_s, std::string unit)
     : total_(total),
       start_(start_step),
       interval_(interval_s),
+      unit_(std::move(unit)),
       t0_(std::chrono::steady_clock::now()),
       last_(t0_) {}
 
@@ -39,11 +40,11 @@ void Progress::update(std::int64_t step, const std::vector<std::pair<std::string
   const double elapsed = std::chrono::duration<double>(now - t0_).count();
   const double done = static_cast<double>(step - start_);
   const double per_step = done > 0 ? elapsed / done : NAN;
-  std::string line = fmt::format("step {}/{}", step, total_);
+  std::string line = fmt::format("{} {}/{}", unit_, step, total_);
   for (const auto& [k, v] : values) line += fmt::format("  {} {:.4g}", k, v);
   if (done > 0) {
-    line += per_step >= 1.0 ? fmt::format("  {:.2f} s/step", per_step)
-                            : fmt::format("  {:.1f} step/s", 1.0 / per_step);
+    line += per_step >= 1.0 ? fmt::format("  {:.2f} s/{}", per_step, unit_)
+                            : fmt::format("  {:.1f} {}/s", 1.0 / per_step, unit_);
     line += fmt::format("  ETA {}", formatDuration(per_step * static_cast<double>(total_ - step)));
   }
   std::fprintf(stderr, "%s\n", line.c_str());

@@ -15,13 +15,15 @@ namespace endodepth::data {
 // (and always for the first and the last step). Rates count only steps done by this process.
 class Progress {
  public:
-  Progress(std::int64_t total, std::int64_t start_step, double interval_s = 2.0);
+  // `unit` names what is counted ("step", "frame").
+  Progress(std::int64_t total, std::int64_t start_step, double interval_s = 2.0, std::string unit = "step");
   void update(std::int64_t step, const std::vector<std::pair<std::string, double>>& values);
   static std::string formatDuration(double seconds);  // "45s", "12m28s", "3h05m"
 
  private:
   std::int64_t total_, start_;
   double interval_;
+  std::string unit_;
   std::chrono::steady_clock::time_point t0_, last_;
   bool printed_ = false;
 };

@@ -61,7 +61,8 @@ cv::Mat colourDepth(const cv::Mat& depth) {
 cv::Mat colourDepth(const cv::Mat& depth, ValueRange range) {
   requireFloat(depth, "colourDepth");
   cv::Mat grey(depth.size(), CV_8UC1, cv::Scalar(0));
-  const float span = std::max(range.hi - range.lo, 1e-6f);
+  float span = range.hi - range.lo;  // negative: a reversed scale
+  if (std::fabs(span) < 1e-6f) span = 1e-6f;
   for (int y = 0; y < depth.rows; ++y) {
     const float* z = depth.ptr<float>(y);
     std::uint8_t* g = grey.ptr<std::uint8_t>(y);
@@ -83,7 +84,8 @@ cv::Mat colourDepthWithScale(const cv::Mat& depth, ValueRange range, std::string
   const cv::Mat map = colourDepth(depth, range);
   const int H = map.rows, bar_w = std::max(12, H / 24), text_w = 8 * std::max(6, H / 20);
   const double font = std::max(0.35, H / 640.0);
-  const int margin = std::max(14, static_cast<int>(24 * font)), thick = font > 0.6 ? 2 : 1;
+  // Room above the bar for the label (about 20 font px high) over the top tick's number (centred on the tick).
+  const int margin = std::max(14, static_cast<int>(42 * font)), thick = font > 0.6 ? 2 : 1;
   cv::Mat out(H, map.cols + bar_w + text_w + 8, CV_8UC3, cv::Scalar(255, 255, 255));
   map.copyTo(out(cv::Rect(0, 0, map.cols, H)));
   const int top = margin, bottom = H - margin / 2, x0 = map.cols + 4;
@@ -95,8 +97,8 @@ cv::Mat colourDepthWithScale(const cv::Mat& depth, ValueRange range, std::string
   cv::resize(turboRgb(grey), bar, cv::Size(bar_w, grey.rows), 0, 0, cv::INTER_NEAREST);
   bar.copyTo(out(cv::Rect(x0, top, bar_w, bar.rows)));
   const cv::Scalar black(0, 0, 0);
-  cv::putText(out, std::string(label), cv::Point(x0, top - 6), cv::FONT_HERSHEY_SIMPLEX, font * 0.9, black,
-              thick, cv::LINE_AA);
+  cv::putText(out, std::string(label), cv::Point(x0, top - std::max(6, static_cast<int>(20 * font))),
+              cv::FONT_HERSHEY_SIMPLEX, font * 0.9, black, thick, cv::LINE_AA);
   for (int i = 0; i <= 4; ++i) {
     const int y = top + static_cast<int>(std::lround(i * (bar.rows - 1) / 4.0));
     const double v = range.lo + (range.hi - range.lo) * i / 4.0;

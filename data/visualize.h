@@ -24,7 +24,8 @@ ValueRange depthPercentileRange(const cv::Mat& depth, double lo_pct = 2.0, doubl
 
 // Depth colour map (CV_8UC3 RGB) of a CV_32FC1 map in mm: turbo over [range.lo, range.hi] with near = red and far =
 // blue, values outside clamped, invalid pixels (non-finite or <= 0) black. The one-argument form uses the 2nd..98th
-// percentile of the map's own valid depths; pass the GT's range to colour a prediction and its GT alike.
+// percentile of the map's own valid depths; pass the GT's range to colour a prediction and its GT alike. A range with
+// lo > hi reverses the scale (for a disparity map: large = near = red, the larger value at the top of the bar).
 cv::Mat colourDepth(const cv::Mat& depth);
 cv::Mat colourDepth(const cv::Mat& depth, ValueRange range);
 

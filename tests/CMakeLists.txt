@@ -117,6 +117,10 @@ add_dependencies(test_demo endodepth)
 endodepth_add_test(test_bench SOURCES cli/test_bench.cpp LIBS endodepth_nets nlohmann_json::nlohmann_json LABELS cli bench)
 target_compile_definitions(test_bench PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_bench endodepth)
+# `endodepth video` on a top-bottom MPEG-4 video and image folders made from synthetic pairs (shipped weights).
+endodepth_add_test(test_video SOURCES cli/test_video.cpp LIBS endodepth_data nlohmann_json::nlohmann_json LABELS cli video)
+target_compile_definitions(test_video PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_video endodepth)
 
 # --- eval ------------------------------------------------------------------------------------------------------------
 # eval/evaluation.h and `endodepth eval`: oracle / offset metrics, pixel-weighted merging, SGBM and STTR-light

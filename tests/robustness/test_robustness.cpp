@@ -176,6 +176,25 @@ const Case kCases[] = {
     {"TrainBadDevice", "train --dataset synthetic --data {F}/s --out {O} --steps 1 --device 7:7", 1, "matches no OpenCL device"},
     {"DemoBadDevice", "demo --out {O} --device 7:7", 1, "matches no OpenCL device"},
     {"BenchBadDevice", "bench --what infer --size 128x128 --device 7:7", 1, "matches no OpenCL device"},
+    {"BenchBadMemoryBudget", "bench --what infer --size 128x128 --memory-budget 3Q", 1, "--memory-budget '3Q': unknown unit"},
+
+    // --- video ------------------------------------------------------------------------------------------------
+    {"VideoNotAVideo", "video --left {F}/garbage.safetensors --out {O}", 1, "cannot be opened as a video"},
+    {"VideoTooSmall", "video --left {F}/left.png --out {O}", 1, "the views are 160x64"},
+    {"VideoMissing", "video --left {T}/none.mp4 --out {O}", 1, "none.mp4"},
+    {"VideoBadLayout", "video --left {F}/left.png --layout diagonal --out {O}", 1, "--layout diagonal: unknown layout"},
+    {"VideoFoldersNeedRight", "video --left {T} --layout folders --out {O}", 1, "needs --right"},
+    {"VideoFoldersUnpaired", "video --left {T}/l --right {T}/r --layout folders --out {O}", 1, "must pair up",
+     "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/left.png {T}/l/b.png && cp {F}/right.png {T}/r/a.png"},
+    {"VideoFoldersEmpty", "video --left {T}/l --right {T}/r --layout folders --out {O}", 1, "no image files",
+     "", "mkdir -p {T}/l {T}/r"},
+    {"VideoOutHoldsInput", "video --left {T}/l --right {T}/r --layout folders --out {T}", 1, "holds --left",
+     "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/right.png {T}/r/a.png"},
+    {"VideoCalibWrongSize", "video --left {T}/l --right {T}/r --layout folders --calib {F}/calib_size.json --out {O}", 1,
+     "is for 320x256 images", "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/right.png {T}/r/a.png"},
+    {"VideoBadDepthRange", "video --left {F}/left.png --depth-range 0:0 --out {O}", 1, "--depth-range '0:0'"},
+    {"VideoFoldersWrite", "video --left {T}/l --right {T}/r --layout folders --calib {F}/calib.json --out {O}", 0, "\"frames\":1",
+     "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/right.png {T}/r/a.png", "depth.mp4,preview.png,summary.json"},
     {"EvalWrongLayout", "eval --dataset scared --data {F}/s --out {O}", 1, "holds no sample"},
     {"InferSpecularWeightsAreSttr", "infer --left {F}/left.png --right {F}/right.png --out {O} --despecular net --despecular-weights {F}/w.safetensors", 1, "not a specularity network"},
     {"TrainResumeNoValidCheckpoint", "train --resume {T}/run --dataset synthetic --data {F}/s --steps 2", 1, "none of its 2 checkpoints is usable", "",
@@ -288,7 +307,7 @@ TEST(Robustness, CoversEveryCommandWithAtLeastSixtyCases) {
   EXPECT_GE(std::size(kCases), 60u);
   for (const char* cmd :
        {"devices", "selftest", "demo", "ablation", "synth", "rectify", "loss", "infer", "grad",
-        "init-weights", "despecular", "despecular-train", "train", "eval", "bench"}) {
+        "init-weights", "despecular", "despecular-train", "train", "eval", "bench", "video"}) {
     bool found = false;
     for (const Case& c : kCases) found = found || std::string(c.args).rfind(std::string(cmd) + " ", 0) == 0;
     EXPECT_TRUE(found) << "no case for `" << cmd << "`";
