@@ -14,7 +14,7 @@ add_executable(endodepth
   cmd_video.cpp                                     # depth for stereo videos
 )
 target_link_libraries(endodepth PRIVATE endodepth_train endodepth_eval endodepth_specular endodepth_runtime
-                      endodepth_nets endodepth_loss endodepth_data CLI11::CLI11 fmt::fmt nlohmann_json::nlohmann_json
+                      endodepth_nets endodepth_loss endodepth_data endodepth_video CLI11::CLI11 fmt::fmt nlohmann_json::nlohmann_json
                       endodepth_warnings)
 target_compile_definitions(endodepth PRIVATE ENDODEPTH_VERSION="${PROJECT_VERSION}")
 install(TARGETS endodepth RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -31,6 +31,7 @@ struct EvalCliOptions {
   eval::SgbmParams sgbm;
   double scale = 1.0;  // sttr-light: input scale of eval::predictSttr
   std::string memory_budget = "1.5G";
+  std::string split;           // Hamlyn: a split file (data::DatasetOptions::hamlyn_split)
   bool fill_occluded = false;  // sttr-light: eval::fillOccluded
   DeviceFlags device;
   specular::StageConfig despecular;
@@ -77,6 +78,7 @@ void runEval(const EvalCliOptions& o) {
   dopt.require_gt = true;  // a sample without GT is an error naming its file
   dopt.hamlyn_baseline_mm = o.hamlyn_baseline_mm;
   dopt.hamlyn_depth_scale = o.hamlyn_depth_scale;
+  dopt.hamlyn_split = o.split;
   dopt.png_depth_scale = o.png_depth_scale;
   const std::string kind = o.dataset == "synthetic" ? "folder" : o.dataset;
   std::unique_ptr<data::Dataset> ds;
@@ -87,7 +89,7 @@ void runEval(const EvalCliOptions& o) {
   }
   if (ds->size() == 0) throw Error(fmt::format("--data {}: the dataset holds no sample", o.data));
   const std::string out = o.out.empty() ? "runs/eval-" + o.model : o.out;
-  data::refuseOutputDir(out, "--out", {{o.data, "--data"}, {weights, "--weights"}});
+  data::refuseOutputDir(out, "--out", {{o.data, "--data"}, {weights, "--weights"}, {o.split, "--split"}});
   data::StagedDir staged(out, "eval");
 
   applyDeviceFlags(o.device);
@@ -201,6 +203,10 @@ void registerEval(CLI::App& app) {
   cmd->add_option("--table", o.table, "Table style: text, markdown, latex")->capture_default_str();
   cmd->add_option("--hamlyn-baseline", o.hamlyn_baseline_mm, "Hamlyn stereo baseline in mm")
       ->capture_default_str();
+  cmd->add_option(
+      "--split", o.split,
+      "Hamlyn: a split file, lines '<sequence> <frame index> [l|r]' (e.g. 'rectified08 1749 l'), "
+      "frames <sequence>/image01/<10-digit index>.<ext> below --data; only those frames are evaluated");
   cmd->add_option("--hamlyn-depth-scale", o.hamlyn_depth_scale, "Hamlyn uint16 depth: value / scale = mm")
       ->capture_default_str();
   cmd->add_option("--png-depth-scale", o.png_depth_scale, "folder: 16-bit PNG depth/disparity value / scale")

@@ -1,8 +1,9 @@
 // `endodepth video`: STTR-light depth for every selected frame of a stereo video (one video with the views stacked
 // top-bottom or side by side, two videos, or two image folders). Writes DIR/depth.mp4 (the depth, or without a
 // calibration the disparity, as a colour video with one fixed, stated scale and its colour bar, optionally beside
-// the rectified left view), DIR/preview.png (its first frame, lossless), DIR/summary.json, and optionally per-frame
-// depth EXR and PLY under DIR/frames/.
+// the rectified left view), DIR/preview.png (its first frame, lossless), DIR/summary.json, optionally per-frame
+// depth EXR and PLY under DIR/frames/, and with --cloud-video DIR/cloud.mp4: the coloured point cloud of each frame
+// rendered on the device (eval/cloud_render.h) from a camera that swings about the scene.
 //
 // A frame that cannot be decoded or predicted stops the run: the frames before it stay written (the video is
 // finished, summary.json names the frame and the error), and the command exits with status 1.
@@ -24,6 +25,7 @@
 #include "data/run_log.h"
 #include "data/stereo_video.h"
 #include "data/visualize.h"
+#include "eval/cloud_render.h"
 #include "eval/predict.h"
 #include "nets/sttr.h"
 #include "runtime/error.h"
@@ -36,7 +38,10 @@ struct VideoOptions {
   std::string left, right, layout = "top-bottom", out, calib, weights, depth_range = "auto";
   int start = 0, frames = 0, stride = 1;
   double scale = 1.0, fps = 25.0;
-  bool beside = false, exr = false, ply = false, fill_occluded = false;
+  bool beside = false, exr = false, ply = false, fill_occluded = false, cloud_video = false;
+  double orbit_deg = 30.0, orbit_pitch = -20.0;
+  int orbit_period = 90, point_size = 2;
+  std::string background = "40,40,40";
   std::string memory_budget = "1.5G";
   DeviceFlags device;
   specular::StageConfig despecular;
@@ -80,6 +85,17 @@ VideoRig loadRig(const std::string& path, cv::Size raw_size) {
   }
 }
 
+// "R,G,B" with each in 0..255.
+cv::Vec3b parseRgb(const std::string& text) {
+  int r = -1, g = -1, b = -1;
+  char c1 = 0, c2 = 0, extra = 0;
+  if (std::sscanf(text.c_str(), "%d%c%d%c%d%c", &r, &c1, &g, &c2, &b, &extra) != 5 || c1 != ',' ||
+      c2 != ',' || r < 0 || g < 0 || b < 0 || r > 255 || g > 255 || b > 255) {
+    throw Error(fmt::format("--background '{}': expected R,G,B with each in 0..255", text));
+  }
+  return cv::Vec3b(static_cast<std::uint8_t>(r), static_cast<std::uint8_t>(g), static_cast<std::uint8_t>(b));
+}
+
 // "auto" or "LO:HI" (mm with a calibration, px without).
 std::optional<data::ValueRange> parseRange(const std::string& text) {
   if (text == "auto") return std::nullopt;
@@ -109,6 +125,12 @@ void extend(const cv::Mat& m, const cv::Mat& kept, double& lo, double& hi) {
 void runVideo(VideoOptions& o) {
   const nets::SttrInferOptions memory = memoryBudgetOf(o.memory_budget);
   const std::optional<data::ValueRange> fixed_range = parseRange(o.depth_range);
+  const cv::Vec3b background = parseRgb(o.background);
+  if (o.cloud_video && o.calib.empty())
+    throw Error("--cloud-video needs --calib (a point cloud needs the camera)");
+  if (o.point_size < 1 || o.point_size > 16)
+    throw Error(fmt::format("--point-size {}: must be in 1..16", o.point_size));
+  if (o.orbit_period < 1) throw Error(fmt::format("--orbit-period {}: must be at least 1", o.orbit_period));
   data::StereoSourceOptions so;
   so.layout = data::parseStereoLayout(o.layout);
   so.left = o.left;
@@ -139,7 +161,7 @@ void runVideo(VideoOptions& o) {
   const data::fs::path dir = staged.path();
   if (o.exr || o.ply) data::makeDirs(dir / "frames");
 
-  std::optional<data::VideoFileWriter> writer;
+  std::optional<data::VideoFileWriter> writer, cloud_writer;
   std::optional<data::ValueRange> range = fixed_range;
   double lo = std::numeric_limits<double>::infinity(), hi = 0;
   std::string stopped;
@@ -172,10 +194,22 @@ void runVideo(VideoOptions& o) {
       cv::Mat pic = data::colourDepthWithScale(shown_kept, colour, depth_shown ? "depth mm" : "disparity px");
       if (o.beside) cv::hconcat(left, pic, pic);
       if (!writer) {
-        writer.emplace(dir / "depth.mp4", source.fps(), pic.size());
+        writer.emplace(dir / "depth.mp4", source.fps() / o.stride, pic.size());
         data::writeImage8(dir / "preview.png", pic);  // the first frame, lossless
       }
       writer->write(pic);
+      if (o.cloud_video) {  // the coloured point cloud, seen from a camera swinging about the scene
+        const data::Cloud cloud =
+            data::cloudFromDepth(p.depth, o.fill_occluded ? cv::Mat() : p.occlusion, left, cam);
+        const data::CloudPose pose =
+            data::orbitPose(cloud, eval::orbitYaw(done, o.orbit_deg, o.orbit_period), o.orbit_pitch);
+        const cv::Mat view3d = eval::splatCloud(cloud, pose, cam, left.size(), o.point_size, background);
+        if (!cloud_writer) {
+          cloud_writer.emplace(dir / "cloud.mp4", source.fps() / o.stride, view3d.size());
+          data::writeImage8(dir / "cloud_preview.png", view3d);
+        }
+        cloud_writer->write(view3d);
+      }
       extend(shown, kept, lo, hi);
       const std::string stem = fmt::format("{:06d}", f.index);
       if (o.exr && depth_shown) data::writeExr(dir / "frames" / (stem + "_depth.exr"), p.depth);
@@ -195,6 +229,7 @@ void runVideo(VideoOptions& o) {
     throw Error(
         fmt::format("--left {}: no frame selected (--start {}, --frames {})", o.left, o.start, o.frames));
   writer->close();
+  if (cloud_writer) cloud_writer->close();
 
   nlohmann::ordered_json j;
   j["frames"] = done;
@@ -224,6 +259,13 @@ void runVideo(VideoOptions& o) {
   }
   j["video"] = (staged.final() / "depth.mp4").string();
   j["preview"] = (staged.final() / "preview.png").string();
+  if (o.cloud_video) {
+    j["cloud_video"] = (staged.final() / "cloud.mp4").string();
+    j["orbit"] = {{"yaw_amplitude_deg", o.orbit_deg},
+                  {"period_frames", o.orbit_period},
+                  {"pitch_deg", o.orbit_pitch},
+                  {"point_size", o.point_size}};
+  }
   if (!stopped.empty()) {
     j["stopped"] = {{"after_frames", done}, {"error", stopped}};
   }
@@ -288,6 +330,17 @@ void registerVideo(CLI::App& app) {
       "--fill-occluded", o.fill_occluded,
       "Give the pixels predicted occluded the nearest non-occluded disparity to their left (otherwise "
       "they are black)");
+  cmd->add_flag(
+      "--cloud-video", o.cloud_video,
+      "Also write cloud.mp4 (and cloud_preview.png): each frame's coloured point cloud rendered on the "
+      "device, seen from a camera that swings about the scene (needs --calib)");
+  cmd->add_option("--orbit-deg", o.orbit_deg, "--cloud-video: yaw amplitude in degrees")
+      ->capture_default_str();
+  cmd->add_option("--orbit-period", o.orbit_period, "--cloud-video: frames per swing")->capture_default_str();
+  cmd->add_option("--orbit-pitch", o.orbit_pitch, "--cloud-video: pitch in degrees")->capture_default_str();
+  cmd->add_option("--point-size", o.point_size, "--cloud-video: splat size in pixels")->capture_default_str();
+  cmd->add_option("--background", o.background, "--cloud-video: background colour R,G,B")
+      ->capture_default_str();
   addMemoryBudgetFlag(*cmd, o.memory_budget);
   addDespecularFlags(*cmd, o.despecular);
   addDeviceFlags(*cmd, o.device);

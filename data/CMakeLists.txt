@@ -11,7 +11,6 @@ add_library(endodepth_data STATIC
   rectify.cpp
   run_log.cpp
   sanity.cpp
-  stereo_video.cpp  # stereo video / image-folder input, MPEG-4 output (video)
   synth.cpp
   synth_noise.cpp
   synth_raycast.cpp
@@ -19,5 +18,12 @@ add_library(endodepth_data STATIC
 )
 target_include_directories(endodepth_data PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(endodepth_data
-  PUBLIC ${OpenCV_LIBS} fmt::fmt
+  PUBLIC opencv_core opencv_imgproc opencv_imgcodecs opencv_calib3d opencv_features2d fmt::fmt
   PRIVATE OpenEXR::OpenEXR nlohmann_json::nlohmann_json Eigen3::Eigen Threads::Threads endodepth_warnings)
+
+# endodepth_video: stereo video / image-folder input and H.264 / MPEG-4 output (`endodepth video`), on OpenCV's
+# videoio and FFmpeg. A library of its own, so that only what reads or writes video loads FFmpeg (and what FFmpeg
+# loads: glib, libsrt, ...).
+add_library(endodepth_video STATIC stereo_video.cpp)
+target_include_directories(endodepth_video PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(endodepth_video PUBLIC endodepth_data opencv_videoio PRIVATE endodepth_warnings)

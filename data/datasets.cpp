@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <set>
+#include <sstream>
 
 #include "data/image_io.h"
 #include "data/io_depth.h"
@@ -82,41 +84,104 @@ class ScaredDataset final : public Dataset {
 class HamlynDataset final : public Dataset {
  public:
   HamlynDataset(const fs::path& root, const DatasetOptions& o) : opt_(o) {
-    seq_ = root;
-    if (!isDir(seq_ / "image01") && isDir(seq_ / root.filename() / "image01")) seq_ = seq_ / root.filename();
-    requireDir(seq_ / "image01", "Hamlyn left images");
-    requireDir(seq_ / "image02", "Hamlyn right images");
-    frames_ = listFiles(seq_ / "image01", kImageExts);
-    camera_ = loadHamlynIntrinsics(seq_ / "intrinsics.txt", o.hamlyn_baseline_mm);
+    if (o.hamlyn_split.empty()) {
+      const std::size_t seq = addSequence(root);
+      for (const fs::path& lp : listFiles(seqs_[seq].dir / "image01", kImageExts))
+        frames_.push_back({seq, lp});
+    } else {
+      readSplit(root, o.hamlyn_split);
+    }
   }
   std::string kind() const override { return "hamlyn"; }
   std::size_t size() const override { return frames_.size(); }
   std::string name(std::size_t i) const override {
-    return seq_.filename().string() + "/" + frames_.at(i).stem().string();
+    const Frame& f = frames_.at(i);
+    return seqs_[f.seq].dir.filename().string() + "/" + f.left.stem().string();
   }
   Sample load(std::size_t i) const override {
     Sample s;
     s.name = name(i);
-    const fs::path& lp = frames_.at(i);
-    const fs::path rp = findByStem(seq_ / "image02", lp.stem().string(), kImageExts);
+    const Frame& f = frames_.at(i);
+    const fs::path& seq = seqs_[f.seq].dir;
+    const fs::path rp = findByStem(seq / "image02", f.left.stem().string(), kImageExts);
     if (rp.empty())
       throw Error(
-          fmt::format("Hamlyn: no right image for {} in {}", lp.string(), (seq_ / "image02").string()));
-    readPairInto(s, lp, rp);
-    s.camera = camera_;
+          fmt::format("Hamlyn: no right image for {} in {}", f.left.string(), (seq / "image02").string()));
+    readPairInto(s, f.left, rp);
+    s.camera = seqs_[f.seq].camera;
     s.camera.width = s.left.cols;
     s.camera.height = s.left.rows;
-    const fs::path dp = findByStem(seq_ / "depth01", lp.stem().string(), {".png"});
+    const fs::path dp = findByStem(seq / "depth01", f.left.stem().string(), {".png"});
     if (!dp.empty()) s.depth_mm = readPng16(dp, opt_.hamlyn_depth_scale);
-    finishGt(s, dp.empty() ? lp.string() : dp.string(), opt_.require_gt);
+    finishGt(s, dp.empty() ? f.left.string() : dp.string(), opt_.require_gt);
     return s;
   }
 
  private:
+  struct Sequence {
+    fs::path dir;  // the folder holding image01/, image02/, depth01/, intrinsics.txt
+    Camera camera;
+  };
+  struct Frame {
+    std::size_t seq;
+    fs::path left;
+  };
+
+  // The sequence at `dir` (or the nested dir/<name>/ layout); returns its index, reading it once.
+  std::size_t addSequence(const fs::path& dir) {
+    fs::path seq = dir;
+    if (!isDir(seq / "image01") && isDir(seq / dir.filename() / "image01")) seq = seq / dir.filename();
+    for (std::size_t i = 0; i < seqs_.size(); ++i)
+      if (seqs_[i].dir == seq) return i;
+    requireDir(seq / "image01", "Hamlyn left images");
+    requireDir(seq / "image02", "Hamlyn right images");
+    seqs_.push_back({seq, loadHamlynIntrinsics(seq / "intrinsics.txt", opt_.hamlyn_baseline_mm)});
+    return seqs_.size() - 1;
+  }
+
+  void readSplit(const fs::path& root, const fs::path& split) {
+    std::istringstream in(readFile(split, "Hamlyn split file"));
+    std::string line;
+    std::set<std::pair<std::size_t, std::string>> seen;
+    for (int no = 1; std::getline(in, line); ++no) {
+      std::istringstream words(line);
+      std::string folder, index, side, extra;
+      if (!(words >> folder) || folder[0] == '#') continue;
+      const auto bad = [&](const std::string& why) {
+        return Error(
+            fmt::format("{}:{}: {} (expected '<sequence folder> <frame index> [l|r]', e.g. 'rectified08 "
+                        "1749 l')",
+                        split.string(), no, why));
+      };
+      if (!(words >> index)) throw bad("no frame index");
+      if (index.empty() || index.size() > 10 ||
+          !std::all_of(index.begin(), index.end(), [](char c) { return c >= '0' && c <= '9'; }))
+        throw bad(fmt::format("frame index '{}' is not a non-negative integer", index));
+      if ((words >> side) && side != "l" && side != "r" && side != "L" && side != "R")
+        throw bad(fmt::format("side '{}' is not l or r", side));
+      if (words >> extra) throw bad(fmt::format("unexpected '{}'", extra));
+      fs::path rel(folder);
+      if (rel.filename() == "image01" || rel.filename() == "image02") rel = rel.parent_path();
+      if (rel.is_absolute() || rel.empty())
+        throw bad(fmt::format("'{}' is not a folder below the root", folder));
+      std::size_t seq = 0;
+      try {
+        seq = addSequence(root / rel);
+      } catch (const Error& e) {
+        throw bad(e.what());
+      }
+      const std::string stem = fmt::format("{:010d}", std::stoll(index));
+      if (!seen.insert({seq, stem}).second) continue;  // the other side of a frame already listed
+      const fs::path lp = findByStem(seqs_[seq].dir / "image01", stem, kImageExts);
+      if (lp.empty()) throw bad(fmt::format("no {}/image01/{}.png or .jpg", seqs_[seq].dir.string(), stem));
+      frames_.push_back({seq, lp});
+    }
+    if (frames_.empty()) throw Error(fmt::format("{}: the Hamlyn split file names no frame", split.string()));
+  }
+
   DatasetOptions opt_;
-  fs::path seq_;
-  std::vector<fs::path> frames_;
-  Camera camera_;
+  std::vector<Sequence> seqs_;
+  std::vector<Frame> frames_;
 };
 
 // ------------------------------------------------------------------------------------------------ SceneFlow
@@ -384,7 +449,11 @@ Sample loadScaredKeyframe(const ScaredFiles& f, const RectifyOptions& rectify, b
 std::unique_ptr<Dataset> openDataset(const fs::path& root, const std::string& kind_in,
                                      const DatasetOptions& o) {
   requireDir(root, "dataset");
-  const std::string kind = kind_in == "auto" ? detectKind(root) : kind_in;
+  const std::string kind =
+      kind_in == "auto" ? (o.hamlyn_split.empty() ? detectKind(root) : "hamlyn") : kind_in;
+  if (!o.hamlyn_split.empty() && kind != "hamlyn")
+    throw Error(fmt::format("--split {}: split files are for --dataset hamlyn, not {}",
+                            o.hamlyn_split.string(), kind));
   std::unique_ptr<Dataset> ds;
   if (kind == "scared") {
     ds = std::make_unique<ScaredDataset>(root, o);

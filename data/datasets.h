@@ -42,8 +42,14 @@ struct DatasetOptions {
   RectifyOptions rectify;                                // SCARED only
   double hamlyn_baseline_mm = kHamlynDefaultBaselineMm;  // Hamlyn only
   double hamlyn_depth_scale = 1.0;                       // Hamlyn uint16 depth: value / scale = mm
-  double png_depth_scale = 1.0;                          // folder: 16-bit PNG depth/disparity scale
-  bool require_gt = false;                               // throw when a sample has no valid GT pixel
+  // Hamlyn: a split file as the public monodepth-style loaders write them, one frame per line,
+  // "<sequence folder> <frame index> [l|r]" (e.g. "rectified08 1749 l"; the folder may also be "rectified08/
+  // rectified08" or end in "/image01"), relative to the dataset root, which then holds the rectifiedNN/ folders.
+  // The frame is <sequence>/image01/<index as 10 digits>.<ext>; a frame named for both sides counts once. Empty:
+  // the root is one sequence and every frame of it is a sample.
+  fs::path hamlyn_split;
+  double png_depth_scale = 1.0;  // folder: 16-bit PNG depth/disparity scale
+  bool require_gt = false;       // throw when a sample has no valid GT pixel
 };
 
 class Dataset {

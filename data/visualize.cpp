@@ -109,41 +109,54 @@ cv::Mat colourDepthWithScale(const cv::Mat& depth, ValueRange range, std::string
   return out;
 }
 
-cv::Mat renderPointCloud(const cv::Mat& depth, const cv::Mat& occlusion, const cv::Mat& rgb,
-                         const Camera& camera, double yaw_deg, double pitch_deg) {
+Cloud cloudFromDepth(const cv::Mat& depth, const cv::Mat& occlusion, const cv::Mat& rgb,
+                     const Camera& camera) {
   requireFloat(depth, "renderPointCloud");
   if (rgb.size() != depth.size() || rgb.type() != CV_8UC3)
     throw Error("renderPointCloud: the colours must be CV_8UC3 of the depth's size");
   if (!occlusion.empty() && (occlusion.size() != depth.size() || occlusion.type() != CV_32FC1))
     throw Error("renderPointCloud: the occlusion map must be CV_32FC1 of the depth's size");
-  struct P {
-    cv::Vec3d x;
-    cv::Vec3b c;
-  };
-  std::vector<P> pts;
-  std::vector<double> zs;
+  Cloud c;
+  std::vector<float> zs;
   for (int y = 0; y < depth.rows; ++y) {
     for (int x = 0; x < depth.cols; ++x) {
       const float z = depth.at<float>(y, x);
       if (!validDepth(z) || (!occlusion.empty() && occlusion.at<float>(y, x) > 0.5f)) continue;
-      pts.push_back(
-          {{(x - camera.cx) * z / camera.fx, (y - camera.cy) * z / camera.fy, z}, rgb.at<cv::Vec3b>(y, x)});
+      c.points.emplace_back(static_cast<float>((x - camera.cx) * z / camera.fx),
+                            static_cast<float>((y - camera.cy) * z / camera.fy), z);
+      c.colours.push_back(rgb.at<cv::Vec3b>(y, x));
       zs.push_back(z);
     }
   }
-  cv::Mat out(depth.size(), CV_8UC3, cv::Scalar(40, 40, 40));
-  if (pts.empty()) return out;
-  std::nth_element(zs.begin(), zs.begin() + zs.size() / 2, zs.end());
-  const double zc = zs[zs.size() / 2];
+  if (!zs.empty()) {
+    std::nth_element(zs.begin(), zs.begin() + static_cast<std::ptrdiff_t>(zs.size() / 2), zs.end());
+    c.median_depth = zs[zs.size() / 2];
+  }
+  return c;
+}
+
+CloudPose orbitPose(const Cloud& cloud, double yaw_deg, double pitch_deg) {
+  const double zc = cloud.median_depth;
   const cv::Vec3d centre(0.0, 0.0, zc);
   const double a = yaw_deg * CV_PI / 180.0, b = pitch_deg * CV_PI / 180.0;
   const cv::Matx33d ry(std::cos(a), 0, std::sin(a), 0, 1, 0, -std::sin(a), 0, std::cos(a));
   const cv::Matx33d rx(1, 0, 0, 0, std::cos(b), -std::sin(b), 0, std::sin(b), std::cos(b));
-  const cv::Matx33d R = rx * ry;
+  CloudPose p;
+  p.R = rx * ry;
   const double pull = 0.6 * zc;  // the virtual camera steps back so that the turned cloud stays in view
+  p.t = centre - p.R * centre + cv::Vec3d(0.0, 0.0, pull);
+  return p;
+}
+
+cv::Mat renderPointCloud(const cv::Mat& depth, const cv::Mat& occlusion, const cv::Mat& rgb,
+                         const Camera& camera, double yaw_deg, double pitch_deg) {
+  const Cloud cloud = cloudFromDepth(depth, occlusion, rgb, camera);
+  cv::Mat out(depth.size(), CV_8UC3, cv::Scalar(40, 40, 40));
+  if (cloud.points.empty()) return out;
+  const CloudPose pose = orbitPose(cloud, yaw_deg, pitch_deg);
   cv::Mat zbuf(depth.size(), CV_64FC1, cv::Scalar(std::numeric_limits<double>::infinity()));
-  for (const P& p : pts) {
-    const cv::Vec3d q = R * (p.x - centre) + centre + cv::Vec3d(0.0, 0.0, pull);
+  for (std::size_t i = 0; i < cloud.points.size(); ++i) {
+    const cv::Vec3d q = pose.R * cv::Vec3d(cloud.points[i]) + pose.t;
     if (q[2] <= 1e-3) continue;
     const int u = static_cast<int>(std::lround(camera.fx * q[0] / q[2] + camera.cx));
     const int v = static_cast<int>(std::lround(camera.fy * q[1] / q[2] + camera.cy));
@@ -154,7 +167,7 @@ cv::Mat renderPointCloud(const cv::Mat& depth, const cv::Mat& occlusion, const c
         double& zb = zbuf.at<double>(vv, uu);
         if (q[2] < zb) {
           zb = q[2];
-          out.at<cv::Vec3b>(vv, uu) = p.c;
+          out.at<cv::Vec3b>(vv, uu) = cloud.colours[i];
         }
       }
     }

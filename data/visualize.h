@@ -10,6 +10,7 @@
 #include <cstddef>
 #include <opencv2/core.hpp>
 #include <string_view>
+#include <vector>
 
 #include "data/calib.h"
 #include "data/fs.h"
@@ -40,6 +41,24 @@ cv::Mat colourDepthWithScale(const cv::Mat& depth, ValueRange range, std::string
 // depth's size.
 cv::Mat renderPointCloud(const cv::Mat& depth, const cv::Mat& occlusion, const cv::Mat& rgb,
                          const Camera& camera, double yaw_deg = 35.0, double pitch_deg = -20.0);
+
+// The pieces of renderPointCloud, for other renderers (the device splatting of `video --cloud-video`):
+// the points it draws (left camera frame, mm) with their colours, in pixel order, and the turned virtual camera: a
+// point p is seen at q = R p + t with the same intrinsics.
+struct Cloud {
+  std::vector<cv::Vec3f> points;
+  std::vector<cv::Vec3b> colours;  // RGB
+  float median_depth = 0;          // of the points (0 when none)
+};
+Cloud cloudFromDepth(const cv::Mat& depth, const cv::Mat& occlusion, const cv::Mat& rgb,
+                     const Camera& camera);
+struct CloudPose {
+  cv::Matx33d R = cv::Matx33d::eye();
+  cv::Vec3d t{0, 0, 0};
+};
+// Turned by yaw about the vertical and pitch about the horizontal axis through (0, 0, median depth), pulled back by
+// 0.6 x the median depth.
+CloudPose orbitPose(const Cloud& cloud, double yaw_deg, double pitch_deg);
 
 // Signed per-pixel depth error pred - gt (CV_32FC1, mm) at the pixels a depth metric evaluates: GT finite, > 0 and
 // <= max_depth when max_depth > 0. NaN elsewhere (no GT, beyond max_depth) and where the prediction is not finite.

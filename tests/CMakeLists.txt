@@ -118,7 +118,7 @@ endodepth_add_test(test_bench SOURCES cli/test_bench.cpp LIBS endodepth_nets nlo
 target_compile_definitions(test_bench PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_bench endodepth)
 # `endodepth video` on a top-bottom MPEG-4 video and image folders made from synthetic pairs (shipped weights).
-endodepth_add_test(test_video SOURCES cli/test_video.cpp LIBS endodepth_data nlohmann_json::nlohmann_json LABELS cli video)
+endodepth_add_test(test_video SOURCES cli/test_video.cpp LIBS endodepth_video nlohmann_json::nlohmann_json LABELS cli video)
 target_compile_definitions(test_video PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_video endodepth)
 
@@ -129,6 +129,9 @@ endodepth_add_test(test_eval SOURCES eval/test_eval.cpp LIBS endodepth_eval nloh
                    LABELS cli eval)
 target_compile_definitions(test_eval PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_eval endodepth)
+# Point-cloud splatting on the device against a host reference with the same float operations.
+endodepth_add_test(test_cloud_render SOURCES eval/test_cloud_render.cpp LIBS endodepth_eval endodepth_data LABELS eval kernels)
+set_source_files_properties(eval/test_cloud_render.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
 
 # --- data ------------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_data SOURCES data/test_io_depth.cpp data/test_calib.cpp data/test_rectify.cpp data/test_fs.cpp

@@ -95,7 +95,8 @@ TEST_F(VideoFixture, TopBottomVideoWithoutCalibrationShowsDisparity) {
 TEST_F(VideoFixture, FoldersWithCalibrationWriteDepthAtTheStatedScale) {
   const auto r =
       run("video --left " + at("left") + " --right " + at("right") + " --layout folders --calib " +
-          at("calib.json") + " --start 1 --stride 2 --fps 5 --exr --ply --fill-occluded --out " + at("o_f"));
+          at("calib.json") +
+          " --start 1 --stride 2 --fps 5 --exr --ply --fill-occluded --cloud-video --out " + at("o_f"));
   ASSERT_EQ(r.status, 0) << r.err;
   const nlohmann::json j = summary("o_f");
   EXPECT_EQ(j["frames"], 2) << "frames 1 and 3";
@@ -135,6 +136,21 @@ TEST_F(VideoFixture, FoldersWithCalibrationWriteDepthAtTheStatedScale) {
   const cv::Scalar other = cv::mean(diff);
   std::printf("against a 1.5x wider scale: %.2f %.2f %.2f\n", other[0], other[1], other[2]);
   EXPECT_GT((other[0] + other[1] + other[2]) / 3.0, 2.0 * err) << other;
+  // cloud.mp4: one picture per frame; its first (cloud_preview.png, lossless) is the device rendering of the first
+  // frame's cloud, which the host reference (data::renderPointCloud, double precision; the orbit's yaw is 0 at the
+  // first frame, the pitch -20 degrees) draws the same on nearly every pixel.
+  EXPECT_EQ(data::countVideoFrames(dir_ / "o_f" / "cloud.mp4"), 2);
+  const nlohmann::json orbit = j.at("orbit");
+  EXPECT_EQ(orbit["pitch_deg"], -20.0);
+  const cv::Mat cloud = data::readRgb8(dir_ / "o_f" / "cloud_preview.png");
+  const cv::Mat host = data::renderPointCloud(depth, cv::Mat(), data::readRgb8(dir_ / "left" / "000001.png"),
+                                              data::readCalibJson(dir_ / "calib.json").camera, 0.0, -20.0);
+  ASSERT_EQ(cloud.size(), host.size());
+  cv::Mat same;
+  cv::compare(cloud.reshape(1), host.reshape(1), same, cv::CMP_EQ);
+  EXPECT_GE(cv::countNonZero(same) / static_cast<double>(same.total()), 0.99);
+  EXPECT_GT(cv::countNonZero(cloud.reshape(1) != 40), static_cast<int>(cloud.total()))
+      << "the cloud covers much of the picture";
 }
 
 TEST_F(VideoFixture, ABrokenFrameStopsTheRunAndKeepsTheFramesBeforeIt) {
@@ -178,6 +194,8 @@ TEST_F(VideoFixture, BadFlagsNameTheFlag) {
         Case{"video --stride 0" + tb, "--stride 0"},
         Case{"video --depth-range 5:1" + tb, "--depth-range '5:1'"},
         Case{"video --start 99" + tb, "--start 99"}, Case{"video --ply" + tb, "--ply needs --calib"},
+        Case{"video --cloud-video" + tb, "--cloud-video needs --calib"},
+        Case{"video --background 1,2 --calib " + at("calib.json") + tb, "--background '1,2'"},
         Case{"video --calib " + at("tb.mp4") + tb, "neither a raw stereo calibration"},
         Case{"video --left " + at("nope.mp4") + " --out " + at("o_bad"), "nope.mp4"}}) {
     const auto r = run(c.args);

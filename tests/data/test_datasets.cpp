@@ -64,6 +64,48 @@ TEST(DataDatasets, HamlynLayout) {
   EXPECT_DOUBLE_EQ(nested->load(0).camera.baseline_mm, 5.0);
 }
 
+// A split file over two sequences (one nested rectifiedNN/rectifiedNN, one flat): only the frames it names, in its
+// order, a frame named for both sides once, each with its own sequence's intrinsics; bad lines name file and line.
+TEST(DataDatasets, HamlynSplitFile) {
+  ScratchDir dir;
+  const fs::path root = dir / "hamlyn";
+  fs::create_directories(root / "rectified07");
+  fs::rename(makeHamlyn(dir), root / "rectified07" / "rectified07");  // nested
+  ScratchDir other;
+  fs::rename(makeHamlyn(other), root / "rectified09");  // flat
+  std::ofstream(root / "rectified09" / "intrinsics.txt") << "400 0 31.5\n0 400 23.5\n0 0 1\n";
+  const fs::path split = dir / "test_files.txt";
+  std::ofstream(split)
+      << "rectified09 1 l\nrectified09 1 r\n\n# comment\nrectified07/rectified07/image01 0 l\n"
+         "rectified07 1\n";
+  DatasetOptions o;
+  o.hamlyn_split = split;
+  const auto ds = openDataset(root, "auto", o);
+  EXPECT_EQ(ds->kind(), "hamlyn");
+  ASSERT_EQ(ds->size(), 3u);
+  EXPECT_EQ(ds->name(0), "rectified09/0000000001");
+  EXPECT_EQ(ds->name(1), "rectified07/0000000000");
+  EXPECT_EQ(ds->name(2), "rectified07/0000000001");
+  const Sample s0 = ds->load(0), s1 = ds->load(1);
+  EXPECT_DOUBLE_EQ(s0.camera.fx, 400.0);
+  EXPECT_DOUBLE_EQ(s1.camera.fx, 383.19);
+  EXPECT_FLOAT_EQ(s0.depth_mm.at<float>(20, 20), 51.0f);
+  EXPECT_FLOAT_EQ(s1.depth_mm.at<float>(20, 20), 50.0f);
+  const auto fails = [&](const std::string& text, const std::string& want) {
+    std::ofstream(split, std::ios::trunc) << text;
+    ENDODEPTH_EXPECT_ERROR(openDataset(root, "hamlyn", o), "test_files.txt:", want);
+  };
+  fails("rectified09\n", "no frame index");
+  fails("rectified09 x l\n", "frame index 'x'");
+  fails("rectified09 1 left\n", "side 'left'");
+  fails("rectified09 1 l extra\n", "unexpected 'extra'");
+  fails("rectified09 1\nrectified11 3 l\n", "test_files.txt:2");
+  fails("rectified09 7 l\n", "0000000007");
+  std::ofstream(split, std::ios::trunc) << "# nothing\n";
+  ENDODEPTH_EXPECT_ERROR(openDataset(root, "hamlyn", o), "test_files.txt", "names no frame");
+  ENDODEPTH_EXPECT_ERROR(openDataset(root, "folder", o), "--split", "for --dataset hamlyn");
+}
+
 TEST(DataDatasets, FolderLayoutAndBadInput) {
   ScratchDir dir;
   const fs::path root = dir / "set";
