@@ -34,10 +34,10 @@ inline bool splat_project(__global const float* pts, const int i, __global const
   return true;
 }
 
-__kernel void splat_depth(__global const float* pts, const int n, __global const float* prm, const int W,
-                          const int H, const int size, __global int* zbuf) {
-  const int i = get_global_id(0);
-  if (i >= n) return;
+// The pixels of point i's splat: pass 0 lowers the z-buffer to its depth, pass 1 (after pass 0 everywhere) lowers
+// the index buffer to i where the z-buffer holds its depth.
+inline void splat_cover(__global const float* pts, const int i, __global const float* prm, const int W,
+                        const int H, const int size, const int pass, __global int* zbuf, __global int* ibuf) {
   float z;
   int u, v;
   if (!splat_project(pts, i, prm, &z, &u, &v)) return;
@@ -47,27 +47,26 @@ __kernel void splat_depth(__global const float* pts, const int n, __global const
     if (y < 0 || y >= H) continue;
     for (int du = 0; du < size; ++du) {
       const int x = u + du;
-      if (x >= 0 && x < W) atomic_min(&zbuf[y * W + x], bits);
+      if (x < 0 || x >= W) continue;
+      if (pass == 0) {
+        atomic_min(&zbuf[y * W + x], bits);
+      } else if (zbuf[y * W + x] == bits) {
+        atomic_min(&ibuf[y * W + x], i);
+      }
     }
   }
 }
 
-__kernel void splat_index(__global const float* pts, const int n, __global const float* prm, const int W,
-                          const int H, const int size, __global const int* zbuf, __global int* ibuf) {
+__kernel void splat_depth(__global const float* pts, const int n, __global const float* prm, const int W,
+                          const int H, const int size, __global int* zbuf) {
   const int i = get_global_id(0);
-  if (i >= n) return;
-  float z;
-  int u, v;
-  if (!splat_project(pts, i, prm, &z, &u, &v)) return;
-  const int bits = as_int(z);
-  for (int dv = 0; dv < size; ++dv) {
-    const int y = v + dv;
-    if (y < 0 || y >= H) continue;
-    for (int du = 0; du < size; ++du) {
-      const int x = u + du;
-      if (x >= 0 && x < W && zbuf[y * W + x] == bits) atomic_min(&ibuf[y * W + x], i);
-    }
-  }
+  if (i < n) splat_cover(pts, i, prm, W, H, size, 0, zbuf, zbuf);
+}
+
+__kernel void splat_index(__global const float* pts, const int n, __global const float* prm, const int W,
+                          const int H, const int size, __global int* zbuf, __global int* ibuf) {
+  const int i = get_global_id(0);
+  if (i < n) splat_cover(pts, i, prm, W, H, size, 1, zbuf, ibuf);
 }
 
 // colours: per point 0xRRGGBB as an exact float; out: per pixel the same, `background` where no point landed.
