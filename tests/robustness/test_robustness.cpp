@@ -194,6 +194,8 @@ const Case kCases[] = {
      "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/right.png {T}/r/a.png"},
     {"VideoCalibWrongSize", "video --left {T}/l --right {T}/r --layout folders --calib {F}/calib_size.json --out {O}", 1,
      "is for 320x256 images", "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/right.png {T}/r/a.png"},
+    {"VideoRawCalibRectifies", "video --left {T}/l --right {T}/r --layout folders --calib {F}/stereo.yaml --out {O}", 0, "\"calibration\":\"raw\"",
+     "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/right.png {T}/r/a.png", "depth.mp4,summary.json"},
     {"VideoCloudNeedsCalib", "video --left {F}/left.png --cloud-video --out {O}", 1, "--cloud-video needs --calib"},
     {"VideoBadDepthRange", "video --left {F}/left.png --depth-range 0:0 --out {O}", 1, "--depth-range '0:0'"},
     {"VideoFoldersWrite", "video --left {T}/l --right {T}/r --layout folders --calib {F}/calib.json --out {O}", 0, "\"frames\":1",
