@@ -12,6 +12,7 @@ add_executable(endodepth
   cmd_eval.cpp                                      # evaluation (the paper's Table 1)
   cmd_bench.cpp                                     # whole-step benchmarks
   cmd_video.cpp                                     # depth for stereo videos
+  cmd_render.cpp                                    # a point cloud's picture
 )
 target_link_libraries(endodepth PRIVATE endodepth_train endodepth_eval endodepth_specular endodepth_runtime
                       endodepth_nets endodepth_loss endodepth_data endodepth_video CLI11::CLI11 fmt::fmt nlohmann_json::nlohmann_json

@@ -85,17 +85,6 @@ VideoRig loadRig(const std::string& path, cv::Size raw_size) {
   }
 }
 
-// "R,G,B" with each in 0..255.
-cv::Vec3b parseRgb(const std::string& text) {
-  int r = -1, g = -1, b = -1;
-  char c1 = 0, c2 = 0, extra = 0;
-  if (std::sscanf(text.c_str(), "%d%c%d%c%d%c", &r, &c1, &g, &c2, &b, &extra) != 5 || c1 != ',' ||
-      c2 != ',' || r < 0 || g < 0 || b < 0 || r > 255 || g > 255 || b > 255) {
-    throw Error(fmt::format("--background '{}': expected R,G,B with each in 0..255", text));
-  }
-  return cv::Vec3b(static_cast<std::uint8_t>(r), static_cast<std::uint8_t>(g), static_cast<std::uint8_t>(b));
-}
-
 // "auto" or "LO:HI" (mm with a calibration, px without).
 std::optional<data::ValueRange> parseRange(const std::string& text) {
   if (text == "auto") return std::nullopt;
@@ -125,7 +114,7 @@ void extend(const cv::Mat& m, const cv::Mat& kept, double& lo, double& hi) {
 void runVideo(VideoOptions& o) {
   const nets::SttrInferOptions memory = memoryBudgetOf(o.memory_budget);
   const std::optional<data::ValueRange> fixed_range = parseRange(o.depth_range);
-  const cv::Vec3b background = parseRgb(o.background);
+  const cv::Vec3b background = parseRgb(o.background, "--background");
   if (o.cloud_video && o.calib.empty())
     throw Error("--cloud-video needs --calib (a point cloud needs the camera)");
   if (o.point_size < 1 || o.point_size > 16)

@@ -115,6 +115,16 @@ nets::SttrInferOptions memoryBudgetOf(const std::string& text) {
   return o;
 }
 
+cv::Vec3b parseRgb(const std::string& text, const std::string& flag) {
+  int r = -1, g = -1, b = -1;
+  char c1 = 0, c2 = 0, extra = 0;
+  if (std::sscanf(text.c_str(), "%d%c%d%c%d%c", &r, &c1, &g, &c2, &b, &extra) != 5 || c1 != ',' ||
+      c2 != ',' || r < 0 || g < 0 || b < 0 || r > 255 || g > 255 || b > 255) {
+    throw Error(fmt::format("{} '{}': expected R,G,B with each in 0..255", flag, text));
+  }
+  return cv::Vec3b(static_cast<std::uint8_t>(r), static_cast<std::uint8_t>(g), static_cast<std::uint8_t>(b));
+}
+
 std::pair<int, int> parseHxW(const std::string& text, const std::string& flag) {
   int h = 0, w = 0;
   char x = 0, extra = 0;

@@ -3,6 +3,7 @@
 
 #include <CLI/CLI.hpp>
 #include <cstddef>
+#include <opencv2/core.hpp>
 #include <string>
 #include <utility>
 
@@ -50,6 +51,9 @@ std::size_t parseByteSize(const std::string& text, const std::string& flag);
 void addMemoryBudgetFlag(CLI::App& app, std::string& text);
 nets::SttrInferOptions memoryBudgetOf(const std::string& text);
 
+// "R,G,B" with each in 0..255 -> the colour (RGB order); throws naming `flag`.
+cv::Vec3b parseRgb(const std::string& text, const std::string& flag);
+
 // "HxW" -> (h, w); throws naming `flag`.
 std::pair<int, int> parseHxW(const std::string& text, const std::string& flag);
 
@@ -70,5 +74,6 @@ void registerTrain(CLI::App& app);            // cli/cmd_train.cpp
 void registerEval(CLI::App& app);             // cli/cmd_eval.cpp
 void registerBench(CLI::App& app);            // cli/cmd_bench.cpp
 void registerVideo(CLI::App& app);            // cli/cmd_video.cpp
+void registerRender(CLI::App& app);           // cli/cmd_render.cpp
 
 }  // namespace endodepth::cli

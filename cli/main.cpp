@@ -99,6 +99,7 @@ int main(int argc, char** argv) {
   endodepth::cli::registerEval(app);
   endodepth::cli::registerBench(app);
   endodepth::cli::registerVideo(app);
+  endodepth::cli::registerRender(app);
   endodepth::cli::checkUnsignedOptions(app);
   int status = 0;
   try {

@@ -5,9 +5,12 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <fstream>
 #include <limits>
 #include <opencv2/imgproc.hpp>
+#include <sstream>
+#include <string>
 #include <vector>
 
 #include "runtime/error.h"
@@ -127,6 +130,67 @@ Cloud cloudFromDepth(const cv::Mat& depth, const cv::Mat& occlusion, const cv::M
       c.colours.push_back(rgb.at<cv::Vec3b>(y, x));
       zs.push_back(z);
     }
+  }
+  if (!zs.empty()) {
+    std::nth_element(zs.begin(), zs.begin() + static_cast<std::ptrdiff_t>(zs.size() / 2), zs.end());
+    c.median_depth = zs[zs.size() / 2];
+  }
+  return c;
+}
+
+Cloud readPly(const fs::path& path) {
+  const std::string bytes = readFile(path, "point cloud");
+  const auto bad = [&](const std::string& why) {
+    return Error(
+        fmt::format("{}: {} (expected a binary little-endian PLY with float x, y, z and uchar red, green, "
+                    "blue, as endodepth writes)",
+                    path.string(), why));
+  };
+  const std::size_t end = bytes.find("end_header\n");
+  if (bytes.rfind("ply\n", 0) != 0 || end == std::string::npos) throw bad("not a PLY file");
+  std::istringstream header(bytes.substr(0, end));
+  std::string line;
+  std::vector<std::string> props;
+  long long count = -1;
+  bool format_ok = false;
+  while (std::getline(header, line)) {
+    std::istringstream w(line);
+    std::string key;
+    w >> key;
+    if (key == "format") {
+      std::string f, v;
+      w >> f >> v;
+      format_ok = f == "binary_little_endian" && v == "1.0";
+    } else if (key == "element") {
+      std::string name;
+      w >> name >> count;
+      if (name != "vertex" || count < 0) throw bad(fmt::format("element '{}'", line));
+    } else if (key == "property") {
+      std::string type, name;
+      w >> type >> name;
+      props.push_back(type + " " + name);
+    }
+  }
+  if (!format_ok) throw bad("not binary little-endian 1.0");
+  const std::vector<std::string> want{"float x",   "float y",     "float z",
+                                      "uchar red", "uchar green", "uchar blue"};
+  if (props != want || count < 0) throw bad("other vertex properties");
+  const std::size_t data = end + 11;
+  if (bytes.size() - data != static_cast<std::size_t>(count) * 15) {
+    throw bad(fmt::format("{} vertices need {} bytes after the header, the file has {}", count, count * 15,
+                          bytes.size() - data));
+  }
+  Cloud c;
+  c.points.resize(static_cast<std::size_t>(count));
+  c.colours.resize(static_cast<std::size_t>(count));
+  std::vector<float> zs;
+  for (std::size_t i = 0; i < c.points.size(); ++i) {
+    const char* p = bytes.data() + data + 15 * i;
+    std::memcpy(&c.points[i][0], p, 12);
+    std::memcpy(&c.colours[i][0], p + 12, 3);
+    if (!std::isfinite(c.points[i][0]) || !std::isfinite(c.points[i][1]) || !std::isfinite(c.points[i][2]))
+      throw bad(fmt::format("vertex {} is not finite", i));
+    zs.push_back(c.points[i][2]);
   }
   if (!zs.empty()) {
     std::nth_element(zs.begin(), zs.begin() + static_cast<std::ptrdiff_t>(zs.size() / 2), zs.end());

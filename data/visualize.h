@@ -56,6 +56,9 @@ struct CloudPose {
   cv::Matx33d R = cv::Matx33d::eye();
   cv::Vec3d t{0, 0, 0};
 };
+// Reads a PLY as writePly writes it (binary little-endian, one vertex element with float x, y, z and uchar red, green,
+// blue, in that order; comments allowed) into a Cloud. Anything else is an error naming the file and what differs.
+Cloud readPly(const fs::path& path);
 // Turned by yaw about the vertical and pitch about the horizontal axis through (0, 0, median depth), pulled back by
 // 0.6 x the median depth.
 CloudPose orbitPose(const Cloud& cloud, double yaw_deg, double pitch_deg);

@@ -12,6 +12,8 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "data/calib.h"
 #include "data/image_io.h"
@@ -180,6 +182,46 @@ TEST_F(VideoFixture, ATruncatedVideoIsAClearError) {
   EXPECT_EQ(r.status, 1) << r.err;
   EXPECT_NE(r.err.find("cut.mp4"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(dir_ / "o_cut" / "summary.json"));
+}
+
+// `render` draws a PLY the way infer draws points_view.png (the device splats against the host picture), and
+// refuses files that are not endodepth's PLYs.
+TEST_F(VideoFixture, RenderDrawsAPlyAsInfersPointsView) {
+  auto r = run("infer --left " + at("left/000002.png") + " --right " + at("right/000002.png") + " --calib " +
+               at("calib.json") + " --out " + at("o_inf"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  r = run("render --ply " + at("o_inf/points.ply") + " --calib " + at("calib.json") + " --out " +
+          at("r.png"));
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_GT(nlohmann::json::parse(r.out)["points"].get<int>(), kW * kH / 2) << r.out;
+  const cv::Mat dev = data::readRgb8(dir_ / "r.png"),
+                host = data::readRgb8(dir_ / "o_inf" / "points_view.png");
+  ASSERT_EQ(dev.size(), host.size());
+  cv::Mat same;
+  cv::compare(dev.reshape(1), host.reshape(1), same, cv::CMP_EQ);
+  EXPECT_GE(cv::countNonZero(same) / static_cast<double>(same.total()), 0.99);
+  // Other angles, sizes and colours change the picture.
+  r = run("render --ply " + at("o_inf/points.ply") + " --calib " + at("calib.json") + " --out " +
+          at("r2.png") + " --yaw -30 --size 100x120 --point-size 3 --background 0,0,255");
+  ASSERT_EQ(r.status, 0) << r.err;
+  const cv::Mat r2 = data::readRgb8(dir_ / "r2.png");
+  EXPECT_EQ(r2.size(), cv::Size(120, 100));
+  EXPECT_EQ(r2.at<cv::Vec3b>(0, 0), cv::Vec3b(0, 0, 255)) << "a corner shows the background";
+  // Not a PLY, a truncated one, the output over the input.
+  const std::string ply = testing::readFileBytes(dir_ / "o_inf" / "points.ply");
+  std::ofstream(dir_ / "cut.ply", std::ios::binary) << ply.substr(0, ply.size() - 7);
+  for (const auto& [args, want] : std::vector<std::pair<std::string, std::string>>{
+           {"--ply " + at("calib.json"), "not a PLY file"},
+           {"--ply " + at("cut.ply"), "vertices need"},
+           {"--ply " + at("o_inf/points.ply") + " --background red", "--background 'red'"}}) {
+    r = run("render " + args + " --calib " + at("calib.json") + " --out " + at("r3.png"));
+    EXPECT_EQ(r.status, 1) << args << "\n" << r.err;
+    EXPECT_NE(r.err.find(want), std::string::npos) << args << "\n" << r.err;
+  }
+  r = run("render --ply " + at("o_inf/points.ply") + " --calib " + at("calib.json") + " --out " +
+          at("o_inf/points.ply"));
+  EXPECT_EQ(r.status, 1);
+  EXPECT_EQ(testing::readFileBytes(dir_ / "o_inf" / "points.ply"), ply) << "the input is untouched";
 }
 
 TEST_F(VideoFixture, BadFlagsNameTheFlag) {

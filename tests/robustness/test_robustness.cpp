@@ -196,6 +196,8 @@ const Case kCases[] = {
      "is for 320x256 images", "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/right.png {T}/r/a.png"},
     {"VideoRawCalibRectifies", "video --left {T}/l --right {T}/r --layout folders --calib {F}/stereo.yaml --out {O}", 0, "\"calibration\":\"raw\"",
      "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/right.png {T}/r/a.png", "depth.mp4,summary.json"},
+    {"RenderNotAPly", "render --ply {F}/calib.json --calib {F}/calib.json --out {O}.png", 1, "not a PLY file"},
+    {"RenderOutIsThePly", "render --ply {T}/p.ply --calib {F}/calib.json --out {T}/p.ply", 1, "would overwrite the input", "", "cp {F}/calib.json {T}/p.ply"},
     {"VideoCloudNeedsCalib", "video --left {F}/left.png --cloud-video --out {O}", 1, "--cloud-video needs --calib"},
     {"VideoBadDepthRange", "video --left {F}/left.png --depth-range 0:0 --out {O}", 1, "--depth-range '0:0'"},
     {"VideoFoldersWrite", "video --left {T}/l --right {T}/r --layout folders --calib {F}/calib.json --out {O}", 0, "\"frames\":1",
@@ -312,7 +314,7 @@ TEST(Robustness, CoversEveryCommandWithAtLeastSixtyCases) {
   EXPECT_GE(std::size(kCases), 60u);
   for (const char* cmd :
        {"devices", "selftest", "demo", "ablation", "synth", "rectify", "loss", "infer", "grad",
-        "init-weights", "despecular", "despecular-train", "train", "eval", "bench", "video"}) {
+        "init-weights", "despecular", "despecular-train", "train", "eval", "bench", "video", "render"}) {
     bool found = false;
     for (const Case& c : kCases) found = found || std::string(c.args).rfind(std::string(cmd) + " ", 0) == 0;
     EXPECT_TRUE(found) << "no case for `" << cmd << "`";
