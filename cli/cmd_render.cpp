@@ -1,6 +1,7 @@
-// `endodepth render`: a picture of one point cloud (a PLY as infer, video --ply or eval write) rendered on the device
-// by z-buffered splats (eval/cloud_render.h), from the camera the cloud was seen with, turned about the cloud's median
-// depth: the frames of `video --cloud-video` and infer's points_view.png, for any PLY and any angle.
+// `endodepth render`: a picture of one point cloud (a PLY as infer, video --ply or eval write) rendered on
+// the device by z-buffered splats (eval/cloud_render.h), from the camera the cloud was seen with, turned
+// about the cloud's median depth: the frames of `video --cloud-video` and infer's points_view.png, for any
+// PLY and any angle.
 #include <fmt/core.h>
 
 #include <nlohmann/json.hpp>

@@ -1,9 +1,10 @@
-// `endodepth video`: STTR-light depth for every selected frame of a stereo video (one video with the views stacked
-// top-bottom or side by side, two videos, or two image folders). Writes DIR/depth.mp4 (the depth, or without a
-// calibration the disparity, as a colour video with one fixed, stated scale and its colour bar, optionally beside
-// the rectified left view), DIR/preview.png (its first frame, lossless), DIR/summary.json, optionally per-frame
-// depth EXR and PLY under DIR/frames/, and with --cloud-video DIR/cloud.mp4: the coloured point cloud of each frame
-// rendered on the device (eval/cloud_render.h) from a camera that swings about the scene.
+// `endodepth video`: STTR-light depth for every selected frame of a stereo video (one video with the views
+// stacked top-bottom or side by side, two videos, or two image folders). Writes DIR/depth.mp4 (the depth, or
+// without a calibration the disparity, as a colour video with one fixed, stated scale and its colour bar,
+// optionally beside the rectified left view), DIR/preview.png (its first frame, lossless), DIR/summary.json,
+// optionally per-frame depth EXR and PLY under DIR/frames/, and with --cloud-video DIR/cloud.mp4: the
+// coloured point cloud of each frame rendered on the device (eval/cloud_render.h) from a camera that swings
+// about the scene.
 //
 // A frame that cannot be decoded or predicted stops the run: the frames before it stay written (the video is
 // finished, summary.json names the frame and the error), and the command exits with status 1.
@@ -47,8 +48,8 @@ struct VideoOptions {
   specular::StageConfig despecular;
 };
 
-// The calibration: a raw stereo calibration (rectify every frame) or a rectified calib.json (the frames are taken
-// as rectified). Empty: no calibration, the frames are taken as rectified and only disparity is shown.
+// The calibration: a raw stereo calibration (rectify every frame) or a rectified calib.json (the frames are
+// taken as rectified). Empty: no calibration, the frames are taken as rectified and only disparity is shown.
 struct VideoRig {
   std::optional<data::Rectifier> rectifier;
   std::optional<data::Camera> camera;

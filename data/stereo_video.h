@@ -4,11 +4,11 @@
 //   StereoFrame f;
 //   while (src.next(f)) { ... f.left, f.right (CV_8UC3 RGB) ... }
 //
-// Layouts: one video with the views stacked top (left) over bottom (right), as SCARED's keyframe rgb.mp4; one video
-// with the views side by side (left half = left view); two videos; two image folders (Hamlyn's image01/ and
-// image02/, files paired in sorted name order). Frames are decoded one at a time: a sequence never sits in memory
-// whole. Selection: from frame `start` (0-based, in the input's own numbering), every `stride`-th, at most
-// `frames` (0 = to the end).
+// Layouts: one video with the views stacked top (left) over bottom (right), as SCARED's keyframe rgb.mp4; one
+// video with the views side by side (left half = left view); two videos; two image folders (Hamlyn's image01/
+// and image02/, files paired in sorted name order). Frames are decoded one at a time: a sequence never sits
+// in memory whole. Selection: from frame `start` (0-based, in the input's own numbering), every `stride`-th,
+// at most `frames` (0 = to the end).
 #pragma once
 
 #include <memory>
@@ -46,8 +46,8 @@ struct StereoFrame {
 
 class StereoFrameSource {
  public:
-  // Opens the input and checks it: files and folders exist, the views have one size (a stacked video's height or
-  // width is even), the selection is valid. Throws naming the flag or file.
+  // Opens the input and checks it: files and folders exist, the views have one size (a stacked video's height
+  // or width is even), the selection is valid. Throws naming the flag or file.
   explicit StereoFrameSource(const StereoSourceOptions& options);
   ~StereoFrameSource();
   StereoFrameSource(const StereoFrameSource&) = delete;
@@ -73,9 +73,9 @@ class StereoFrameSource {
   int total_ = -1, position_ = 0, given_ = 0;
 };
 
-// depth.mp4: one colour picture per frame, written through OpenCV's FFmpeg backend (H.264 `avc1` where FFmpeg has an
-// encoder, else MPEG-4 part 2 `mp4v`; both lossy, 4:2:0 chroma) to a temporary sibling and renamed on close(), so
-// that the file is whole or absent.
+// depth.mp4: one colour picture per frame, written through OpenCV's FFmpeg backend (H.264 `avc1` where FFmpeg
+// has an encoder, else MPEG-4 part 2 `mp4v`; both lossy, 4:2:0 chroma) to a temporary sibling and renamed on
+// close(), so that the file is whole or absent.
 class VideoFileWriter {
  public:
   VideoFileWriter(fs::path path, double fps, cv::Size frame_size);
@@ -93,7 +93,8 @@ class VideoFileWriter {
   int frames_ = 0;
 };
 
-// Frames of a video file (for tests and checks): counts them by decoding, returns the first when `first` is given.
+// Frames of a video file (for tests and checks): counts them by decoding, returns the first when `first` is
+// given.
 int countVideoFrames(const fs::path& path, cv::Mat* first = nullptr);
 
 }  // namespace endodepth::data

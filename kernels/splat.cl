@@ -1,13 +1,14 @@
-// Point-cloud rendering by z-buffered square splats (runtime/ops_splat.h), without float atomics: a point's depth is
-// positive, so its float bits order as ints and the 32-bit integer atomic_min of OpenCL 1.2 keeps the nearest.
+// Point-cloud rendering by z-buffered square splats (runtime/ops_splat.h), without float atomics: a point's
+// depth is positive, so its float bits order as ints and the 32-bit integer atomic_min of OpenCL 1.2 keeps
+// the nearest.
 //   splat_clear    z and index buffers to INT_MAX
 //   splat_depth    per point: z-buffer = min(z-buffer, bits of q.z) over its size x size pixels
 //   splat_index    per point: where the z-buffer holds its depth, index buffer = min(index buffer, point index)
 //   splat_resolve  per pixel: the winning point's colour, or the background
 // Ties in depth go to the lowest point index, so the picture does not depend on the order work-items run in.
-// params (17 floats): R row-major (9), t (3), fx, fy, cx, cy, near; q = R p + t, u = round(fx q.x / q.z + cx),
-// v = round(fy q.y / q.z + cy); points with q.z <= near are dropped. No contraction into fma, so that a host
-// reference with the same float operations lands every point on the same pixel.
+// params (17 floats): R row-major (9), t (3), fx, fy, cx, cy, near; q = R p + t, u = round(fx q.x / q.z +
+// cx), v = round(fy q.y / q.z + cy); points with q.z <= near are dropped. No contraction into fma, so that a
+// host reference with the same float operations lands every point on the same pixel.
 #pragma OPENCL FP_CONTRACT OFF
 #include "common.h"
 
@@ -20,7 +21,8 @@ __kernel void splat_clear(__global int* zbuf, __global int* ibuf, const int n) {
   ibuf[i] = SPLAT_EMPTY;
 }
 
-// The point's depth q.z (> near) and pixel (u, v) of its splat's top-left corner; false when behind the near plane.
+// The point's depth q.z (> near) and pixel (u, v) of its splat's top-left corner; false when behind the near
+// plane.
 inline bool splat_project(__global const float* pts, const int i, __global const float* prm, float* qz, int* u,
                           int* v) {
   const float px = pts[3 * i], py = pts[3 * i + 1], pz = pts[3 * i + 2];
@@ -34,8 +36,8 @@ inline bool splat_project(__global const float* pts, const int i, __global const
   return true;
 }
 
-// The pixels of point i's splat: pass 0 lowers the z-buffer to its depth, pass 1 (after pass 0 everywhere) lowers
-// the index buffer to i where the z-buffer holds its depth.
+// The pixels of point i's splat: pass 0 lowers the z-buffer to its depth, pass 1 (after pass 0 everywhere)
+// lowers the index buffer to i where the z-buffer holds its depth.
 inline void splat_cover(__global const float* pts, const int i, __global const float* prm, const int W,
                         const int H, const int size, const int pass, __global int* zbuf, __global int* ibuf) {
   float z;

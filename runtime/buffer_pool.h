@@ -25,10 +25,10 @@
 namespace endodepth {
 
 struct PoolStats {
-  std::size_t bytes_in_use = 0;        // capacity of buffers handed out and not yet returned
-  std::size_t peak_bytes_in_use = 0;   // maximum of bytes_in_use since creation or resetPeak()
-  std::size_t bytes_cached = 0;        // capacity of buffers sitting in free lists
-  std::size_t peak_bytes_held = 0;     // maximum of bytes_in_use + bytes_cached (what the driver has handed out)
+  std::size_t bytes_in_use = 0;       // capacity of buffers handed out and not yet returned
+  std::size_t peak_bytes_in_use = 0;  // maximum of bytes_in_use since creation or resetPeak()
+  std::size_t bytes_cached = 0;       // capacity of buffers sitting in free lists
+  std::size_t peak_bytes_held = 0;  // maximum of bytes_in_use + bytes_cached (what the driver has handed out)
   std::size_t driver_allocations = 0;  // clCreateBuffer calls
   std::size_t reuses = 0;              // requests served from a free list
 };

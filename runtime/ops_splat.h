@@ -22,9 +22,9 @@ struct SplatView {
   float background = 0;  // packed 0xRRGGBB
 };
 
-// points [N, 3] (x, y, z), colours [N] (0xRRGGBB as exact floats, < 2^24). Returns [height, width]: at each pixel
-// the colour of the nearest point covering it (the smallest q.z; equal depths: the lowest index), else the
-// background. Throws naming the problem on bad shapes or an empty picture.
+// points [N, 3] (x, y, z), colours [N] (0xRRGGBB as exact floats, < 2^24). Returns [height, width]: at each
+// pixel the colour of the nearest point covering it (the smallest q.z; equal depths: the lowest index), else
+// the background. Throws naming the problem on bad shapes or an empty picture.
 Tensor splatPoints(const Tensor& points, const Tensor& colours, const SplatView& view);
 
 // 0xRRGGBB as a float and back.

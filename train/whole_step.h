@@ -141,8 +141,9 @@ class SttrBenchStep {
   }
 
   // Diagnostic (infer only; `endodepth bench --what infer --memory-stages`): one eval-mode inference reporting,
-  // per stage of SttrLight::infer (features, transformer, context_adjustment), the pool's peak bytes in use during the stage and the bytes in use after it, both
-  // above those before the step (the model's parameters), as "<stage>_peak" and "<stage>".
+  // per stage of SttrLight::infer (features, transformer, context_adjustment), the pool's peak bytes in use during
+  // the stage and the bytes in use after it, both above those before the step (the model's parameters), as
+  // "<stage>_peak" and "<stage>".
   std::vector<std::pair<std::string, std::int64_t>> inferMemoryStages() {
     std::vector<std::pair<std::string, std::int64_t>> out;
     if (kind_ != Kind::kInfer) return out;

@@ -1,7 +1,8 @@
-// `endodepth video` (cli/cmd_video.cpp) and the stereo video input (data/stereo_video.h), on fixtures made here from
-// the synthetic generator: a top-bottom MPEG-4 video, two image folders with a calib.json. Checks the number of
-// frames written, the stated colour scale against the per-frame depth, the summary, a broken frame (the frames
-// before it kept, exit status 1), a truncated video and bad flags. Uses the shipped weights.
+// `endodepth video` (cli/cmd_video.cpp) and the stereo video input (data/stereo_video.h), on fixtures made
+// here from the synthetic generator: a top-bottom MPEG-4 video, two image folders with a calib.json. Checks
+// the number of frames written, the stated colour scale against the per-frame depth, the summary, a broken
+// frame (the frames before it kept, exit status 1), a truncated video and bad flags. Uses the shipped
+// weights.
 #include <fmt/format.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -138,9 +139,9 @@ TEST_F(VideoFixture, FoldersWithCalibrationWriteDepthAtTheStatedScale) {
   const cv::Scalar other = cv::mean(diff);
   std::printf("against a 1.5x wider scale: %.2f %.2f %.2f\n", other[0], other[1], other[2]);
   EXPECT_GT((other[0] + other[1] + other[2]) / 3.0, 2.0 * err) << other;
-  // cloud.mp4: one picture per frame; its first (cloud_preview.png, lossless) is the device rendering of the first
-  // frame's cloud, which the host reference (data::renderPointCloud, double precision; the orbit's yaw is 0 at the
-  // first frame, the pitch -20 degrees) draws the same on nearly every pixel.
+  // cloud.mp4: one picture per frame; its first (cloud_preview.png, lossless) is the device rendering of the
+  // first frame's cloud, which the host reference (data::renderPointCloud, double precision; the orbit's yaw
+  // is 0 at the first frame, the pitch -20 degrees) draws the same on nearly every pixel.
   EXPECT_EQ(data::countVideoFrames(dir_ / "o_f" / "cloud.mp4"), 2);
   const nlohmann::json orbit = j.at("orbit");
   EXPECT_EQ(orbit["pitch_deg"], -20.0);

@@ -1,8 +1,8 @@
-// Point-cloud splatting on the device (runtime/ops_splat.h, kernels/splat.cl) against a host reference that does
-// the same float operations in the same order (this file is compiled with -ffp-contract=off, the kernel file has
-// FP_CONTRACT OFF): the same picture, pixel for pixel, including equal-depth ties, points behind the camera, splats
-// over the border and an empty cloud; and eval::splatCloud against data::renderPointCloud (double precision on the
-// host, the picture `infer` writes) on a synthetic depth map.
+// Point-cloud splatting on the device (runtime/ops_splat.h, kernels/splat.cl) against a host reference that
+// does the same float operations in the same order (this file is compiled with -ffp-contract=off, the kernel
+// file has FP_CONTRACT OFF): the same picture, pixel for pixel, including equal-depth ties, points behind the
+// camera, splats over the border and an empty cloud; and eval::splatCloud against data::renderPointCloud
+// (double precision on the host, the picture `infer` writes) on a synthetic depth map.
 #include <gtest/gtest.h>
 
 #include <climits>
@@ -116,8 +116,9 @@ TEST(Splat, BadShapesAreErrors) {
   EXPECT_THROW(splatPoints(Tensor::zeros({4, 3}), Tensor::zeros({4}), v), Error);
 }
 
-// The device picture of a synthetic scene's cloud against infer's host picture of it (double precision there):
-// nearly every pixel the same; the few others sit where two points' depths or a rounding are a float apart.
+// The device picture of a synthetic scene's cloud against infer's host picture of it (double precision
+// there): nearly every pixel the same; the few others sit where two points' depths or a rounding are a float
+// apart.
 TEST(Splat, DeviceCloudPictureMatchesRenderPointCloud) {
   data::SynthParams p;
   p.width = 200;

@@ -1,6 +1,6 @@
-// Bounded-memory inference (nets/sttr.h: SttrLight::infer) against the model's own forward(): the same bits for
-// odd heights and widths, chunks and tiles that do not divide the image, a batch whose chunks straddle its images,
-// and the budget-driven sizes, whose pool peak stays within the budget.
+// Bounded-memory inference (nets/sttr.h: SttrLight::infer) against the model's own forward(): the same bits
+// for odd heights and widths, chunks and tiles that do not divide the image, a batch whose chunks straddle
+// its images, and the budget-driven sizes, whose pool peak stays within the budget.
 #include <gtest/gtest.h>
 
 #include <cstring>
@@ -59,8 +59,8 @@ void expectSameOutputs(const nets::SttrOutput& a, const nets::SttrOutput& b, con
 TEST(SttrInfer, ChunksAndTilesGiveForwardsBitsAtOddSizes) {
   const nets::SttrLight& m = shippedModel();
   NoGradGuard ng;
-  // 133 x 150: h = 34, w = 38 low-res; 5-row chunks (the last has 4), 37-row tiles (the last has 22), 1-row tiles
-  // near the borders and one tile row shorter than the halo.
+  // 133 x 150: h = 34, w = 38 low-res; 5-row chunks (the last has 4), 37-row tiles (the last has 22), 1-row
+  // tiles near the borders and one tile row shorter than the halo.
   const auto [l, r] = synthPair(133, 150, 401);
   const nets::SttrOutput ref = m.forward(l, r);
   EXPECT_FALSE(ref.disp_low.toHost().empty());
