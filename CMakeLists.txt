@@ -29,6 +29,8 @@ find_package(Threads REQUIRED)
 # data/: image and depth I/O, rectification, feature matching (OpenCV); float EXR depth maps (OpenEXR).
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d videoio)
 find_package(OpenEXR 3 REQUIRED)
+# data/archive: the SCARED sequences' .tar.gz archives (libarchive).
+find_package(LibArchive 3 REQUIRED)
 
 # ASan + UBSan for every target of this project (libraries, endodepth, tests, benchmarks); a UB report aborts.
 # Use a build folder of its own; the run-time options the tests get are in tests/CMakeLists.txt (docs/testing.md).

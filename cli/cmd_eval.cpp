@@ -12,6 +12,7 @@
 #include "cli/sttr_cli.h"
 #include "data/datasets.h"
 #include "data/fs.h"
+#include "data/scared_sequence.h"
 #include "eval/evaluation.h"
 #include "nets/sttr.h"
 #include "runtime/error.h"
@@ -33,12 +34,15 @@ struct EvalCliOptions {
   std::string memory_budget = "1.5G";
   std::string split;           // Hamlyn: a split file (data::DatasetOptions::hamlyn_split)
   bool fill_occluded = false;  // sttr-light: eval::fillOccluded
+  std::string gt_filter = "none";
+  data::BilateralGtFilter bilateral;
+  double min_gt = -1.0;  // < 0: 0.05 for scared-sequence, 0 otherwise
   DeviceFlags device;
   specular::StageConfig despecular;
 };
 
-const std::vector<std::string> kKinds = {"synthetic",  "scared", "hamlyn", "sceneflow",
-                                         "middlebury", "folder", "auto"};
+const std::vector<std::string> kKinds = {"synthetic", "scared",     "scared-sequence", "hamlyn",
+                                         "sceneflow", "middlebury", "folder",          "auto"};
 
 std::string joined(const std::vector<std::string>& v) {
   std::string s;
@@ -80,10 +84,13 @@ void runEval(const EvalCliOptions& o) {
   dopt.hamlyn_depth_scale = o.hamlyn_depth_scale;
   dopt.hamlyn_split = o.split;
   dopt.png_depth_scale = o.png_depth_scale;
+  dopt.gt_filter = data::parseGtFilter(o.gt_filter);
+  dopt.bilateral = o.bilateral;
+  dopt.min_gt_fraction = o.min_gt >= 0 ? o.min_gt : o.dataset == "scared-sequence" ? 0.05 : 0.0;
   const std::string kind = o.dataset == "synthetic" ? "folder" : o.dataset;
   std::unique_ptr<data::Dataset> ds;
   try {
-    ds = data::openDataset(o.data, kind, dopt);
+    ds = data::openAnyDataset(o.data, kind, dopt);
   } catch (const Error& e) {
     throw Error(fmt::format("--data {} (--dataset {}): {}", o.data, o.dataset, e.what()));
   }
@@ -140,6 +147,11 @@ void runEval(const EvalCliOptions& o) {
                o.model == "sgbm" ? fmt::format("--sgbm-invalid {}", eval::sgbmInvalidName(sgbm.invalid))
                : o.fill_occluded ? std::string("occluded, --fill-occluded: filled from the left, or depth 0")
                                  : std::string("scored as depth 0"));
+  }
+  if (!r.skipped.empty()) {
+    fmt::print("{} of the {} selected frames left out (first: {}: {}); listed in metrics.json\n",
+               r.skipped.size(), r.skipped.size() + r.frames.size(), r.skipped.front().name,
+               r.skipped.front().reason);
   }
   fmt::print(
       "occlusion IoU {}; {} frames in {:.1f} s; wrote {}/metrics.json, metrics.csv, frames.csv, table.txt, "
@@ -211,6 +223,25 @@ void registerEval(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--png-depth-scale", o.png_depth_scale, "folder: 16-bit PNG depth/disparity value / scale")
       ->capture_default_str();
+  cmd->add_option("--gt-filter", o.gt_filter,
+                  "GT filter: none or bilateral (removes GT pixels that disagree with their leave-one-out "
+                  "bilateral estimate; docs/data.md)")
+      ->capture_default_str();
+  cmd->add_option("--gt-bf-radius", o.bilateral.radius, "Bilateral GT filter: window radius (px)")
+      ->capture_default_str();
+  cmd->add_option("--gt-bf-sigma-space", o.bilateral.sigma_space, "Bilateral GT filter: spatial sigma (px)")
+      ->capture_default_str();
+  cmd->add_option("--gt-bf-sigma-depth", o.bilateral.sigma_depth, "Bilateral GT filter: depth sigma (mm)")
+      ->capture_default_str();
+  cmd->add_option("--gt-bf-max-diff", o.bilateral.max_diff_mm,
+                  "Bilateral GT filter: remove a pixel more than this many mm from its estimate")
+      ->capture_default_str();
+  cmd->add_option("--gt-bf-min-weight", o.bilateral.min_weight,
+                  "Bilateral GT filter: remove a pixel whose neighbours' weights sum to less (isolated)")
+      ->capture_default_str();
+  cmd->add_option("--min-gt", o.min_gt,
+                  "Leave out frames whose valid GT covers less than this share of the pixels (default: 0.05 "
+                  "for scared-sequence, 0 otherwise)");
   cmd->add_flag("--quiet", o.quiet, "No progress lines");
   cmd->add_option("--sgbm-num-disp", o.sgbm.num_disparities,
                   "SGBM numDisparities, multiple of 16 (0 = per frame from 1.1 x the max GT disparity)")

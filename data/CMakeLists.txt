@@ -21,9 +21,11 @@ target_link_libraries(endodepth_data
   PUBLIC opencv_core opencv_imgproc opencv_imgcodecs opencv_calib3d opencv_features2d fmt::fmt
   PRIVATE OpenEXR::OpenEXR nlohmann_json::nlohmann_json Eigen3::Eigen Threads::Threads endodepth_warnings)
 
-# endodepth_video: stereo video / image-folder input and H.264 / MPEG-4 output (`endodepth video`), on OpenCV's
-# videoio and FFmpeg. A library of its own, so that only what reads or writes video loads FFmpeg (and what FFmpeg
-# loads: glib, libsrt, ...).
-add_library(endodepth_video STATIC stereo_video.cpp)
+# endodepth_video: stereo video / image-folder input and H.264 / MPEG-4 output (`endodepth video`), and the
+# SCARED keyframe sequences (rgb.mp4 with frame_data.tar.gz and scene_points.tar.gz, read through libarchive),
+# on OpenCV's videoio and FFmpeg. A library of its own, so that only what reads or writes video loads FFmpeg
+# (and what FFmpeg loads: glib, libsrt, ...).
+add_library(endodepth_video STATIC archive.cpp scared_sequence.cpp stereo_video.cpp)
 target_include_directories(endodepth_video PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(endodepth_video PUBLIC endodepth_data opencv_videoio PRIVATE endodepth_warnings)
+target_link_libraries(endodepth_video PUBLIC endodepth_data opencv_videoio
+                      PRIVATE LibArchive::LibArchive nlohmann_json::nlohmann_json endodepth_warnings)

@@ -271,6 +271,19 @@ StereoCalib loadStereoCalib(const fs::path& path) {
   return c;
 }
 
+void writeStereoCalib(const fs::path& path, const StereoCalib& c) {
+  validateStereoCalib(c);
+  writeAtomic(path, [&](const fs::path& tmp) {
+    cv::FileStorage out(tmp.string(), cv::FileStorage::WRITE);
+    if (!out.isOpened()) throw Error("OpenCV cannot open it for writing");
+    out << "M1" << c.M1 << "D1" << c.D1 << "M2" << c.M2 << "D2" << c.D2 << "R" << c.R << "T" << c.T;
+    if (c.image_size.area() > 0) {
+      out << "image_size" << cv::Mat(cv::Matx12d(c.image_size.height, c.image_size.width));
+    }
+    out.release();
+  });
+}
+
 // ------------------------------------------------------------------------------------------------- Camera
 void Camera::validate(std::string_view what) const {
   for (auto [v, k] : {std::pair{fx, "fx"}, std::pair{fy, "fy"}, std::pair{cx, "cx"}, std::pair{cy, "cy"},

@@ -32,6 +32,9 @@ struct StereoCalib {
 StereoCalib loadStereoCalib(const fs::path& path);
 // Checks shapes and finiteness (used by the loader; exposed for calibrations built in code).
 void validateStereoCalib(const StereoCalib& c);
+// Writes a raw stereo calibration as OpenCV FileStorage (YAML for .yaml/.yml, else by the extension): keys M1,
+// D1, M2, D2, R (3x3), T (3x1) and, when set, image_size [height, width]; atomic.
+void writeStereoCalib(const fs::path& path, const StereoCalib& c);
 
 struct Camera {
   double fx = 0, fy = 0, cx = 0, cy = 0;  // left (reference) view, pixels

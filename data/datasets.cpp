@@ -6,6 +6,8 @@
 #include <cmath>
 #include <set>
 #include <sstream>
+#include <utility>
+#include <vector>
 
 #include "data/image_io.h"
 #include "data/io_depth.h"
@@ -412,16 +414,31 @@ void finishGt(Sample& s, std::string_view what, bool require_gt) {
   }
 }
 
-Sample loadScaredKeyframe(const ScaredFiles& f, const RectifyOptions& rectify, bool require_gt) {
+namespace {
+// One raw SCARED frame: rectified views, and the points `xyz` (raw left frame, may be empty) moved into the
+// rectified left frame as GT depth and disparity.
+Sample rectifiedScaredSample(const Rectifier& rect, const cv::Mat& left, const cv::Mat& right,
+                             const cv::Mat& xyz, const std::string& name, std::string_view what,
+                             bool require_gt) {
   Sample s;
-  s.name = f.left.parent_path().filename().string();
+  s.name = name;
+  std::tie(s.left, s.right) = rect.rectify(left, right);
+  s.camera = rect.calib().camera;
+  if (!xyz.empty()) {
+    cv::Mat disp;
+    rect.projectPoints(xyz, s.depth_mm, disp);
+  }
+  finishGt(s, what, require_gt);
+  return s;
+}
+}  // namespace
+
+Sample loadScaredKeyframe(const ScaredFiles& f, const RectifyOptions& rectify, bool require_gt) {
   const cv::Mat left = readRgb8(f.left, "SCARED left image");
   const cv::Mat right = readRgb8(f.right, "SCARED right image");
   requireSameSize(left, right, "left image " + f.left.string(), "right image " + f.right.string());
   const StereoCalib calib = loadStereoCalib(f.calib);
   const Rectifier rect(calib, left.size(), rectify);
-  std::tie(s.left, s.right) = rect.rectify(left, right);
-  s.camera = rect.calib().camera;
   std::string gt_what = f.left.string();
   cv::Mat xyz;
   if (!f.xyz_tiff.empty()) {
@@ -438,12 +455,112 @@ Sample loadScaredKeyframe(const ScaredFiles& f, const RectifyOptions& rectify, b
     requireSameSize(left, depth, "left image " + f.left.string(), "depth map " + gt_what);
     xyz = rect.depthToPoints(depth);
   }
-  if (!xyz.empty()) {
-    cv::Mat disp;
-    rect.projectPoints(xyz, s.depth_mm, disp);
+  return rectifiedScaredSample(rect, left, right, xyz, f.left.parent_path().filename().string(), gt_what,
+                               require_gt);
+}
+
+// ---------------------------------------------------------------------------------------------- GT filter
+GtFilter parseGtFilter(const std::string& name) {
+  if (name == "none") return GtFilter::None;
+  if (name == "bilateral") return GtFilter::Bilateral;
+  throw Error(fmt::format("--gt-filter {}: unknown filter (none, bilateral)", name));
+}
+
+void BilateralGtFilter::validate() const {
+  if (radius < 1 || radius > 32) throw Error(fmt::format("--gt-bf-radius {}: must be 1..32 px", radius));
+  for (auto [v, flag] :
+       {std::pair{sigma_space, "--gt-bf-sigma-space"}, std::pair{sigma_depth, "--gt-bf-sigma-depth"},
+        std::pair{max_diff_mm, "--gt-bf-max-diff"}}) {
+    if (!(v > 0) || !std::isfinite(v)) throw Error(fmt::format("{} {}: must be a positive number", flag, v));
   }
-  finishGt(s, gt_what, require_gt);
-  return s;
+  if (!(min_weight >= 0) || !std::isfinite(min_weight))
+    throw Error(fmt::format("--gt-bf-min-weight {}: must be a number >= 0", min_weight));
+}
+
+std::size_t filterGtBilateral(Sample& s, const BilateralGtFilter& f) {
+  f.validate();
+  if (s.depth_mm.empty() || s.valid.empty()) return 0;
+  const int r = f.radius, side = 2 * r + 1, rows = s.depth_mm.rows, cols = s.depth_mm.cols;
+  std::vector<double> spatial(static_cast<std::size_t>(side * side));
+  for (int dy = -r; dy <= r; ++dy) {
+    for (int dx = -r; dx <= r; ++dx) {
+      spatial[static_cast<std::size_t>((dy + r) * side + dx + r)] =
+          std::exp(-(dx * dx + dy * dy) / (2.0 * f.sigma_space * f.sigma_space));
+    }
+  }
+  const double inv_2sd2 = 1.0 / (2.0 * f.sigma_depth * f.sigma_depth);
+  cv::Mat remove(s.depth_mm.size(), CV_8U, cv::Scalar(0));
+  std::size_t removed = 0;
+  for (int y = 0; y < rows; ++y) {
+    for (int x = 0; x < cols; ++x) {
+      if (s.valid.at<std::uint8_t>(y, x) == 0) continue;
+      const double z = s.depth_mm.at<float>(y, x);
+      double sw = 0, swz = 0;
+      for (int dy = -r; dy <= r; ++dy) {
+        const int yy = y + dy;
+        if (yy < 0 || yy >= rows) continue;
+        const float* zr = s.depth_mm.ptr<float>(yy);
+        const std::uint8_t* vr = s.valid.ptr<std::uint8_t>(yy);
+        for (int dx = -r; dx <= r; ++dx) {
+          const int xx = x + dx;
+          if (xx < 0 || xx >= cols || vr[xx] == 0 || (dx == 0 && dy == 0)) continue;
+          const double d = zr[xx] - z;
+          const double w =
+              spatial[static_cast<std::size_t>((dy + r) * side + dx + r)] * std::exp(-d * d * inv_2sd2);
+          sw += w;
+          swz += w * zr[xx];
+        }
+      }
+      if (sw < f.min_weight || !(sw > 0) || std::abs(z - swz / sw) > f.max_diff_mm) {
+        remove.at<std::uint8_t>(y, x) = 255;
+        ++removed;
+      }
+    }
+  }
+  s.depth_mm.setTo(0.0f, remove);
+  if (!s.disparity_px.empty()) s.disparity_px.setTo(0.0f, remove);
+  s.valid.setTo(0, remove);
+  return removed;
+}
+
+namespace {
+// DatasetOptions' GT filter and minimum GT coverage around any dataset.
+class GtOptionsDataset final : public Dataset {
+ public:
+  GtOptionsDataset(std::unique_ptr<Dataset> inner, const DatasetOptions& o)
+      : inner_(std::move(inner)), opt_(o) {}
+  std::string kind() const override { return inner_->kind(); }
+  std::size_t size() const override { return inner_->size(); }
+  std::string name(std::size_t i) const override { return inner_->name(i); }
+  bool streaming() const override { return inner_->streaming(); }
+  Sample load(std::size_t i) const override {
+    Sample s = inner_->load(i);
+    if (!s.hasGt() || !s.skip.empty()) return s;
+    if (opt_.gt_filter == GtFilter::Bilateral) filterGtBilateral(s, opt_.bilateral);
+    const double share =
+        static_cast<double>(cv::countNonZero(s.valid)) / static_cast<double>(s.valid.total());
+    if (share < opt_.min_gt_fraction) {
+      s.skip = fmt::format("GT covers {:.2f} % of the frame{} (under --min-gt {:.2f} %)", 100.0 * share,
+                           opt_.gt_filter == GtFilter::None ? "" : " after the GT filter",
+                           100.0 * opt_.min_gt_fraction);
+    } else if (opt_.require_gt && share == 0) {
+      throw Error(fmt::format("sample '{}': the GT filter removed every GT pixel", s.name));
+    }
+    return s;
+  }
+
+ private:
+  std::unique_ptr<Dataset> inner_;
+  DatasetOptions opt_;
+};
+}  // namespace
+
+std::unique_ptr<Dataset> withGtOptions(std::unique_ptr<Dataset> ds, const DatasetOptions& o) {
+  if (o.gt_filter == GtFilter::Bilateral) o.bilateral.validate();
+  if (!(o.min_gt_fraction >= 0 && o.min_gt_fraction <= 1))
+    throw Error(fmt::format("--min-gt {}: must be a fraction in [0, 1]", o.min_gt_fraction));
+  if (o.gt_filter == GtFilter::None && o.min_gt_fraction == 0) return ds;
+  return std::make_unique<GtOptionsDataset>(std::move(ds), o);
 }
 
 std::unique_ptr<Dataset> openDataset(const fs::path& root, const std::string& kind_in,
@@ -477,7 +594,7 @@ std::unique_ptr<Dataset> openDataset(const fs::path& root, const std::string& ki
                     kind));
   }
   if (ds->size() == 0) throw Error(fmt::format("{}: the {} dataset holds no sample", root.string(), kind));
-  return ds;
+  return withGtOptions(std::move(ds), o);
 }
 
 }  // namespace endodepth::data

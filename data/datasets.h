@@ -34,9 +34,30 @@ struct Sample {
   // Synthetic data only (empty otherwise): clean images and highlight masks.
   cv::Mat left_clean, right_clean, highlight_left, highlight_right;
   Camera camera;  // rectified rig at the image size
+  // Non-empty: the frame is to be left out of evaluation, and why (DatasetOptions::min_gt_fraction).
+  std::string skip;
 
   bool hasGt() const { return !valid.empty(); }
 };
+
+// The bilateral filter that removes noisy GT pixels (`--gt-filter bilateral`; docs/data.md, "GT filter").
+// For every valid GT pixel p, the leave-one-out bilateral estimate over the valid pixels q != p of its
+// (2 radius + 1)^2 window is
+//   z~(p) = sum_q w(p, q) z(q) / sum_q w(p, q),  w = exp(-|p - q|^2 / (2 sigma_space^2)) *
+//                                                   exp(-(z(q) - z(p))^2 / (2 sigma_depth^2)).
+// p is removed (made invalid) when |z(p) - z~(p)| > max_diff_mm, or when sum_q w(p, q) < min_weight (no
+// neighbour on its own surface: an isolated pixel). Kept pixels keep their own value: the filter removes,
+// it does not smooth.
+struct BilateralGtFilter {
+  int radius = 4;            // px: a 9x9 window
+  double sigma_space = 3.0;  // px
+  double sigma_depth = 2.0;  // mm
+  double max_diff_mm = 2.0;  // mm
+  double min_weight = 0.5;   // sum of the neighbours' weights (a full 9x9 window on a plane: ~26)
+  void validate() const;     // throws naming the --gt-bf-* flag that is out of range
+};
+enum class GtFilter { None, Bilateral };
+GtFilter parseGtFilter(const std::string& name);  // "none" | "bilateral"; throws naming --gt-filter
 
 struct DatasetOptions {
   RectifyOptions rectify;                                // SCARED only
@@ -50,6 +71,13 @@ struct DatasetOptions {
   fs::path hamlyn_split;
   double png_depth_scale = 1.0;  // folder: 16-bit PNG depth/disparity scale
   bool require_gt = false;       // throw when a sample has no valid GT pixel
+  // Any kind with depth GT: the GT filter, applied to every sample's depth before the checks below.
+  GtFilter gt_filter = GtFilter::None;
+  BilateralGtFilter bilateral;
+  // Any kind: a sample whose valid GT covers less than this share of its pixels (after the filter) is marked
+  // Sample::skip, with its coverage (0 = keep every sample). STTR's authors left SCARED frames under 5 % out.
+  double min_gt_fraction = 0.0;
+  std::size_t frame_stride = 1;  // scared-sequence: frames 0, stride, 2 * stride, ... of each sequence
 };
 
 class Dataset {
@@ -60,10 +88,15 @@ class Dataset {
   virtual std::string name(std::size_t i) const = 0;
   // Loads sample i; throws endodepth::Error naming the file on bad input.
   virtual Sample load(std::size_t i) const = 0;
+  // True when samples are decoded from a stream (a video, an archive): loading them in increasing order is
+  // cheap, loading one twice or going back costs a re-read, so callers should make one pass.
+  virtual bool streaming() const { return false; }
 };
 
 // Opens a dataset. `kind` is one of "scared", "hamlyn", "sceneflow", "middlebury", "folder" or "auto" (detect
-// from the files present). Throws when the folder matches no layout or holds no sample.
+// from the files present). Throws when the folder matches no layout or holds no sample. The SCARED keyframe
+// sequences (kind "scared-sequence", rgb.mp4 and archives) are read by data/scared_sequence.h, which decodes
+// video; openAnyDataset there takes every kind.
 std::unique_ptr<Dataset> openDataset(const fs::path& root, const std::string& kind = "auto",
                                      const DatasetOptions& options = {});
 std::vector<std::string> datasetKinds();
@@ -83,6 +116,13 @@ struct ScaredFiles {
 };
 Sample loadScaredKeyframe(const ScaredFiles& files, const RectifyOptions& rectify = {},
                           bool require_gt = false);
+
+// The GT filter of DatasetOptions on one sample (depth, disparity and validity updated together); returns the
+// pixels it removed. A sample without depth GT is left as it is.
+std::size_t filterGtBilateral(Sample& s, const BilateralGtFilter& f);
+// Wraps `ds` so that every loaded sample gets DatasetOptions' GT filter and min_gt_fraction (returns `ds`
+// itself when neither is set). openDataset and openAnyDataset apply it.
+std::unique_ptr<Dataset> withGtOptions(std::unique_ptr<Dataset> ds, const DatasetOptions& o);
 
 // Fills disparity from depth (or depth from disparity) and the validity mask; sets invalid values to 0.
 // Throws naming `what` when the maps differ in size from the images or (with `require_gt`) no pixel is valid.

@@ -1,9 +1,11 @@
 #include "data/image_io.h"
 
 #include <fmt/format.h>
+
 #include <unistd.h>
 
 #include <cstdio>
+#include <functional>
 #include <mutex>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -54,30 +56,48 @@ std::string captureStderr(F&& f) {
 
 }  // namespace
 
-cv::Mat decodeImage(const fs::path& path, int flags, std::string_view what, std::string* why) {
-  requireFile(path, what);
+namespace {
+// cv::imread / cv::imdecode behind `decode`, with OpenCV's exceptions and the codecs' stderr turned into
+// messages naming `name`.
+cv::Mat decodeWith(const std::function<cv::Mat()>& decode, std::string_view what, const std::string& name,
+                   std::string* why) {
   cv::Mat m;
   std::string cv_error;
   const std::string said = captureStderr([&] {
     try {
-      m = cv::imread(path.string(), flags);
+      m = decode();
     } catch (const cv::Exception& e) {
       cv_error = e.err.empty() ? e.what() : e.err;
     }
   });
   if (!cv_error.empty()) {
     const bool too_big = cv_error.find("CV_IO_MAX_IMAGE_PIXELS") != std::string::npos;
-    throw Error(fmt::format("{}: cannot decode {}: {}", what, path.string(),
+    throw Error(fmt::format("{}: cannot decode {}: {}", what, name,
                             too_big ? "the image is larger than OpenCV's limit of 2^30 pixels "
                                       "(OPENCV_IO_MAX_IMAGE_PIXELS)"
                                     : cv_error));
   }
   if (m.empty()) {
     if (why != nullptr) *why = said;
-    if (!said.empty()) throw Error(fmt::format("{}: cannot decode {}: {}", what, path.string(), said));
+    if (!said.empty()) throw Error(fmt::format("{}: cannot decode {}: {}", what, name, said));
     return m;
   }
-  if (!said.empty()) std::fprintf(stderr, "endodepth: note: %s: %s\n", path.string().c_str(), said.c_str());
+  if (!said.empty()) std::fprintf(stderr, "endodepth: note: %s: %s\n", name.c_str(), said.c_str());
+  return m;
+}
+}  // namespace
+
+cv::Mat decodeImage(const fs::path& path, int flags, std::string_view what, std::string* why) {
+  requireFile(path, what);
+  return decodeWith([&] { return cv::imread(path.string(), flags); }, what, path.string(), why);
+}
+
+cv::Mat decodeImageBytes(std::string_view bytes, int flags, std::string_view what, const std::string& name) {
+  if (bytes.empty()) throw Error(fmt::format("{}: {} is empty", what, name));
+  // imdecode takes a non-const Mat header; it only reads the buffer.
+  const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data()));
+  cv::Mat m = decodeWith([&] { return cv::imdecode(buf, flags); }, what, name, nullptr);
+  if (m.empty()) throw Error(fmt::format("{}: cannot decode {}", what, name));
   return m;
 }
 

@@ -13,6 +13,9 @@ namespace endodepth::data {
 // into the error message instead of appearing on its own. Returns an empty Mat when the file cannot be decoded
 // and the codec said nothing; `why` then holds the codec's words, if any.
 cv::Mat decodeImage(const fs::path& path, int flags, std::string_view what, std::string* why = nullptr);
+// The same for an image held in memory (cv::imdecode), e.g. a member of an archive; `name` is what the
+// messages call it ("scene_points.tar.gz: scene_points000012.tiff").
+cv::Mat decodeImageBytes(std::string_view bytes, int flags, std::string_view what, const std::string& name);
 
 // Reads a colour image (PNG, JPG, TIFF, ...) as CV_8UC3 RGB. Accepts 3- and 4-channel files (alpha is
 // dropped) and 16-bit colour (scaled to 8 bit). A greyscale file is an error unless `allow_gray` (then it is

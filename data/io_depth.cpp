@@ -165,23 +165,33 @@ void writeExr(const fs::path& path, const cv::Mat& map) {
 }
 
 // ---------------------------------------------------------------------------------------------------- TIFF
-cv::Mat readFloatTiff(const fs::path& path) {
-  cv::Mat m = decodeImage(path, cv::IMREAD_UNCHANGED, "TIFF");
-  if (m.empty()) fail(path, "cannot decode TIFF");
+namespace {
+// Checks a decoded float TIFF and puts its channels in the file's order.
+cv::Mat finishFloatTiff(cv::Mat m, const fs::path& what) {
+  if (m.empty()) fail(what, "cannot decode TIFF");
   if (m.depth() != CV_32F) {
-    fail(path, fmt::format("expected a 32-bit float TIFF, got OpenCV depth code {} with {} channels",
+    fail(what, fmt::format("expected a 32-bit float TIFF, got OpenCV depth code {} with {} channels",
                            m.depth(), m.channels()));
   }
   if (m.channels() != 1 && m.channels() != 3) {
-    fail(path, fmt::format("expected 1 or 3 channels, got {}", m.channels()));
+    fail(what, fmt::format("expected 1 or 3 channels, got {}", m.channels()));
   }
   // OpenCV hands 3-channel TIFFs over in BGR order; restore the file's order (X, Y, Z for SCARED point maps).
   if (m.channels() == 3) cv::cvtColor(m, m, cv::COLOR_BGR2RGB);
   return m;
 }
+}  // namespace
 
-void writeFloatTiff(const fs::path& path, const cv::Mat& map) {
-  requireFloatMap(path, map, true);
+cv::Mat readFloatTiff(const fs::path& path) {
+  return finishFloatTiff(decodeImage(path, cv::IMREAD_UNCHANGED, "TIFF"), path);
+}
+
+cv::Mat decodeFloatTiff(std::string_view bytes, const std::string& name) {
+  return finishFloatTiff(decodeImageBytes(bytes, cv::IMREAD_UNCHANGED, "TIFF", name), name);
+}
+
+std::string encodeFloatTiff(const cv::Mat& map, const std::string& name) {
+  requireFloatMap(name, map, true);
   // OpenCV writes 3-channel data as BGR (swap so the file holds our channel order) and would pick the lossy
   // SGILOG codec for CV_32FC3; ask for lossless Deflate (32946) instead.
   cv::Mat out;  // a new buffer, never a header of `map`
@@ -190,10 +200,14 @@ void writeFloatTiff(const fs::path& path, const cv::Mat& map) {
   } else {
     out = map;
   }
-  const std::vector<int> params = {cv::IMWRITE_TIFF_COMPRESSION, 32946};
-  writeAtomic(path, [&](const fs::path& tmp) {
-    if (!cv::imwrite(tmp.string(), out, params)) throw Error("the TIFF encoder failed");
-  });
+  std::vector<uchar> bytes;
+  if (!cv::imencode(".tiff", out, bytes, {cv::IMWRITE_TIFF_COMPRESSION, 32946}))
+    throw Error(fmt::format("cannot write {}: the TIFF encoder failed", name));
+  return {bytes.begin(), bytes.end()};
+}
+
+void writeFloatTiff(const fs::path& path, const cv::Mat& map) {
+  writeFileAtomic(path, encodeFloatTiff(map, path.string()));
 }
 
 // ---------------------------------------------------------------------------------------------------- PNG 16

@@ -17,6 +17,8 @@
 #pragma once
 
 #include <opencv2/core.hpp>
+#include <string>
+#include <string_view>
 
 #include "data/fs.h"
 
@@ -29,7 +31,11 @@ cv::Mat readExr(const fs::path& path);
 void writeExr(const fs::path& path, const cv::Mat& map);  // CV_32FC1
 
 cv::Mat readFloatTiff(const fs::path& path);  // CV_32FC1 or CV_32FC3
+// The same for a TIFF held in memory (an archive member); `name` is what the messages call it.
+cv::Mat decodeFloatTiff(std::string_view bytes, const std::string& name);
 void writeFloatTiff(const fs::path& path, const cv::Mat& map);
+// The TIFF file writeFloatTiff writes, as bytes (an archive member); `name` is what the messages call it.
+std::string encodeFloatTiff(const cv::Mat& map, const std::string& name);
 
 // 16-bit PNG with a scale: map = value / scale, value 0 -> 0 (invalid).
 cv::Mat readPng16(const fs::path& path, double scale);

@@ -149,6 +149,7 @@ void checkFrames(const data::Dataset& dataset, const std::vector<std::size_t>& s
     } catch (const Error& e) {
       throw Error(fmt::format("{} frame {} ('{}'): {}", dataset.kind(), i, dataset.name(i), e.what()));
     }
+    if (!s.skip.empty()) continue;
     if (!s.hasGt()) {
       throw Error(fmt::format("{} sample '{}' (frame {}): no ground truth to evaluate against",
                               dataset.kind(), s.name, i));
@@ -398,7 +399,7 @@ std::string sequenceOf(const std::string& kind, const std::string& name, const s
 }
 
 float defaultMaxDepth(const std::string& kind) {
-  if (kind == "scared") return 150.0f;
+  if (kind == "scared" || kind == "scared-sequence") return 150.0f;
   if (kind == "hamlyn") return 300.0f;
   return 0.0f;
 }
@@ -425,7 +426,7 @@ EvalResult evaluate(const data::Dataset& dataset, Predictor& predictor, const Ev
     selected.push_back(i);
   }
   if (selected.empty()) throw Error("evaluate: the dataset has no frame to evaluate");
-  checkFrames(dataset, selected, o.progress);
+  if (!dataset.streaming()) checkFrames(dataset, selected, o.progress);
   const std::vector<std::size_t> save =
       o.out.empty() ? std::vector<std::size_t>{} : savedIndices(selected.size(), o.save_frames);
   std::map<std::string, std::size_t> seq_index;
@@ -436,7 +437,16 @@ EvalResult evaluate(const data::Dataset& dataset, Predictor& predictor, const Ev
     FrameResult f;
     f.index = i;
     auto t0 = Clock::now();
-    data::Sample s = dataset.load(i);
+    data::Sample s;
+    try {
+      s = dataset.load(i);
+    } catch (const Error& e) {
+      throw Error(fmt::format("{} frame {} ('{}'): {}", dataset.kind(), i, dataset.name(i), e.what()));
+    }
+    if (!s.skip.empty()) {
+      r.skipped.push_back(SkippedFrame{i, s.name, s.skip});
+      continue;
+    }
     if (!s.hasGt()) {
       throw Error(fmt::format("{} sample '{}' (frame {}): no ground truth to evaluate against",
                               dataset.kind(), s.name, i));
@@ -492,10 +502,15 @@ EvalResult evaluate(const data::Dataset& dataset, Predictor& predictor, const Ev
       }
     }
   }
+  if (r.frames.empty()) {
+    throw Error(fmt::format("{}: every one of the {} selected frame(s) was left out (first: '{}': {})", whole,
+                            n, r.skipped.front().name, r.skipped.front().reason));
+  }
   if (r.all.depth.count == 0 && r.all.disp.count == 0) {
-    throw Error(fmt::format(
-        "{}: no pixel of the {} evaluated frame(s) had valid ground truth{} to score {} against", whole, n,
-        o.max_depth > 0 ? fmt::format(" within {} mm", o.max_depth) : std::string(), r.model));
+    throw Error(
+        fmt::format("{}: no pixel of the {} evaluated frame(s) had valid ground truth{} to score {} against",
+                    whole, r.frames.size(),
+                    o.max_depth > 0 ? fmt::format(" within {} mm", o.max_depth) : std::string(), r.model));
   }
   for (SequenceResult& s : r.sequences) finishMeans(s);
   finishMeans(r.all);
@@ -511,7 +526,11 @@ void writeMetricsJson(const fs::path& path, const EvalResult& r) {
   j["dataset"] = {{"kind", r.dataset_kind},
                   {"root", r.dataset_root},
                   {"frames_in_dataset", r.dataset_frames},
-                  {"frames_evaluated", r.frames.size()}};
+                  {"frames_evaluated", r.frames.size()},
+                  {"frames_skipped", r.skipped.size()}};
+  j["skipped_frames"] = nlohmann::json::array();
+  for (const SkippedFrame& f : r.skipped)
+    j["skipped_frames"].push_back({{"index", f.index}, {"name", f.name}, {"reason", f.reason}});
   j["despecular"] = r.despecular;
   j["max_depth_mm"] = r.max_depth;
   j["max_disp_px"] = r.max_disp;

@@ -121,7 +121,7 @@ class SgbmPredictor final : public Predictor {
 // whole name (each keyframe folder is one sample); any other kind: the name's folder part (everything before the
 // last '/', e.g. Hamlyn "rectified01"), or `whole` when the name has no '/' (a folder dataset is one sequence).
 std::string sequenceOf(const std::string& kind, const std::string& sample_name, const std::string& whole);
-// docs/design.md, "Evaluation": 150 mm for scared, 300 mm for hamlyn, 0 (none) otherwise.
+// docs/design.md, "Evaluation": 150 mm for scared and scared-sequence, 300 mm for hamlyn, 0 (none) otherwise.
 float defaultMaxDepth(const std::string& kind);
 
 struct EvalOptions {
@@ -174,6 +174,12 @@ struct SavedFrame {
   std::size_t points = 0;  // vertices of points.ply
 };
 
+// A selected frame left out of the evaluation (data::Sample::skip: too little GT, or none).
+struct SkippedFrame {
+  std::size_t index = 0;  // in the dataset
+  std::string name, reason;
+};
+
 struct EvalResult {
   std::string model;             // Predictor::name()
   std::string predictor_config;  // Predictor::configJson()
@@ -181,14 +187,17 @@ struct EvalResult {
   float max_depth = 0, max_disp = 0;
   std::size_t dataset_frames = 0;  // frames in the dataset (before stride / max_frames)
   std::vector<FrameResult> frames;
+  std::vector<SkippedFrame> skipped;      // selected but left out, in dataset order
   std::vector<SequenceResult> sequences;  // in order of first appearance
   SequenceResult all;                     // every frame, name "ALL"
   std::vector<SavedFrame> saved;
   double seconds = 0;
 };
 
-// Runs the predictor on every selected frame. Throws endodepth::Error naming the sample when it has no GT or the
-// prediction fails, and when no frame is selected.
+// Runs the predictor on every selected frame. A frame the dataset marks Sample::skip is left out and listed in
+// EvalResult::skipped. Throws endodepth::Error naming the sample when it has no GT or the prediction fails, and
+// when no frame is selected. Every selected frame is loaded and checked before the first prediction, except
+// for a streaming dataset (a video), whose frames are checked as they come.
 EvalResult evaluate(const data::Dataset& dataset, Predictor& predictor, const EvalOptions& options);
 
 // Outputs (atomic writes). metrics.json: everything; metrics.csv: one row per sequence then ALL; frames.csv: one row

@@ -121,6 +121,11 @@ add_dependencies(test_bench endodepth)
 endodepth_add_test(test_video SOURCES cli/test_video.cpp LIBS endodepth_video nlohmann_json::nlohmann_json LABELS cli video)
 target_compile_definitions(test_video PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_video endodepth)
+# `endodepth eval --dataset scared-sequence` on keyframe sequences made from synthetic pairs.
+endodepth_add_test(test_eval_sequences SOURCES cli/test_eval_sequences.cpp LIBS endodepth_video nlohmann_json::nlohmann_json
+                   LABELS cli video)
+target_compile_definitions(test_eval_sequences PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_eval_sequences endodepth)
 
 # --- eval ------------------------------------------------------------------------------------------------------------
 # eval/evaluation.h and `endodepth eval`: oracle / offset metrics, pixel-weighted merging, SGBM and STTR-light
@@ -136,6 +141,10 @@ set_source_files_properties(eval/test_cloud_render.cpp PROPERTIES COMPILE_OPTION
 # --- data ------------------------------------------------------------------------------------------------------------
 endodepth_add_test(test_data SOURCES data/test_io_depth.cpp data/test_calib.cpp data/test_rectify.cpp data/test_fs.cpp
                    data/test_datasets.cpp data/test_synth.cpp data/test_plot.cpp LIBS endodepth_data LABELS data)
+# data/scared_sequence.h, data/archive.h: SCARED keyframe sequences made here from synthetic pairs; the GT filter;
+# evaluate over sequences.
+endodepth_add_test(test_scared_sequence SOURCES data/test_scared_sequence.cpp
+                   LIBS endodepth_video endodepth_eval LABELS data video)
 # data/visualize.h: colour maps, error maps, PLY.
 endodepth_add_test(test_visualize SOURCES data/test_visualize.cpp LIBS endodepth_data LABELS data)
 # data/run_log.h: progress lines and CSV logs that survive a resume.

@@ -8,7 +8,7 @@ packages=(
   # OpenCL: the ICD loader, headers, the C++ bindings and PoCL's CPU device (clinfo for diagnostics)
   ocl-icd-opencl-dev opencl-headers opencl-clhpp-headers pocl-opencl-icd clinfo
   # libraries
-  libeigen3-dev libopencv-dev libopenexr-dev nlohmann-json3-dev libcli11-dev libfmt-dev
+  libeigen3-dev libopencv-dev libopenexr-dev nlohmann-json3-dev libcli11-dev libfmt-dev libarchive-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
 )
