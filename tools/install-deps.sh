@@ -11,6 +11,8 @@ packages=(
   libeigen3-dev libopencv-dev libopenexr-dev nlohmann-json3-dev libcli11-dev libfmt-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
+  # report.html: three.js (copied next to the report) and headless Chromium for its test
+  libjs-three chromium
 )
 
 missing=()
