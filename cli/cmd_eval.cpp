@@ -13,6 +13,7 @@
 #include "data/datasets.h"
 #include "data/fs.h"
 #include "eval/evaluation.h"
+#include "eval/report.h"
 #include "nets/sttr.h"
 #include "runtime/error.h"
 #include "specular/stage.h"
@@ -28,6 +29,7 @@ struct EvalCliOptions {
   std::string all = "pixel", table = "text", sgbm_invalid = "fill";
   double hamlyn_baseline_mm = data::kHamlynDefaultBaselineMm, hamlyn_depth_scale = 1.0, png_depth_scale = 1.0;
   bool quiet = false;
+  bool report = false;  // --report: report.html (eval/report.h)
   eval::SgbmParams sgbm;
   double scale = 1.0;  // sttr-light: input scale of eval::predictSttr
   std::string memory_budget = "1.5G";
@@ -73,6 +75,8 @@ void runEval(const EvalCliOptions& o) {
   eval::SgbmParams sgbm = o.sgbm;
   sgbm.invalid = eval::parseSgbmInvalid(o.sgbm_invalid);
   sgbm.validate();
+
+  if (o.report) eval::requireThreeJs();
 
   data::DatasetOptions dopt;
   dopt.require_gt = true;  // a sample without GT is an error naming its file
@@ -127,10 +131,11 @@ void runEval(const EvalCliOptions& o) {
                            specular::despecularMethodName(stage.method()))
                    .c_str());
   eval::EvalResult r = eval::evaluate(*ds, *predictor, eo);
-  for (eval::SavedFrame& f : r.saved) f.dir = staged.final() / f.dir.lexically_relative(staged.path());
-  eval::writeEvalOutputs(staged.path(), r);
   const std::string label = o.label.empty() ? r.model : o.label;
   const std::string text = eval::formatTable({eval::TableRow{label, r}}, table);
+  if (o.report) eval::writeReport(staged.path(), eval::evalReport(r, staged.path(), text));
+  for (eval::SavedFrame& f : r.saved) f.dir = staged.final() / f.dir.lexically_relative(staged.path());
+  eval::writeEvalOutputs(staged.path(), r);
   data::writeFileAtomic(staged.path() / "table.txt", text);
   staged.commit();
   fmt::print("{}", text);
@@ -146,6 +151,7 @@ void runEval(const EvalCliOptions& o) {
       "{} frame folder(s) under {}/frames\n",
       r.all.disp.has_occlusion ? fmt::format("{:.4f}", r.all.disp.iou()) : std::string("n/a"),
       r.frames.size(), r.seconds, out, r.saved.size(), out);
+  if (o.report) fmt::print("wrote {}/report.html (open it in a browser)\n", out);
   printProfileIfEnabled(o.device);
 }
 
@@ -212,6 +218,9 @@ void registerEval(CLI::App& app) {
   cmd->add_option("--png-depth-scale", o.png_depth_scale, "folder: 16-bit PNG depth/disparity value / scale")
       ->capture_default_str();
   cmd->add_flag("--quiet", o.quiet, "No progress lines");
+  cmd->add_flag("--report", o.report,
+                "Also write report.html (with three.js and report_points.js beside it): the metrics table, "
+                "the saved frames' maps and a 3D view of their predicted and GT point clouds, for a browser");
   cmd->add_option("--sgbm-num-disp", o.sgbm.num_disparities,
                   "SGBM numDisparities, multiple of 16 (0 = per frame from 1.1 x the max GT disparity)")
       ->capture_default_str();

@@ -1,11 +1,13 @@
 // `endodepth infer --model sttr-light`: the official eval()-mode forward of STTR-light on one stereo pair.
 // Writes the full-resolution disparity (after the context adjustment layer) and occlusion as PFM and, with a
-// rectified calibration, depth in mm (EXR and PFM), a depth colour map and a coloured point cloud (PLY).
+// rectified calibration, depth in mm (EXR and PFM), a depth colour map and a coloured point cloud (PLY); with
+// --report also report.html (eval/report.h).
 #include <fmt/core.h>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -19,6 +21,7 @@
 #include "data/visualize.h"
 #include "eval/evaluation.h"
 #include "eval/predict.h"
+#include "eval/report.h"
 #include "nets/sttr.h"
 #include "runtime/autograd.h"
 #include "runtime/error.h"
@@ -32,13 +35,62 @@ struct InferOptions {
   double scale = 1.0;     // input scale of eval::predictSttr
   int sgbm_num_disp = 0;  // --model sgbm: numDisparities (0 = width / 4, rounded up to 16)
   bool fill_occluded = false;
+  bool report = false;                 // --report: report.html
   std::string memory_budget = "1.5G";  // nets::SttrInferOptions::memory_budget
   DeviceFlags device;
   specular::StageConfig despecular;  // --despecular none|classical|net, applied to both views before matching
 };
 
+// report.html: the input, the depth with its colour bar, the point cloud (a picture and the 3D view), the
+// figures of infer.json, the camera and the depth range.
+void writeInferReport(const data::fs::path& dir, const InferOptions& o, const nlohmann::json& j,
+                      const eval::SttrPrediction& p, const cv::Mat& colours, const data::Camera& cam) {
+  eval::Report r;
+  r.title = fmt::format("endodepth infer: {} on {}", o.model, o.left);
+  r.summary = fmt::format("Depth of the rectified pair {} / {} ({}x{}).", o.left, o.right, p.depth.cols,
+                          p.depth.rows);
+  float lo = std::numeric_limits<float>::infinity(), hi = 0;  // of the finite depths > 0
+  for (int y = 0; y < p.depth.rows; ++y) {
+    const float* z = p.depth.ptr<float>(y);
+    for (int x = 0; x < p.depth.cols; ++x) {
+      if (std::isfinite(z[x]) && z[x] > 0) {
+        lo = std::min(lo, z[x]);
+        hi = std::max(hi, z[x]);
+      }
+    }
+  }
+  const data::ValueRange scale = data::depthPercentileRange(p.depth);
+  r.facts = {
+      {"model", o.model},
+      {"left / right", o.left + " / " + o.right},
+      {"calibration", o.calib},
+      {"size", fmt::format("{} x {} px", p.depth.cols, p.depth.rows)},
+      {"camera",
+       fmt::format("fx {:.2f}, fy {:.2f}, cx {:.2f}, cy {:.2f} px; baseline {:.3f} mm; doffs {:.2f} px",
+                   cam.fx, cam.fy, cam.cx, cam.cy, cam.baseline_mm, cam.doffs)},
+      {"depth range", hi > 0 ? fmt::format("{:.2f} .. {:.2f} mm", lo, hi) : std::string("no valid depth")},
+      {"colour scale",
+       fmt::format("{:.2f} .. {:.2f} mm (2nd..98th percentile; near = red)", scale.lo, scale.hi)},
+      {"points", fmt::format("{} (non-occluded pixels with a depth)", j.value("points", std::size_t{0}))},
+  };
+  if (j.contains("weights")) r.facts.emplace_back("weights", j["weights"].get<std::string>());
+  r.facts.emplace_back("scale", fmt::format("{}", o.scale));
+  r.facts.emplace_back("despecular", j["despecular"].get<std::string>());
+  r.facts.emplace_back("fill occluded", o.fill_occluded ? "yes" : "no");
+  r.groups.push_back(
+      {"Input and depth",
+       {{"left image", "left.png", o.left},
+        {"depth", "depth_scale.png", "turbo over the 2nd..98th percentile, near = red; black = no depth"},
+        {"point cloud", "points_view.png", "points.ply from a turned viewpoint"}}});
+  r.clouds.push_back({"prediction", data::cloudFromDepth(p.depth, p.occlusion, colours, cam)});
+  eval::writeReport(dir, r);
+}
+
 void runInfer(InferOptions& o) {
   if (o.model != "sgbm") checkModelName(o.model);
+  if (o.report && o.calib.empty())
+    throw Error("--report needs --calib (the report shows the depth and its point cloud)");
+  if (o.report) eval::requireThreeJs();
   const nets::SttrInferOptions memory = memoryBudgetOf(o.memory_budget);
   StereoPair pair = readSttrPair(o.left, o.right);
   data::Camera cam;
@@ -58,6 +110,7 @@ void runInfer(InferOptions& o) {
   data::StagedDir staged(o.out, "infer");
   applyDeviceFlags(o.device);
   const specular::Despecularizer stage(o.despecular);
+  const cv::Mat input_left = pair.left;
   if (stage.enabled()) {
     pair.left = stage.apply(pair.left);
     pair.right = stage.apply(pair.right);
@@ -116,6 +169,11 @@ void runInfer(InferOptions& o) {
                                  "endodepth infer (STTR-light), units mm");
     j["depth"] = (shown / "depth.exr").string();
   }
+  if (o.report) {
+    data::writeImage8(dir / "left.png", input_left);
+    writeInferReport(dir, o, j, p, pair.left, cam);
+    j["report"] = (shown / "report.html").string();
+  }
   data::writeFileAtomic(dir / "infer.json", j.dump(2) + "\n");
   staged.commit();
   fmt::print("{}\n", j.dump());
@@ -159,6 +217,9 @@ void registerInfer(CLI::App& app) {
          "Run the network on the pair resized by this factor and resize the disparity back (e.g. 0.25 "
          "for 1280x1024 frames with the shipped model, which works best near 320x256)")
       ->capture_default_str();
+  cmd->add_flag("--report", o.report,
+                "Also write report.html (with left.png, three.js and report_points.js beside it): the input, "
+                "the depth, the figures and a 3D view of the point cloud for a browser (needs --calib)");
   addMemoryBudgetFlag(*cmd, o.memory_budget);
   addDespecularFlags(*cmd, o.despecular);
   addDeviceFlags(*cmd, o.device);

@@ -4,7 +4,8 @@
 // optionally beside the rectified left view), DIR/preview.png (its first frame, lossless), DIR/summary.json,
 // optionally per-frame depth EXR and PLY under DIR/frames/, and with --cloud-video DIR/cloud.mp4: the
 // coloured point cloud of each frame rendered on the device (eval/cloud_render.h) from a camera that swings
-// about the scene.
+// about the scene; with --report DIR/report.html (eval/report.h): the preview, the figures of summary.json
+// and a 3D view of the first frame's point cloud.
 //
 // A frame that cannot be decoded or predicted stops the run: the frames before it stay written (the video is
 // finished, summary.json names the frame and the error), and the command exits with status 1.
@@ -28,6 +29,7 @@
 #include "data/visualize.h"
 #include "eval/cloud_render.h"
 #include "eval/predict.h"
+#include "eval/report.h"
 #include "nets/sttr.h"
 #include "runtime/error.h"
 #include "specular/stage.h"
@@ -39,7 +41,7 @@ struct VideoOptions {
   std::string left, right, layout = "top-bottom", out, calib, weights, depth_range = "auto";
   int start = 0, frames = 0, stride = 1;
   double scale = 1.0, fps = 25.0;
-  bool beside = false, exr = false, ply = false, fill_occluded = false, cloud_video = false;
+  bool beside = false, exr = false, ply = false, fill_occluded = false, cloud_video = false, report = false;
   double orbit_deg = 30.0, orbit_pitch = -20.0;
   int orbit_period = 90, point_size = 2;
   std::string background = "40,40,40";
@@ -112,6 +114,36 @@ void extend(const cv::Mat& m, const cv::Mat& kept, double& lo, double& hi) {
   }
 }
 
+// report.html: the first frame (its left view, its colour map, its cloud's picture with --cloud-video), the
+// figures of summary.json and, with a calibration, the 3D view of the first frame's point cloud.
+void writeVideoReport(const data::fs::path& dir, const VideoOptions& o, const nlohmann::ordered_json& j,
+                      std::optional<data::Cloud> first_cloud) {
+  eval::Report r;
+  r.title = fmt::format("endodepth video: {}", j["input"].get<std::string>());
+  r.summary = fmt::format("{} frame(s) of {}, {} x {} px, {} shown{}.", j["frames"].get<int>(),
+                          j["input"].get<std::string>(), j["width"].get<int>(), j["height"].get<int>(),
+                          j["shows"].get<std::string>(),
+                          j.contains("stopped") ? "; the run stopped at a broken frame" : "");
+  for (const auto& [key, value] : j.items()) {
+    if (key == "video" || key == "preview" || key == "cloud_video") continue;  // the files are linked below
+    if (value.is_string()) {
+      r.facts.emplace_back(key, value.get<std::string>());
+    } else if (value.is_number_float()) {
+      r.facts.emplace_back(key, fmt::format("{:.6g}", value.get<double>()));  // as summary.json, shorter
+    } else {
+      r.facts.emplace_back(key, value.dump(-1, ' ', false, nlohmann::ordered_json::error_handler_t::replace));
+    }
+  }
+  eval::ReportGroup g{"The first frame",
+                      {{"left view", "preview_left.png", "the first frame's (rectified) left view"},
+                       {j["shows"].get<std::string>(), "preview.png",
+                        "the first frame of depth.mp4 with the video's fixed colour scale"}}};
+  if (o.cloud_video) g.images.push_back({"point cloud", "cloud_preview.png", "the first frame of cloud.mp4"});
+  r.groups.push_back(std::move(g));
+  if (first_cloud) r.clouds.push_back({"the first frame", std::move(*first_cloud)});
+  eval::writeReport(dir, r);
+}
+
 void runVideo(VideoOptions& o) {
   const nets::SttrInferOptions memory = memoryBudgetOf(o.memory_budget);
   const std::optional<data::ValueRange> fixed_range = parseRange(o.depth_range);
@@ -121,6 +153,7 @@ void runVideo(VideoOptions& o) {
   if (o.point_size < 1 || o.point_size > 16)
     throw Error(fmt::format("--point-size {}: must be in 1..16", o.point_size));
   if (o.orbit_period < 1) throw Error(fmt::format("--orbit-period {}: must be at least 1", o.orbit_period));
+  if (o.report) eval::requireThreeJs();
   data::StereoSourceOptions so;
   so.layout = data::parseStereoLayout(o.layout);
   so.left = o.left;
@@ -155,6 +188,7 @@ void runVideo(VideoOptions& o) {
   std::optional<data::ValueRange> range = fixed_range;
   double lo = std::numeric_limits<double>::infinity(), hi = 0;
   std::string stopped;
+  std::optional<data::Cloud> first_cloud;  // --report with a calibration
   const int announced = source.selectedFrames();
   data::Progress progress(announced > 0 ? announced : 0, 0, 2.0, "frame");
   data::StereoFrame f;
@@ -186,6 +220,11 @@ void runVideo(VideoOptions& o) {
       if (!writer) {
         writer.emplace(dir / "depth.mp4", source.fps() / o.stride, pic.size());
         data::writeImage8(dir / "preview.png", pic);  // the first frame, lossless
+        if (o.report) {
+          data::writeImage8(dir / "preview_left.png", left);
+          if (depth_shown)
+            first_cloud = data::cloudFromDepth(p.depth, o.fill_occluded ? cv::Mat() : p.occlusion, left, cam);
+        }
       }
       writer->write(pic);
       if (o.cloud_video) {  // the coloured point cloud, seen from a camera swinging about the scene
@@ -259,6 +298,10 @@ void runVideo(VideoOptions& o) {
   if (!stopped.empty()) {
     j["stopped"] = {{"after_frames", done}, {"error", stopped}};
   }
+  if (o.report) {
+    writeVideoReport(dir, o, j, std::move(first_cloud));
+    j["report"] = (staged.final() / "report.html").string();
+  }
   data::writeFileAtomic(dir / "summary.json", j.dump(2) + "\n");
   staged.commit();
   fmt::print("{}\n", j.dump());
@@ -331,6 +374,10 @@ void registerVideo(CLI::App& app) {
   cmd->add_option("--point-size", o.point_size, "--cloud-video: splat size in pixels")->capture_default_str();
   cmd->add_option("--background", o.background, "--cloud-video: background colour R,G,B")
       ->capture_default_str();
+  cmd->add_flag("--report", o.report,
+                "Also write report.html (with preview_left.png, three.js and report_points.js beside it): "
+                "the first frame, the figures of summary.json and, with --calib, a 3D view of the first "
+                "frame's point cloud, for a browser");
   addMemoryBudgetFlag(*cmd, o.memory_budget);
   addDespecularFlags(*cmd, o.despecular);
   addDeviceFlags(*cmd, o.device);

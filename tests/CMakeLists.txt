@@ -130,9 +130,11 @@ endodepth_add_test(test_eval SOURCES eval/test_eval.cpp LIBS endodepth_eval nloh
 target_compile_definitions(test_eval PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_eval endodepth)
 # report.html (eval/report.h): structure, escaping, the point data, three.js copied; the page in headless Chromium
-# (skipped without a chromium binary): no error, a drawn canvas.
+# (skipped without a chromium binary), also `eval --report`'s: no error, a drawn canvas.
 endodepth_add_test(test_report SOURCES eval/test_report.cpp LIBS endodepth_eval endodepth_data
                    nlohmann_json::nlohmann_json LABELS eval report)
+target_compile_definitions(test_report PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
+add_dependencies(test_report endodepth)
 # Point-cloud splatting on the device against a host reference with the same float operations.
 endodepth_add_test(test_cloud_render SOURCES eval/test_cloud_render.cpp LIBS endodepth_eval endodepth_data LABELS eval kernels)
 set_source_files_properties(eval/test_cloud_render.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")

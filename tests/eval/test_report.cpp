@@ -8,6 +8,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -24,6 +25,10 @@
 #include "runtime/error.h"
 #include "tests/support/cli_run.h"
 #include "tests/support/fixtures.h"
+
+#ifndef ENDODEPTH_BINARY
+#define ENDODEPTH_BINARY "endodepth"
+#endif
 
 namespace endodepth::eval {
 namespace {
@@ -292,7 +297,7 @@ std::string consoleLines(const std::string& log) {
 }
 
 // The page loaded without an error (its marker, no console message) and its canvas, where the page says it is and
-// inside the window, shows the cloud: at least 2 % of its pixels differ from the background (40, 40, 40).
+// inside the window, shows the cloud: at least 10 % of its pixels differ from the background (40, 40, 40).
 void expectLoadedAndDrawn(const PageRun& run) {
   ASSERT_EQ(run.status, 0) << "chromium failed or timed out\n" << run.log;
   EXPECT_EQ(statusAttribute(run.dom, "data-state"), "ok") << run.dom.substr(0, 3000);
@@ -315,7 +320,8 @@ void expectLoadedAndDrawn(const PageRun& run) {
       if (std::abs(p[0] - 40) + std::abs(p[1] - 40) + std::abs(p[2] - 40) > 30) ++drawn;
     }
   }
-  EXPECT_GE(drawn, w * h / 50) << "canvas " << w << "x" << h << " at " << x << "," << y;
+  std::printf("canvas %dx%d at %d,%d: %.1f %% of its pixels drawn\n", w, h, x, y, 100.0 * drawn / (w * h));
+  EXPECT_GE(drawn, w * h / 10) << "canvas " << w << "x" << h << " at " << x << "," << y;
   EXPECT_LT(drawn, w * h) << "the background shows too";
 }
 
@@ -356,7 +362,30 @@ TEST(ReportChromium, LoadsWithoutErrorsAndDrawsTheCloud) {
   r.clouds.push_back({"surface", surfaceCloud(cam)});
   writeReport(t.path() / "out", r);
 
-  // 19200 points of 2 x 2 px over a canvas the cloud fills: about 7 % of it.
+  // 19200 points seen from the side: about 44 % of the canvas drawn (eval's page below: about 28 %).
+  expectLoadedAndDrawn(openPage(chromium, t.path() / "out" / "report.html", t.path()));
+}
+
+// The report of the command itself (every picture it links exists, two clouds): `eval --report` with SGBM on a
+// one-pair synthetic dataset.
+TEST(ReportChromium, EvalReportLoadsWithoutErrorsAndDrawsTheCloud) {
+  const std::string chromium = findChromium();
+  if (chromium.empty())
+    GTEST_SKIP() << "no chromium binary (chromium, chromium-browser, google-chrome) on the PATH";
+  TempDir t("chromium_eval");
+  const std::string bin = ENDODEPTH_BINARY, d = t.path().string();
+  const testing::CliResult s = testing::runCli(
+      bin, "synth --out " + d + "/s --size 160x128 --count 1 --seed 5 --quiet --kind laparoscopy");
+  ASSERT_EQ(s.status, 0) << s.out;
+  const testing::CliResult e =
+      testing::runCli(bin, "eval --dataset synthetic --data " + d +
+                               "/s --model sgbm --save-frames 1 --quiet --report --out " + d + "/out");
+  ASSERT_EQ(e.status, 0) << e.out;
+  EXPECT_NE(e.out.find("report.html"), std::string::npos) << e.out;
+  const std::string html = testing::readFileBytes(t.path() / "out" / "report.html");
+  EXPECT_NE(html.find("<pre>"), std::string::npos) << "the metrics table";
+  EXPECT_NE(html.find("error_color.png"), std::string::npos) << "the error map";
+  EXPECT_EQ(readClouds(t.path() / "out" / "report_points.js").size(), 2u) << "prediction and GT";
   expectLoadedAndDrawn(openPage(chromium, t.path() / "out" / "report.html", t.path()));
 }
 

@@ -107,6 +107,13 @@ const Case kCases[] = {
      "disparity.pfm,occlusion.pfm,depth.exr,depth_scale.png,points.ply,infer.json"},
     {"InferReplacesItsOwnOutput", "infer --model sgbm --left {F}/left.png --right {F}/right.png --out {O}", 0, "disparity.pfm", "",
      "mkdir -p {O} && echo infer > {O}/.endodepth-output && echo old > {O}/stale.txt", "disparity.pfm,!stale.txt"},
+    // --- infer --report: report.html with its assets, or nothing at all ---------------------------------------
+    {"InferReportWritesAll", "infer --weights {F}/w.safetensors --left {F}/left.png --right {F}/right.png --calib {F}/calib.json --out {O} --report", 0, "report.html", "", "",
+     "report.html,report_points.js,three.min.js,OrbitControls.js,left.png,depth_scale.png,points_view.png,points.ply,infer.json"},
+    {"InferReportNeedsCalib", "infer --left {F}/left.png --right {F}/right.png --out {O} --report", 1, "--report needs --calib"},
+    {"InferReportNoThreeJs", "infer --left {F}/left.png --right {F}/right.png --calib {F}/calib.json --out {O} --report", 1,
+     "--report: three.js not found: {T}/none/three.min.js", "ENDODEPTH_THREE_JS={T}/none"},
+    {"InferReportNaNWeights", "infer --weights {F}/nan.safetensors --left {F}/left.png --right {F}/right.png --calib {F}/calib.json --out {O} --report", 1, "holds a non-finite value"},
 
     // --- eval ------------------------------------------------------------------------------------------------
     {"EvalDataMissing", "eval --dataset synthetic --data {F}/nope --out {O}", 1, "--data {F}/nope: not a directory"},
@@ -126,6 +133,8 @@ const Case kCases[] = {
     {"EvalReplacesStaleResults", "eval --dataset synthetic --data {F}/s --model sgbm --out {O} --quiet", 0, "ALL", "",
      "mkdir -p {O}/frames/old && echo eval > {O}/.endodepth-output && echo old > {O}/metrics.json && echo old > {O}/frames/old/x",
      "metrics.json,table.txt,!frames/old"},
+    {"EvalReportWritesAll", "eval --dataset synthetic --data {F}/s --model sgbm --save-frames 1 --out {O} --quiet --report", 0, "report.html", "", "",
+     "report.html,report_points.js,three.min.js,OrbitControls.js,table.txt"},
 
     // --- rectify ---------------------------------------------------------------------------------------------
     {"RectifyOutHoldsRaw", "rectify --calib {T}/stereo.yaml --left {T}/l.png --right {T}/r.png --out {T}", 1, "holds --left", "",
@@ -202,6 +211,12 @@ const Case kCases[] = {
     {"VideoBadDepthRange", "video --left {F}/left.png --depth-range 0:0 --out {O}", 1, "--depth-range '0:0'"},
     {"VideoFoldersWrite", "video --left {T}/l --right {T}/r --layout folders --calib {F}/calib.json --out {O}", 0, "\"frames\":1",
      "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/right.png {T}/r/a.png", "depth.mp4,preview.png,summary.json"},
+    {"VideoReportWritesAll", "video --left {T}/l --right {T}/r --layout folders --calib {F}/calib.json --out {O} --report", 0, "report.html",
+     "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/right.png {T}/r/a.png",
+     "report.html,preview_left.png,preview.png,report_points.js,three.min.js,OrbitControls.js"},
+    {"VideoReportWithoutCalib", "video --left {T}/l --right {T}/r --layout folders --out {O} --report", 0, "report.html",
+     "", "mkdir -p {T}/l {T}/r && cp {F}/left.png {T}/l/a.png && cp {F}/right.png {T}/r/a.png",
+     "report.html,preview_left.png,preview.png,!report_points.js,!three.min.js"},
     {"EvalWrongLayout", "eval --dataset scared --data {F}/s --out {O}", 1, "holds no sample"},
     {"InferSpecularWeightsAreSttr", "infer --left {F}/left.png --right {F}/right.png --out {O} --despecular net --despecular-weights {F}/w.safetensors", 1, "not a specularity network"},
     {"TrainResumeNoValidCheckpoint", "train --resume {T}/run --dataset synthetic --data {F}/s --steps 2", 1, "none of its 2 checkpoints is usable", "",
