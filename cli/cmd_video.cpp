@@ -115,9 +115,10 @@ void extend(const cv::Mat& m, const cv::Mat& kept, double& lo, double& hi) {
 }
 
 // report.html: the first frame (its left view, its colour map, its cloud's picture with --cloud-video), the
-// figures of summary.json and, with a calibration, the 3D view of the first frame's point cloud.
+// figures of summary.json, the (rectified) camera and, with a calibration, the 3D view of the first frame's
+// point cloud.
 void writeVideoReport(const data::fs::path& dir, const VideoOptions& o, const nlohmann::ordered_json& j,
-                      std::optional<data::Cloud> first_cloud) {
+                      const std::optional<data::Camera>& camera, std::optional<data::Cloud> first_cloud) {
   eval::Report r;
   r.title = fmt::format("endodepth video: {}", j["input"].get<std::string>());
   r.summary = fmt::format("{} frame(s) of {}, {} x {} px, {} shown{}.", j["frames"].get<int>(),
@@ -133,6 +134,12 @@ void writeVideoReport(const data::fs::path& dir, const VideoOptions& o, const nl
     } else {
       r.facts.emplace_back(key, value.dump(-1, ' ', false, nlohmann::ordered_json::error_handler_t::replace));
     }
+  }
+  if (camera) {
+    r.facts.emplace_back(
+        "camera",
+        fmt::format("fx {:.2f}, fy {:.2f}, cx {:.2f}, cy {:.2f} px; baseline {:.3f} mm; doffs {:.2f} px",
+                    camera->fx, camera->fy, camera->cx, camera->cy, camera->baseline_mm, camera->doffs));
   }
   eval::ReportGroup g{"The first frame",
                       {{"left view", "preview_left.png", "the first frame's (rectified) left view"},
@@ -299,7 +306,7 @@ void runVideo(VideoOptions& o) {
     j["stopped"] = {{"after_frames", done}, {"error", stopped}};
   }
   if (o.report) {
-    writeVideoReport(dir, o, j, std::move(first_cloud));
+    writeVideoReport(dir, o, j, rig.camera, std::move(first_cloud));
     j["report"] = (staged.final() / "report.html").string();
   }
   data::writeFileAtomic(dir / "summary.json", j.dump(2) + "\n");

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <bit>
+#include <cctype>
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
@@ -33,7 +34,7 @@ std::string jsonString(const std::string& text) {
   return nlohmann::json(text).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
 }
 
-// Appends the little-endian bytes of the kept points' positions (3 float32 each) or colours (3 uint8 each).
+// The little-endian bytes of the kept points' positions (3 float32 each) or colours (3 uint8 each).
 std::string positionBytes(const data::Cloud& c, const std::vector<std::size_t>& kept) {
   std::string bytes(kept.size() * 3 * sizeof(float), '\0');
   char* out = bytes.data();
@@ -121,7 +122,9 @@ constexpr const char* kErrorCapture = R"JS(
     if (t && t !== window && (t.src || t.href)) window.reportError('cannot load ' + (t.src || t.href));
     else window.reportError(e.message + (e.filename ? ' (' + e.filename + ':' + e.lineno + ')' : ''));
   }, true);
-  window.addEventListener('unhandledrejection', function (e) { window.reportError('unhandled: ' + e.reason); });
+  window.addEventListener('unhandledrejection', function (e) {
+    window.reportError('unhandled: ' + e.reason);
+  });
   ['error', 'warn'].forEach(function (k) {
     var original = console[k];
     console[k] = function () {
@@ -149,8 +152,9 @@ function reportReady(text, canvas) {
 }
 )JS";
 
-// The 3D view: one WebGL canvas, a button per cloud (the view is kept when switching, so that a prediction and
-// its ground truth are compared from the same side), the point size, the camera's own view and a turned one.
+// The 3D view: one WebGL canvas, a button per cloud (the view is kept when switching, so that a prediction
+// and its ground truth are compared from the same side), the point size, the camera's own view and a turned
+// one.
 constexpr const char* kViewer = R"JS(
 (function () {
   var clouds = window.endodepthClouds || [];

@@ -1,8 +1,8 @@
 // report.html (eval/report.h): the page's structure, escaping, the point data decoding to the points given
 // (subsampled as stated), three.js copied beside it; and the page opened by headless Chromium from file://:
 // it loads without an error (the page's own error marker in the DOM, and no console message at all) and its
-// canvas shows the cloud (pixels other than the background in a screenshot). The Chromium tests are skipped when
-// no chromium binary exists (tools/install-deps.sh installs it); see docs/testing.md.
+// canvas shows the cloud (pixels other than the background in a screenshot). The Chromium tests are skipped
+// when no chromium binary exists (tools/install-deps.sh installs it); see docs/testing.md.
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -234,7 +234,7 @@ TEST(Report, MissingThreeJsIsAClearErrorAndWritesNothing) {
   EXPECT_NO_THROW(requireThreeJs());
 }
 
-// --- headless Chromium ---------------------------------------------------------------------------------------------
+// --- headless Chromium -------------------------------------------------------------------------------------
 
 // $ENDODEPTH_CHROMIUM, else the first of chromium, chromium-browser, google-chrome on the PATH; "" when none.
 std::string findChromium() {
@@ -252,9 +252,9 @@ struct PageRun {
   cv::Mat shot;  // BGR
 };
 
-// Opens `page` headless (root needs --no-sandbox; WebGL on the CPU through SwiftShader), dumps the DOM after the
-// load event, takes a screenshot of the window, with console messages logged to stderr. Never longer than the
-// timeout.
+// Opens `page` headless (root needs --no-sandbox; WebGL on the CPU through SwiftShader), dumps the DOM after
+// the load event, takes a screenshot of the window, with console messages logged to stderr. Never longer than
+// the timeout.
 PageRun openPage(const std::string& chromium, const fs::path& page, const fs::path& scratch) {
   const fs::path shot = scratch / "shot.png";
   const std::string cmd =
@@ -273,7 +273,7 @@ PageRun openPage(const std::string& chromium, const fs::path& page, const fs::pa
   return r;
 }
 
-// The attributes of <p id="report-status" ...> in a dumped DOM.
+// An attribute of <p id="report-status" ...> in a dumped DOM ("" when it has none).
 std::string statusAttribute(const std::string& dom, const std::string& name) {
   std::smatch m;
   if (!std::regex_search(dom, m, std::regex("<p id=\"report-status\"[^>]*>"))) return "<no status element>";
@@ -296,8 +296,9 @@ std::string consoleLines(const std::string& log) {
   return lines;
 }
 
-// The page loaded without an error (its marker, no console message) and its canvas, where the page says it is and
-// inside the window, shows the cloud: at least 10 % of its pixels differ from the background (40, 40, 40).
+// The page loaded without an error (its marker, no console message) and its canvas, where the page says it is
+// and inside the window, shows the cloud: at least 10 % of its pixels differ from the background colour
+// (40, 40, 40).
 void expectLoadedAndDrawn(const PageRun& run) {
   ASSERT_EQ(run.status, 0) << "chromium failed or timed out\n" << run.log;
   EXPECT_EQ(statusAttribute(run.dom, "data-state"), "ok") << run.dom.substr(0, 3000);
@@ -366,8 +367,8 @@ TEST(ReportChromium, LoadsWithoutErrorsAndDrawsTheCloud) {
   expectLoadedAndDrawn(openPage(chromium, t.path() / "out" / "report.html", t.path()));
 }
 
-// The report of the command itself (every picture it links exists, two clouds): `eval --report` with SGBM on a
-// one-pair synthetic dataset.
+// The report of the command itself (every picture it links exists, two clouds): `eval --report` with SGBM on
+// a one-pair synthetic dataset.
 TEST(ReportChromium, EvalReportLoadsWithoutErrorsAndDrawsTheCloud) {
   const std::string chromium = findChromium();
   if (chromium.empty())
