@@ -86,7 +86,7 @@ void writeReport(const std::filesystem::path& dir, const Report& report, const R
 // `dir` is the folder the outputs are in now (the frames' SavedFrame::dir are inside it).
 Report evalReport(const EvalResult& result, const std::filesystem::path& dir, const std::string& table);
 
-// Helpers, public for the tests.
+// The pieces of the page, public for the tests.
 // Text for HTML content and attribute values: & < > " ' as character references.
 std::string htmlEscape(std::string_view text);
 // A relative path for an href/src attribute: each byte outside [A-Za-z0-9-._~/] percent-encoded.

@@ -97,7 +97,7 @@ data::Cloud rampCloud(std::size_t n) {
   return c;
 }
 
-TEST(ReportHelpers, EscapingEncodingAndSubsampling) {
+TEST(ReportPieces, EscapingEncodingAndSubsampling) {
   EXPECT_EQ(htmlEscape("a<b>&\"c\"'d'"), "a&lt;b&gt;&amp;&quot;c&quot;&#39;d&#39;");
   EXPECT_EQ(htmlEscape("plain text"), "plain text");
   EXPECT_EQ(urlPath("frames/0001_a b/left.png"), "frames/0001_a%20b/left.png");
