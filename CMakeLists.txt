@@ -31,6 +31,12 @@ find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d feature
 find_package(OpenEXR 3 REQUIRED)
 # data/archive: the SCARED sequences' .tar.gz archives (libarchive).
 find_package(LibArchive 3 REQUIRED)
+# train/distributed: data-parallel training over MPI (docs/distributed.md); optional: without MPI, `train` runs as
+# one process and refuses a launch with several ranks.
+option(ENDODEPTH_WITH_MPI "Build data-parallel training on MPI when MPI is found" ON)
+if(ENDODEPTH_WITH_MPI)
+  find_package(MPI COMPONENTS CXX)
+endif()
 
 # ASan + UBSan for every target of this project (libraries, endodepth, tests, benchmarks); a UB report aborts.
 # Use a build folder of its own; the run-time options the tests get are in tests/CMakeLists.txt (docs/testing.md).

@@ -2,11 +2,19 @@
 // docs/training.md describes the recipe, the flags and the run folder).
 #include <fmt/core.h>
 
+#include <algorithm>
+#include <cstdio>
 #include <cstdlib>
+#include <memory>
+#include <string>
+#include <vector>
 
 #include "cli/common.h"
 #include "cli/sttr_cli.h"
+#include "runtime/context.h"
+#include "runtime/device.h"
 #include "runtime/error.h"
+#include "train/distributed.h"
 #include "train/trainer.h"
 
 namespace endodepth::cli {
@@ -14,6 +22,7 @@ namespace {
 
 struct TrainFlags {
   DeviceFlags dev;
+  std::string rank_devices;  // data parallel: one device spec per rank, comma-separated
   train::TrainConfig cfg;
   std::string data, val, out, init, resume;
   std::string crop = "256x512";
@@ -30,8 +39,89 @@ std::int64_t envStep(const char* name) {
   return s;
 }
 
+std::vector<std::string> splitList(const std::string& text) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  while (start <= text.size()) {
+    const std::size_t end = std::min(text.find(',', start), text.size());
+    out.push_back(text.substr(start, end - start));
+    start = end + 1;
+  }
+  return out;
+}
+
+// The device of this rank: its entry of --rank-devices, or the local rank modulo the devices --device matches
+// (several ranks may share a device).
+DeviceFlags rankDevice(const TrainFlags& f, const train::Comm& comm) {
+  DeviceFlags d = f.dev;
+  if (!f.rank_devices.empty()) {
+    const std::vector<std::string> specs = splitList(f.rank_devices);
+    if (static_cast<int>(specs.size()) < comm.size()) {
+      throw Error(fmt::format("--rank-devices {}: names {} device(s) for {} ranks (one per rank)",
+                              f.rank_devices, specs.size(), comm.size()));
+    }
+    d.device = specs[static_cast<std::size_t>(comm.rank())];
+    try {
+      selectFrom(listDevices(), d.device);
+    } catch (const Error& e) {
+      throw Error(fmt::format("--rank-devices {} (rank {}): {}", f.rank_devices, comm.rank(), e.what()));
+    }
+  } else if (comm.distributed()) {
+    const std::vector<DeviceInfo> m = matchingDevices(listDevices(), effectiveDeviceSpec(f.dev.device));
+    d.device = m[static_cast<std::size_t>(comm.localRank()) % m.size()].id();
+  }
+  return d;
+}
+
+void trainOnRanks(TrainFlags& f, const std::shared_ptr<train::Comm>& comm);
+
 void runTrainCommand(TrainFlags& f) {
+  const std::shared_ptr<train::Comm> comm = train::worldComm();
+  if (!comm->distributed()) {
+    trainOnRanks(f, comm);
+    return;
+  }
+  try {
+    trainOnRanks(f, comm);
+  } catch (const std::exception& e) {
+    // Raised on every rank together (train::agree, or a non-finite value seen through a reduction): rank 0
+    // reports it, and every rank waits for the others' clean-up before exiting with status 1 (Open MPI ends
+    // the job as soon as one rank exits with an error).
+    const bool together = dynamic_cast<const train::CollectiveError*>(&e) != nullptr ||
+                          dynamic_cast<const train::NonFiniteError*>(&e) != nullptr;
+    if (together) {
+      if (comm->rank() == 0) {
+        std::fflush(stdout);
+        fmt::print(stderr, "endodepth: error: {}\n", e.what());
+        std::fflush(stderr);
+      }
+      try {
+        comm->barrier();
+      } catch (...) {
+      }
+      train::shutdownWorld();
+      throw QuietExit{1};
+    }
+    // This rank alone: the others would wait for it in the next reduction, so the whole job ends now.
+    std::fflush(stdout);
+    fmt::print(stderr, "endodepth: error (rank {} of {}): {}; stopping every rank\n", comm->rank(),
+               comm->size(), e.what());
+    std::fflush(stderr);
+    if (Context::created()) {
+      try {
+        Context::global().finish();
+      } catch (...) {
+      }
+    }
+    comm->abort(1);
+  }
+  comm->barrier();
+  train::shutdownWorld();
+}
+
+void trainOnRanks(TrainFlags& f, const std::shared_ptr<train::Comm>& comm) {
   train::TrainConfig& c = f.cfg;
+  c.comm = comm;
   checkModelName(c.model);
   c.data = f.data;
   c.val_data = f.val;
@@ -44,10 +134,21 @@ void runTrainCommand(TrainFlags& f) {
   c.augment = !f.no_augment;
   c.loss.parseSttrWeights(f.loss);
   c.debug_nan_step = envStep("ENDODEPTH_DEBUG_NAN_STEP");
-  c.validate();  // flag errors before the device starts
-  applyDeviceFlags(f.dev);
+  c.debug_nan_rank = static_cast<int>(envStep("ENDODEPTH_DEBUG_NAN_RANK")) - 1;
+  // Flag and device errors before training; under MPI every rank learns of any rank's (train::agree).
+  std::string error;
+  DeviceFlags dev;
+  try {
+    c.validate();
+    dev = rankDevice(f, *comm);
+    applyDeviceFlags(dev);
+  } catch (const Error& e) {
+    if (!comm->distributed()) throw;
+    error = e.what();
+  }
+  train::agree(*comm, error);
   train::runTraining(c);
-  printProfileIfEnabled(f.dev);
+  printProfileIfEnabled(dev);
 }
 
 }  // namespace
@@ -84,7 +185,20 @@ void registerTrain(CLI::App& app) {
   cmd->add_option("--crop", f.crop,
                   "Random training crop HxW (>= 128x128, clamped to the image; 0x0 = whole)")
       ->capture_default_str();
-  cmd->add_option("--batch", c.batch, "Samples per step (of one crop size)")->capture_default_str();
+  cmd->add_option("--batch", c.batch,
+                  "Samples per step (of one crop size); under MPI the global batch, a multiple of the ranks")
+      ->capture_default_str();
+  cmd->add_option(
+         "--micro-batch", c.micro_batch,
+         "Samples per forward pass, gradients accumulated (0 = a rank's whole share); a batch of B in "
+         "micro-batches of m trains as B/m ranks would")
+      ->capture_default_str();
+  cmd->add_option("--rank-devices", f.rank_devices,
+                  "Under MPI: one device per rank, comma-separated (e.g. 0:0,0:1; default: local rank modulo "
+                  "the devices --device matches)");
+  cmd->add_option("--check-weights-every", c.check_weights_every,
+                  "Under MPI: compare the ranks' weight checksums every N steps (0 = only at the start)")
+      ->capture_default_str();
   cmd->add_flag("--no-augment", f.no_augment,
                 "No photometric / right-view jitter augmentation (the random crop stays)");
   cmd->add_option("--lr", c.lr, "AdamW learning rate")->capture_default_str();
@@ -128,8 +242,9 @@ void registerTrain(CLI::App& app) {
   cmd->add_flag("--quiet", c.quiet, "No progress output (warnings and errors still go to stderr)");
   addDeviceFlags(*cmd, f.dev);
   cmd->footer(
-      "Testing only: ENDODEPTH_DEBUG_NAN_STEP=N makes the loss of step N NaN (to exercise the non-finite "
-      "stop).");
+      "Data parallel: `mpirun -np N endodepth train ...` (docs/distributed.md). Testing only: "
+      "ENDODEPTH_DEBUG_NAN_STEP=N makes the loss of step N NaN (to exercise the non-finite stop), on rank "
+      "ENDODEPTH_DEBUG_NAN_RANK=R+1 only when set.");
   cmd->callback([] { runTrainCommand(f); });
 }
 

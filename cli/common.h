@@ -15,6 +15,12 @@ struct StageConfig;
 
 namespace endodepth::cli {
 
+// Ends the command with `status` and no message (main() catches it): a rank of a data-parallel run whose error
+// rank 0 reports.
+struct QuietExit {
+  int status = 1;
+};
+
 struct DeviceFlags {
   std::string device;    // --device; empty = ENDODEPTH_DEVICE or the default
   bool profile = false;  // --profile

@@ -104,6 +104,8 @@ int main(int argc, char** argv) {
   int status = 0;
   try {
     app.parse(argc, argv);
+  } catch (const endodepth::cli::QuietExit& e) {
+    status = e.status;
   } catch (const CLI::ParseError& e) {
     if (e.get_exit_code() == 0) {
       status = app.exit(e);

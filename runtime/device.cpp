@@ -151,6 +151,29 @@ const DeviceInfo& selectFrom(const std::vector<DeviceInfo>& devices, const std::
   return *hit;
 }
 
+std::vector<DeviceInfo> matchingDevices(const std::vector<DeviceInfo>& devices, const std::string& raw_spec) {
+  const std::string spec = lower(trim(raw_spec));
+  std::vector<DeviceInfo> out;
+  auto all = [&](auto pred) {
+    for (const auto& d : devices)
+      if (pred(d)) out.push_back(d);
+  };
+  if (spec.empty()) {
+    all([](const DeviceInfo& d) { return d.is_gpu; });
+    if (out.empty()) out = devices;
+  } else if (spec == "cpu") {
+    all([](const DeviceInfo& d) { return d.is_cpu; });
+  } else if (spec == "gpu") {
+    all([](const DeviceInfo& d) { return d.is_gpu; });
+  } else if (spec == "pocl") {
+    all([](const DeviceInfo& d) { return d.isPocl(); });
+  } else if (spec == "nvidia") {
+    all([](const DeviceInfo& d) { return d.isNvidia(); });
+  }
+  if (out.empty()) out.push_back(selectFrom(devices, raw_spec));  // P:D, or the error naming the spec
+  return out;
+}
+
 DeviceInfo selectDevice(const std::string& spec) {
   const auto devices = listDevices();
   return selectFrom(devices, effectiveDeviceSpec(spec));

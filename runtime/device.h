@@ -56,6 +56,11 @@ DeviceInfo selectDevice(const std::string& spec);
 // Pure selection logic over a given list (used by selectDevice and by tests).
 const DeviceInfo& selectFrom(const std::vector<DeviceInfo>& devices, const std::string& spec);
 
+// Every device `spec` can mean, in listing order: cpu / gpu / pocl / nvidia: all devices of that kind; P:D: that
+// one; empty: all GPUs, or all devices when there is none. Throws as selectFrom when nothing matches. (Ranks
+// of a data-parallel run take local rank modulo these.)
+std::vector<DeviceInfo> matchingDevices(const std::vector<DeviceInfo>& devices, const std::string& spec);
+
 // The spec in force: `explicit_spec` if non-empty, else ENDODEPTH_DEVICE, else "".
 std::string effectiveDeviceSpec(const std::string& explicit_spec);
 

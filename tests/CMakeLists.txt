@@ -104,6 +104,11 @@ add_dependencies(test_cli endodepth)
 endodepth_add_test(test_train SOURCES train/test_train.cpp LIBS endodepth_train LABELS cli train)
 target_compile_definitions(test_train PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_train endodepth)
+# Data-parallel training through mpirun (2 ranks, one PoCL thread each); skipped without MPI.
+endodepth_add_test(test_distributed SOURCES train/test_distributed.cpp LIBS endodepth_train LABELS cli train mpi)
+target_compile_definitions(test_distributed PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>"
+                                                    ENDODEPTH_MPIEXEC="${MPIEXEC_EXECUTABLE}")
+add_dependencies(test_distributed endodepth)
 # The STTR-light objective (train/objective.h) and the prediction helpers (eval/predict.h) shared by train, eval,
 # ablation, demo and bench.
 endodepth_add_test(test_sttr_step SOURCES train/test_objective.cpp LIBS endodepth_train LABELS train nets)

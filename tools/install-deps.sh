@@ -9,6 +9,8 @@ packages=(
   ocl-icd-opencl-dev opencl-headers opencl-clhpp-headers pocl-opencl-icd clinfo
   # libraries
   libeigen3-dev libopencv-dev libopenexr-dev nlohmann-json3-dev libcli11-dev libfmt-dev libarchive-dev
+  # data-parallel training (optional in the build; tested in CI)
+  libopenmpi-dev openmpi-bin
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
   # report.html: three.js (copied next to the report) and headless Chromium for its test

@@ -57,6 +57,22 @@ void TrainConfig::validate() const {
   if ((steps > 0) == (epochs > 0)) throw Error("give exactly one of --steps N or --epochs N (N > 0)");
   if (steps < 0 || epochs < 0) throw Error("--steps / --epochs must be positive");
   if (batch < 1) throw Error(fmt::format("--batch {}: must be >= 1", batch));
+  const int ranks = comm ? comm->size() : 1;
+  if (batch % ranks != 0) {
+    throw Error(
+        fmt::format("--batch {}: the global batch must be a multiple of the {} ranks (each takes an "
+                    "equal share)",
+                    batch, ranks));
+  }
+  const int share = batch / ranks;
+  if (micro_batch < 0 || micro_batch > share || (micro_batch > 0 && share % micro_batch != 0)) {
+    throw Error(
+        fmt::format("--micro-batch {}: must divide the {} samples each rank takes of --batch {} (0 = "
+                    "all of them at once)",
+                    micro_batch, share, batch));
+  }
+  if (check_weights_every < 0)
+    throw Error(fmt::format("--check-weights-every {}: must be >= 0", check_weights_every));
   auto sideOk = [](int v) { return v == 0 || v >= nets::kSttrMinSize; };
   if (!sideOk(crop_h) || !sideOk(crop_w)) {
     throw Error(fmt::format("--crop {}x{}: STTR-light needs crops of at least {}x{} (0 = the whole image)",
@@ -141,6 +157,7 @@ std::string describeConfig(const TrainConfig& c) {
   j["val_split"] = g(c.val_split);
   j["crop"] = fmt::format("{}x{}", c.crop_h, c.crop_w);
   j["batch"] = c.batch;
+  if (c.micro_batch > 0) j["micro_batch"] = c.micro_batch;
   j["augment"] = c.augment;
   j["lr"] = g(c.lr);
   j["lr_backbone"] = g(c.lr_backbone < 0 ? c.lr : c.lr_backbone);
@@ -218,12 +235,15 @@ void writeCurves(const fs::path& log, const fs::path& png) {
   data::writeCurvesPng(png, {losses, depth, epe});
 }
 
-// Accumulates the pixel-weighted metrics of the frames with GT.
+// Accumulates the pixel-weighted metrics of the frames with GT: this rank's share of them (every `ranks`-th
+// from `rank`).
 std::size_t validateInto(const nets::SttrLight& model, SampleSource& src,
                          const std::vector<std::size_t>& indices, float max_depth, DepthMetrics& dm,
-                         DisparityMetrics& pm) {
+                         DisparityMetrics& pm, int rank = 0, int ranks = 1) {
   std::size_t frames = 0;
-  for (std::size_t i : indices) {
+  for (std::size_t k = static_cast<std::size_t>(rank); k < indices.size();
+       k += static_cast<std::size_t>(ranks)) {
+    const std::size_t i = indices[k];
     const data::Sample s = src.load(i);
     if (!s.hasGt()) continue;
     const eval::SttrPrediction p = eval::predictSttr(model, s.left, s.right, s.camera);
@@ -239,7 +259,17 @@ std::size_t validateInto(const nets::SttrLight& model, SampleSource& src,
 // named step of the loop in runTraining.
 class TrainingRun {
  public:
-  explicit TrainingRun(const TrainConfig& config) : cfg_(config), say_{cfg_} {}
+  explicit TrainingRun(const TrainConfig& config)
+      : cfg_(config), say_{cfg_}, comm_(config.comm ? config.comm : singleProcess()) {
+    writer_ = comm_->rank() == 0;
+    if (!writer_) cfg_.quiet = true;  // rank 0 alone prints progress and writes the run folder
+    share_ = cfg_.batch / comm_->size();
+    micro_ = cfg_.micro_batch > 0 ? cfg_.micro_batch : share_;
+  }
+  bool writer() const { return writer_; }
+  Comm& comm() { return *comm_; }
+  // Collective, after the setup: the ranks' flags and starting weights agree (or every rank throws).
+  void agreeOnStart();
 
   // --- setup
   void openRunFolder();
@@ -252,13 +282,14 @@ class TrainingRun {
 
   // --- one step
   std::vector<data::Sample> nextBatch();
-  void forward(const std::vector<data::Sample>& samples);
-  void backward();
+  void forwardBackward(const std::vector<data::Sample>& samples);
+  void reduceGradients();
   void clip();
   void optimizerStep();
   std::optional<ValResult> validateIfDue();
   void log(const std::optional<ValResult>& val);
   void checkpointIfDue(const std::optional<ValResult>& val);
+  void checkWeightsIfDue();
 
   TrainResult finish();
 
@@ -272,8 +303,9 @@ class TrainingRun {
       std::fflush(stdout);
     }
   };
-  // Warnings: stderr, never silenced (quiet silences progress only).
-  static void warn(const std::string& text) {
+  // Warnings: stderr, never silenced (quiet silences progress only); rank 0's only.
+  void warn(const std::string& text) const {
+    if (!writer_) return;
     std::fflush(stdout);
     std::fputs(("warning: " + text).c_str(), stderr);
     std::fflush(stderr);
@@ -281,9 +313,14 @@ class TrainingRun {
   [[noreturn]] void failNonFinite(const std::string& what, double value);
   ValResult validate();
   void saveCheckpoint(const std::optional<ValResult>& val);
+  std::uint64_t weightChecksum() const;
+  void requireSameWeights(const std::string& when);
 
   TrainConfig cfg_;
   Say say_;
+  std::shared_ptr<Comm> comm_;
+  bool writer_ = true;
+  int share_ = 1, micro_ = 1;  // samples per rank and per forward pass
   std::optional<fs::path> resume_ckpt_;
   std::unique_ptr<nets::CheckpointKeeper> keeper_;
   // data
@@ -310,8 +347,12 @@ class TrainingRun {
   std::string sample_names_;
   double epoch_ = 0, loss_ = 0, grad_norm_ = 0, step_seconds_ = 0, seconds_ = 0;
   float lr_ = 0;
-  std::optional<SttrObjective> obj_;
-  Tensor total_loss_, clip_coef_;
+  // The step's logged values: means over the global batch's micro-batches (op / p2p / n2n NaN when undefined).
+  struct StepValues {
+    double loss = 0, rr = 0, l1_raw = 0, l1 = 0, occ_be = 0, op = NAN, p2p = NAN, n2n = NAN;
+  } values_;
+  Tensor clip_coef_;
+  double allreduce_s_ = 0;  // seconds spent reducing gradients, this process
   // output
   std::unique_ptr<data::CsvLog> log_;
   std::optional<data::Progress> progress_;
@@ -333,11 +374,13 @@ void TrainingRun::openRunFolder() {
     }
     if (cfg_.out.empty()) cfg_.out = dir;
   }
+  if (!writer_)
+    return;  // the other ranks read the checkpoint they resume from but write nothing, no folder either
+  keeper_ = std::make_unique<nets::CheckpointKeeper>(cfg_.out, cfg_.keep_last);
   std::error_code ec;
   fs::create_directories(cfg_.out, ec);
   if (ec)
     throw Error(fmt::format("--out {}: cannot create the run folder: {}", cfg_.out.string(), ec.message()));
-  keeper_ = std::make_unique<nets::CheckpointKeeper>(cfg_.out, cfg_.keep_last);
   if (cfg_.resume.empty() && keeper_->latest()) {
     throw Error(
         fmt::format("--out {}: the folder already holds checkpoints of a run; continue it with --resume {} "
@@ -464,6 +507,14 @@ void TrainingRun::resumeIfAsked() {
         }
       }
     }
+    if (const auto it = st_.extra.find("world_size");
+        it != st_.extra.end() && it->second != std::to_string(comm_->size())) {
+      warn(fmt::format(
+          "--resume: the checkpoint was written by a run on {} rank(s) and this one has {}: the same "
+          "global batches follow, split differently (BatchNorm's groups and the summation order "
+          "change, so the run will differ slightly from an uninterrupted one)\n",
+          it->second, comm_->size()));
+    }
     opt_->setOptions(adam_);  // the command line's settings (the checkpoint's unless changed on purpose)
   }
   steps_per_epoch_ = static_cast<std::int64_t>((n_train_ + static_cast<std::size_t>(cfg_.batch) - 1) /
@@ -494,7 +545,14 @@ void TrainingRun::announce() {
       cfg_.batch, start_, total_, cfg_.lr, cfg_.weight_decay, cfg_.clip, cfg_.lr_decay,
       cfg_.loss.sttrWeightsString(), cfg_.loss.op_weight, cfg_.loss.op.alpha1, cfg_.loss.op.alpha2,
       cfg_.loss.op.beta, cfg_.despecular.method, cfg_.seed));
+  if (comm_->distributed()) {
+    say_(fmt::format("data parallel: {} ranks, {} samples each of the global batch of {}{}; {}\n",
+                     comm_->size(), share_, cfg_.batch,
+                     micro_ < share_ ? fmt::format(" in micro-batches of {}", micro_) : std::string(),
+                     comm_->describe()));
+  }
   if (n_train_ == 0) throw Error(fmt::format("--data {}: no training sample", cfg_.data.string()));
+  if (!writer_) return;
   log_ = std::make_unique<data::CsvLog>(res_.log_csv, kColumns, resume_ckpt_ ? start_ : -1);
   if (!cfg_.quiet) progress_.emplace(total_, start_, cfg_.progress_interval_s);
 }
@@ -525,22 +583,78 @@ std::vector<data::Sample> TrainingRun::nextBatch() {
   return samples;
 }
 
-// The learning rate of this epoch, the objective, and its loss read back (a non-finite loss stops the run).
-void TrainingRun::forward(const std::vector<data::Sample>& samples) {
+// The learning rate of this epoch; this rank's share of the batch, forward and backward in micro-batches
+// (the gradients accumulate on the device); the logged values summed over every rank. A non-finite loss on
+// any rank stops every rank before the optimizer step.
+void TrainingRun::forwardBackward(const std::vector<data::Sample>& samples) {
   epoch_ = static_cast<double>(step_ / steps_per_epoch_);
   lr_ = static_cast<float>(cfg_.lr * std::pow(cfg_.lr_decay, epoch_));
   opt_->setLr(lr_);
-  obj_.emplace(sttrObjective(*model_, makeSttrBatch(samples), cfg_.loss, /*always_op=*/true));
-  total_loss_ = obj_->total;
-  if (cfg_.debug_nan_step == step_ + 1)
-    total_loss_ = scale(total_loss_, std::numeric_limits<float>::quiet_NaN());
-  loss_ = total_loss_.item();
+  opt_->zeroGrad();
+  const int parts = cfg_.batch / micro_;  // micro-batches of the global batch, over all ranks
+  const bool nan_here =
+      cfg_.debug_nan_step == step_ + 1 && (cfg_.debug_nan_rank < 0 || cfg_.debug_nan_rank == comm_->rank());
+  // loss, rr, l1_raw, l1, occ_be, op, p2p, n2n, micro-batches with an OP loss
+  std::vector<double> sums(9, 0.0);
+  const auto first = samples.begin() + static_cast<std::ptrdiff_t>(comm_->rank() * share_);
+  for (int m = 0; m < share_ / micro_; ++m) {
+    const std::vector<data::Sample> part(first + m * micro_, first + (m + 1) * micro_);
+    const SttrObjective obj = sttrObjective(*model_, makeSttrBatch(part), cfg_.loss, /*always_op=*/true);
+    Tensor total = obj.total;
+    if (nan_here) total = scale(total, std::numeric_limits<float>::quiet_NaN());
+    sums[0] += total.item();
+    sums[1] += obj.sttr.rr.item();
+    sums[2] += obj.sttr.l1_raw.item();
+    sums[3] += obj.sttr.l1.item();
+    sums[4] += obj.sttr.occ_be.item();
+    if (obj.op.defined()) {
+      sums[5] += obj.op.item();
+      sums[6] += finiteOr(obj.p2p, 0.0);
+      sums[7] += finiteOr(obj.n2n, 0.0);
+      sums[8] += 1;
+    }
+    // The mean over the micro-batches of the whole batch: each one's loss is a mean over its own pixels.
+    if (parts > 1) total = scale(total, 1.0f / static_cast<float>(parts));
+    total.backward();
+  }
+  comm_->allreduceSum(sums.data(), sums.size());
+  const double n = static_cast<double>(parts);
+  values_ = StepValues{sums[0] / n, sums[1] / n, sums[2] / n, sums[3] / n, sums[4] / n, NAN, NAN, NAN};
+  if (sums[8] > 0) {
+    values_.op = sums[5] / sums[8];
+    values_.p2p = sums[6] / sums[8];
+    values_.n2n = sums[7] / sums[8];
+  }
+  loss_ = values_.loss;
   if (!std::isfinite(loss_)) failNonFinite("loss", loss_);
 }
 
-void TrainingRun::backward() {
-  opt_->zeroGrad();
-  total_loss_.backward();
+// The gradients summed over the ranks (each rank's are already divided by the number of micro-batches), in
+// one flat host bucket: afterwards every rank holds the gradient of the whole batch.
+void TrainingRun::reduceGradients() {
+  if (!comm_->distributed()) return;
+  const auto t0 = std::chrono::steady_clock::now();
+  const std::vector<Tensor>& params = opt_->params();
+  std::vector<float> bucket;
+  std::vector<std::size_t> offsets;
+  for (const Tensor& p : params) {
+    offsets.push_back(bucket.size());
+    const Tensor g = p.grad();
+    if (g.defined()) {
+      const std::vector<float> h = g.toHost();
+      bucket.insert(bucket.end(), h.begin(), h.end());
+    } else {
+      bucket.resize(bucket.size() + static_cast<std::size_t>(p.numel()), 0.0f);
+    }
+  }
+  comm_->allreduceSum(bucket.data(), bucket.size());
+  for (std::size_t i = 0; i < params.size(); ++i) {
+    const Tensor g = params[i].grad();
+    if (!g.defined()) continue;
+    const auto begin = bucket.begin() + static_cast<std::ptrdiff_t>(offsets[i]);
+    g.copyFromHost(std::vector<float>(begin, begin + static_cast<std::ptrdiff_t>(params[i].numel())));
+  }
+  allreduce_s_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 // Gradient-norm clipping (a non-finite norm stops the run before the optimizer step).
@@ -564,10 +678,10 @@ void TrainingRun::optimizerStep() {
 void TrainingRun::failNonFinite(const std::string& what, double value) {
   clearTape();
   const std::int64_t s = step_ + 1;
-  writeCurves(res_.log_csv, res_.curves_png);
-  const std::optional<fs::path> good = keeper_->latestValid();
+  if (writer_) writeCurves(res_.log_csv, res_.curves_png);
+  const std::optional<fs::path> good = keeper_ ? keeper_->latestValid() : std::nullopt;
   const std::string last = good ? good->string()
-                           : keeper_->latest()
+                           : keeper_ && keeper_->latest()
                                ? std::string("none (no checkpoint in the run folder verifies)")
                                : std::string("none (no checkpoint was written yet)");
   throw NonFiniteError(
@@ -583,9 +697,32 @@ ValResult TrainingRun::validate() {
   DepthMetrics dm;
   DisparityMetrics pm;
   ValResult v;
-  v.frames = validateInto(*model_, *train_src_, val_split_idx_, max_depth_, dm, pm);
-  if (val_ext_) v.frames += validateInto(*model_, *val_ext_, val_ext_idx_, max_depth_, dm, pm);
+  const int r = comm_->rank(), n = comm_->size();
+  v.frames = validateInto(*model_, *train_src_, val_split_idx_, max_depth_, dm, pm, r, n);
+  if (val_ext_) v.frames += validateInto(*model_, *val_ext_, val_ext_idx_, max_depth_, dm, pm, r, n);
   model_->train();
+  if (comm_->distributed()) {  // the shards' sums (counts are exact in double up to 2^53)
+    std::vector<double> sums = {static_cast<double>(v.frames),
+                                static_cast<double>(dm.count),
+                                static_cast<double>(dm.invalid_predictions),
+                                dm.sum_abs,
+                                dm.sum_sq,
+                                static_cast<double>(pm.count),
+                                static_cast<double>(pm.invalid_predictions),
+                                static_cast<double>(pm.bad_pixels),
+                                pm.sum_abs};
+    comm_->allreduceSum(sums.data(), sums.size());
+    auto i64 = [](double x) { return static_cast<std::int64_t>(std::llround(x)); };
+    v.frames = static_cast<std::size_t>(i64(sums[0]));
+    dm.count = i64(sums[1]);
+    dm.invalid_predictions = i64(sums[2]);
+    dm.sum_abs = sums[3];
+    dm.sum_sq = sums[4];
+    pm.count = i64(sums[5]);
+    pm.invalid_predictions = i64(sums[6]);
+    pm.bad_pixels = i64(sums[7]);
+    pm.sum_abs = sums[8];
+  }
   if (dm.count == 0)
     v.frames = 0;  // nothing evaluated (e.g. every GT beyond max_depth): not a "best" of 0 mm
   if (v.frames > 0) {
@@ -609,11 +746,9 @@ std::optional<ValResult> TrainingRun::validateIfDue() {
 
 // log.csv, the progress line and the caller's on_step.
 void TrainingRun::log(const std::optional<ValResult>& val) {
-  const SttrObjective& o = *obj_;
-  const double rr = o.sttr.rr.item(), l1r = o.sttr.l1_raw.item(), l1 = o.sttr.l1.item(),
-               occ = o.sttr.occ_be.item();
-  const double op = finiteOr(o.op, NAN), p2p = finiteOr(o.p2p, NAN), n2n = finiteOr(o.n2n, NAN);
-  if (step_ % cfg_.log_every == 0 || step_ == total_ || val) {
+  const StepValues& o = values_;
+  const double rr = o.rr, l1r = o.l1_raw, l1 = o.l1, occ = o.occ_be, op = o.op, p2p = o.p2p, n2n = o.n2n;
+  if (log_ && (step_ % cfg_.log_every == 0 || step_ == total_ || val)) {
     std::vector<double> row = {static_cast<double>(step_),
                                epoch_,
                                lr_,
@@ -641,8 +776,6 @@ void TrainingRun::log(const std::optional<ValResult>& val) {
   if (cfg_.on_step) {
     cfg_.on_step({step_, total_, loss_, rr, l1r, l1, occ, op, p2p, n2n, grad_norm_, lr_, step_seconds_});
   }
-  obj_.reset();
-  total_loss_ = Tensor();
 }
 
 void TrainingRun::saveCheckpoint(const std::optional<ValResult>& val) {
@@ -652,6 +785,7 @@ void TrainingRun::saveCheckpoint(const std::optional<ValResult>& val) {
   st_.extra["pos"] = std::to_string(order_->position());
   st_.extra["skipped"] = std::to_string(skipped_);
   st_.extra["config"] = describeConfig(cfg_);
+  st_.extra["world_size"] = std::to_string(comm_->size());
   std::optional<double> metric;
   if (val && val->valid()) {
     metric = val->mae_mm;
@@ -668,31 +802,105 @@ void TrainingRun::saveCheckpoint(const std::optional<ValResult>& val) {
 }
 
 void TrainingRun::checkpointIfDue(const std::optional<ValResult>& val) {
+  if (!writer_) return;
   if (step_ % cfg_.checkpoint_every == 0 || step_ == total_ || val) {
     saveCheckpoint(val);
     writeCurves(res_.log_csv, res_.curves_png);
   }
 }
 
+std::uint64_t TrainingRun::weightChecksum() const {
+  std::uint64_t h = 1469598103934665603ULL;
+  for (const Tensor& p : opt_->params()) h = checksum(p.toHost(), h);
+  return h;
+}
+
+// Collective: throws on every rank when the ranks' weights differ.
+void TrainingRun::requireSameWeights(const std::string& when) {
+  if (!comm_->distributed()) return;
+  const std::vector<std::string> all = comm_->allgather(fmt::format("{:016x}", weightChecksum()));
+  std::string differ;
+  for (std::size_t r = 1; r < all.size(); ++r) {
+    if (all[r] != all[0]) differ += fmt::format("{}rank {} ({})", differ.empty() ? "" : ", ", r, all[r]);
+  }
+  if (!differ.empty()) {
+    throw CollectiveError(
+        fmt::format("{}: the ranks' weights differ: rank 0 has checksum {}, {}", when, all[0], differ));
+  }
+}
+
+void TrainingRun::agreeOnStart() {
+  if (!comm_->distributed()) return;
+  // Every flag that shapes the run, as this rank parsed it.
+  nlohmann::json j = nlohmann::json::parse(describeConfig(cfg_));
+  j["steps"] = cfg_.steps;
+  j["epochs"] = cfg_.epochs;
+  j["micro_batch"] = cfg_.micro_batch;
+  j["out"] = cfg_.out.string();
+  j["resume"] = cfg_.resume.string();
+  j["init"] = cfg_.init.string();
+  j["val_every"] = cfg_.val_every;
+  j["val_max"] = cfg_.val_max_samples;
+  j["checkpoint_every"] = cfg_.checkpoint_every;
+  j["check_weights_every"] = cfg_.check_weights_every;
+  j["start_step"] = start_;
+  const std::vector<std::string> all = comm_->allgather(j.dump());
+  const nlohmann::json first = nlohmann::json::parse(all[0]);
+  std::string differ;
+  for (std::size_t r = 1; r < all.size(); ++r) {
+    const nlohmann::json other = nlohmann::json::parse(all[r]);
+    for (const auto& [k, v] : first.items()) {
+      if (!other.contains(k) || other[k] != v) {
+        differ += fmt::format("{}{} is {} on rank 0 but {} on rank {}", differ.empty() ? "" : "; ", k,
+                              v.dump(), other.contains(k) ? other[k].dump() : std::string("unset"), r);
+      }
+    }
+  }
+  if (!differ.empty())
+    throw CollectiveError(
+        fmt::format("the ranks disagree on the flags: {} (start every rank with the same "
+                    "command line)",
+                    differ));
+  requireSameWeights(
+      fmt::format("at step {}, before training (a resumed run needs the run folder on a file "
+                  "system every rank sees)",
+                  start_));
+}
+
+void TrainingRun::checkWeightsIfDue() {
+  if (cfg_.check_weights_every > 0 && step_ % cfg_.check_weights_every == 0)
+    requireSameWeights(fmt::format("at step {}", step_));
+}
+
 TrainResult TrainingRun::finish() {
   if (start_ >= total_) {
     warn(fmt::format("the run is already at step {} of {}; nothing to train\n", start_, total_));
   }
-  nets::saveSttrWeights(*model_, res_.final_weights,
-                        {{"step", std::to_string(step_)},
-                         {"seed", std::to_string(cfg_.seed)},
-                         {"config", describeConfig(cfg_)}});
-  if (!fs::exists(res_.curves_png)) writeCurves(res_.log_csv, res_.curves_png);
+  if (writer_) {
+    nets::saveSttrWeights(*model_, res_.final_weights,
+                          {{"step", std::to_string(step_)},
+                           {"seed", std::to_string(cfg_.seed)},
+                           {"config", describeConfig(cfg_)}});
+    if (!fs::exists(res_.curves_png)) writeCurves(res_.log_csv, res_.curves_png);
+  }
   res_.final_step = step_;
   res_.skipped = skipped_;
   res_.best_val = best_val_;
   res_.best_step = best_step_;
-  if (step_ > start_) res_.seconds_per_step = seconds_ / static_cast<double>(step_ - start_);
+  if (step_ > start_) {
+    res_.seconds_per_step = seconds_ / static_cast<double>(step_ - start_);
+    res_.allreduce_seconds_per_step = allreduce_s_ / static_cast<double>(step_ - start_);
+  }
   say_(fmt::format(
       "train: step {} of {} ({} samples skipped for lack of GT){}; weights {}, last checkpoint {}{}\n", step_,
       total_, skipped_,
-      std::isfinite(res_.seconds_per_step) ? fmt::format(", {:.2f} s/step", res_.seconds_per_step)
-                                           : std::string(),
+      std::isfinite(res_.seconds_per_step)
+          ? fmt::format(", {:.2f} s/step{}", res_.seconds_per_step,
+                        comm_->distributed()
+                            ? fmt::format(" ({:.3f} s of it reducing gradients over {} ranks)",
+                                          res_.allreduce_seconds_per_step, comm_->size())
+                            : std::string())
+          : std::string(),
       res_.final_weights.string(), res_.last_checkpoint.string(),
       best_step_ >= 0 ? fmt::format(", best {} (step {}, val MAE {:.3f} mm)", res_.best_checkpoint.string(),
                                     best_step_, best_val_.mae_mm)
@@ -708,26 +916,39 @@ TrainResult runTraining(const TrainConfig& config) {
   // A run folder this call creates is removed again when the setup fails (data, weights, device), so a failed
   // start leaves nothing behind; once steps run, the folder holds the run's checkpoints and stays.
   std::error_code ec;
-  const bool fresh = !config.out.empty() && !fs::exists(config.out, ec);
+  const bool fresh = run.writer() && !config.out.empty() && !fs::exists(config.out, ec);
+  // Under MPI a setup error on any rank stops every rank (agree); the ranks' flags and weights must match.
+  std::string setup_error;
   try {
     run.openRunFolder();
     run.openData();
     run.buildModel();
     run.resumeIfAsked();
     run.announce();
+  } catch (const Error& e) {
+    if (!run.comm().distributed()) {
+      if (fresh) fs::remove_all(config.out, ec);
+      throw;
+    }
+    setup_error = e.what();
+  }
+  try {
+    agree(run.comm(), setup_error);
+    run.agreeOnStart();
   } catch (...) {
     if (fresh) fs::remove_all(config.out, ec);
     throw;
   }
   while (!run.done()) {
     const std::vector<data::Sample> batch = run.nextBatch();
-    run.forward(batch);
-    run.backward();
+    run.forwardBackward(batch);
+    run.reduceGradients();
     run.clip();
     run.optimizerStep();
     const std::optional<ValResult> val = run.validateIfDue();
     run.log(val);
     run.checkpointIfDue(val);
+    run.checkWeightsIfDue();
   }
   return run.finish();
 }

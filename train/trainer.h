@@ -21,6 +21,7 @@
 #include <filesystem>
 #include <functional>
 #include <limits>
+#include <memory>
 #include <random>
 #include <string>
 #include <utility>
@@ -29,6 +30,7 @@
 #include "runtime/error.h"
 #include "specular/stage.h"
 #include "train/augment.h"
+#include "train/distributed.h"
 #include "train/objective.h"
 
 namespace endodepth::train {
@@ -57,7 +59,15 @@ struct TrainConfig {
   // --- schedule: exactly one of steps / epochs (one epoch = ceil(train samples / batch) steps)
   std::int64_t steps = 0;
   int epochs = 0;
-  int batch = 1;
+  int batch = 1;  // the global batch: with N ranks, each takes batch / N samples of it
+  // Samples per forward pass (gradient accumulation): 0 = the rank's whole share (batch / N) at once. A batch
+  // of B in micro-batches of m is the mean of the B / m micro-batches' losses, each with its own BatchNorm
+  // statistics: the semantics of N = B / m ranks (docs/distributed.md).
+  int micro_batch = 0;
+
+  // --- data parallelism (docs/distributed.md): the processes of the run (null = this process alone)
+  std::shared_ptr<Comm> comm;
+  int check_weights_every = 0;  // compare the ranks' weight checksums every N steps (0 = never)
 
   // --- augmentation (STTR's training transform; docs/training.md)
   int crop_h = 256, crop_w = 512;  // random crop (clamped to the image; 0 = the whole image), >= 128
@@ -83,8 +93,10 @@ struct TrainConfig {
   double progress_interval_s = 2.0;
   bool quiet = false;  // no progress output (warnings still go to stderr; the files are still written)
 
-  // Testing only: make the loss of this step NaN (0 = never); `endodepth train` reads ENDODEPTH_DEBUG_NAN_STEP.
+  // Testing only: make the loss of this step NaN (0 = never) on rank `debug_nan_rank` (-1 = every rank);
+  // `endodepth train` reads ENDODEPTH_DEBUG_NAN_STEP and ENDODEPTH_DEBUG_NAN_RANK.
   std::int64_t debug_nan_step = 0;
+  int debug_nan_rank = -1;
 
   // Called after every optimizer step (e.g. the demo's own display).
   struct StepReport {
@@ -114,9 +126,10 @@ struct TrainResult {
   std::int64_t skipped = 0;      // samples skipped for lack of valid GT (whole run, across resumes)
   double last_loss = std::numeric_limits<double>::quiet_NaN();  // total loss of the last step of this process
   double seconds_per_step = std::numeric_limits<double>::quiet_NaN();  // mean over this process's steps
-  ValResult final_val;          // at the last step (when there is a validation set)
-  ValResult best_val;           // the best validation MAE seen so far (also across resumes)
-  std::int64_t best_step = -1;  // its step
+  double allreduce_seconds_per_step = 0;  // ... of it reducing gradients over the ranks (0 alone)
+  ValResult final_val;                    // at the last step (when there is a validation set)
+  ValResult best_val;                     // the best validation MAE seen so far (also across resumes)
+  std::int64_t best_step = -1;            // its step
   std::filesystem::path run_dir, last_checkpoint, best_checkpoint, final_weights, log_csv, curves_png;
 };
 

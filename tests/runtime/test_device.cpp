@@ -40,6 +40,24 @@ TEST(DeviceChoice, ByTypeVendorAndIndex) {
   EXPECT_EQ(selectFrom(devs, "").name, "NVIDIA H100") << "the default prefers a GPU";
 }
 
+TEST(DeviceChoice, MatchingDevicesForRanks) {
+  const auto devs = machine();
+  auto names = [](const std::vector<DeviceInfo>& m) {
+    std::vector<std::string> n;
+    for (const auto& d : m) n.push_back(d.name);
+    return n;
+  };
+  EXPECT_EQ(names(matchingDevices(devs, "gpu")), (std::vector<std::string>{"NVIDIA H100", "NVIDIA H100 #2"}));
+  EXPECT_EQ(names(matchingDevices(devs, "")), names(matchingDevices(devs, "gpu"))) << "empty: every GPU";
+  EXPECT_EQ(names(matchingDevices(devs, "cpu")), (std::vector<std::string>{"pthread-skylake"}));
+  EXPECT_EQ(names(matchingDevices(devs, "1:1")), (std::vector<std::string>{"NVIDIA H100 #2"}));
+  auto cpu_only = devs;
+  cpu_only.resize(1);
+  EXPECT_EQ(names(matchingDevices(cpu_only, "")), (std::vector<std::string>{"pthread-skylake"}));
+  EXPECT_THROW(matchingDevices(cpu_only, "gpu"), Error);
+  EXPECT_THROW(matchingDevices(devs, "7:7"), Error);
+}
+
 TEST(DeviceChoice, DefaultWithoutGpuIsFirstDevice) {
   auto devs = machine();
   devs.resize(1);
