@@ -17,6 +17,7 @@
 #include "data/fs.h"
 #include "data/scared_sequence.h"
 #include "data/synth.h"
+#include "tests/data/scared_fixture.h"
 #include "tests/support/cli_run.h"
 #include "tests/support/fixtures.h"
 
@@ -47,26 +48,11 @@ class EvalSequences : public ::testing::Test {
       data::StereoCalib calib;
       for (int i = 0; i < 3; ++i) {
         const data::SynthPair s = data::renderSynthPair(p, 60 + kf, static_cast<std::size_t>(i));
-        cv::Mat xyz(s.depth_mm.size(), CV_32FC3, cv::Scalar(0, 0, 0));
         // keyframe_2's last frame has no GT.
-        if (!(kf == 2 && i == 2)) {
-          for (int y = 0; y < xyz.rows; ++y) {
-            for (int x = 0; x < xyz.cols; ++x) {
-              const float z = s.depth_mm.at<float>(y, x);
-              if (s.valid.at<std::uint8_t>(y, x) == 0) continue;
-              xyz.at<cv::Vec3f>(y, x) = {static_cast<float>((x - s.camera.cx) * z / s.camera.fx),
-                                         static_cast<float>((y - s.camera.cy) * z / s.camera.fy), z};
-            }
-          }
-        }
+        const cv::Mat xyz =
+            kf == 2 && i == 2 ? cv::Mat::zeros(s.depth_mm.size(), CV_32FC3) : data::test::pointsOf(s);
         frames.push_back({s.left, s.right, xyz, cv::Matx44d::eye()});
-        const data::Camera& c = s.camera;
-        calib.M1 = (cv::Mat_<double>(3, 3) << c.fx, 0, c.cx, 0, c.fy, c.cy, 0, 0, 1);
-        calib.M2 = calib.M1.clone();
-        calib.D1 = cv::Mat::zeros(1, 5, CV_64F);
-        calib.D2 = cv::Mat::zeros(1, 5, CV_64F);
-        calib.R = cv::Mat::eye(3, 3, CV_64F);
-        calib.T = (cv::Mat_<double>(3, 1) << -c.baseline_mm, 0, 0);
+        calib = data::test::identityCalib(s.camera);
       }
       data::writeScaredSequence(dir_ / "dataset_1" / fmt::format("keyframe_{}", kf), calib, frames);
     }

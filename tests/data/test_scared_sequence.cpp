@@ -18,10 +18,13 @@
 #include "eval/evaluation.h"
 #include "runtime/error.h"
 #include "tests/data/data_test_util.h"
+#include "tests/data/scared_fixture.h"
 
 namespace endodepth::data {
 namespace {
 
+using test::identityCalib;
+using test::pointsOf;
 using test::ScratchDir;
 
 constexpr int kW = 160, kH = 128;
@@ -33,34 +36,6 @@ SynthParams params() {
   p.rig = "fixed";
   p.ideal = true;
   return p;
-}
-
-// A rectified synthetic rig taken as a raw one: no distortion, no rotation, the right camera B mm along +x.
-StereoCalib identityCalib(const Camera& c) {
-  StereoCalib s;
-  s.M1 = (cv::Mat_<double>(3, 3) << c.fx, 0, c.cx, 0, c.fy, c.cy, 0, 0, 1);
-  s.M2 = s.M1.clone();
-  s.D1 = cv::Mat::zeros(1, 5, CV_64F);
-  s.D2 = cv::Mat::zeros(1, 5, CV_64F);
-  s.R = cv::Mat::eye(3, 3, CV_64F);
-  s.T = (cv::Mat_<double>(3, 1) << -c.baseline_mm, 0, 0);
-  return s;
-}
-
-// The raw-left-frame point map of a synthetic pair's depth (NaN where it has no GT).
-cv::Mat pointsOf(const SynthPair& p) {
-  cv::Mat xyz(p.depth_mm.size(), CV_32FC3);
-  for (int y = 0; y < xyz.rows; ++y) {
-    for (int x = 0; x < xyz.cols; ++x) {
-      const float z = p.depth_mm.at<float>(y, x);
-      const bool ok = p.valid.at<std::uint8_t>(y, x) != 0 && z > 0;
-      const float nan = std::numeric_limits<float>::quiet_NaN();
-      xyz.at<cv::Vec3f>(y, x) = ok ? cv::Vec3f(static_cast<float>((x - p.camera.cx) * z / p.camera.fx),
-                                               static_cast<float>((y - p.camera.cy) * z / p.camera.fy), z)
-                                   : cv::Vec3f(nan, nan, nan);
-    }
-  }
-  return xyz;
 }
 
 struct Fixture {
