@@ -46,6 +46,10 @@ void drawPanel(cv::Mat& img, const cv::Rect& area, const Panel& p, const std::st
                 cv::LINE_AA);
     return;
   }
+  for (const auto& t : p.x_ticks) {
+    x0 = std::min(x0, t.first - 0.5);
+    x1 = std::max(x1, t.first + 0.5);
+  }
   if (x1 == x0) x1 = x0 + 1;
   if (y1 == y0) {
     y0 -= 0.5;
@@ -69,7 +73,16 @@ void drawPanel(cv::Mat& img, const cv::Rect& area, const Panel& p, const std::st
     }
     cv::putText(img, tickLabel(p.log_y ? std::pow(10.0, fy) : fy), {area.x + 4, gy + 4}, font, 0.4, black, 1,
                 cv::LINE_AA);
-    cv::putText(img, tickLabel(fx), {gx - 14, plot.y + plot.height + 16}, font, 0.4, black, 1, cv::LINE_AA);
+    if (p.x_ticks.empty()) {
+      cv::putText(img, tickLabel(fx), {gx - 14, plot.y + plot.height + 16}, font, 0.4, black, 1, cv::LINE_AA);
+    }
+  }
+  for (const auto& [x, label] : p.x_ticks) {
+    int base = 0;
+    const cv::Size size = cv::getTextSize(label, font, 0.4, 1, &base);
+    cv::line(img, {px(x), plot.y + plot.height}, {px(x), plot.y + plot.height - 5}, black, 1);
+    cv::putText(img, label, {px(x) - size.width / 2, plot.y + plot.height + 16}, font, 0.4, black, 1,
+                cv::LINE_AA);
   }
   cv::putText(img, x_label, {plot.x + plot.width / 2 - 15, area.y + area.height - 8}, font, 0.45, black, 1,
               cv::LINE_AA);
@@ -81,11 +94,16 @@ void drawPanel(cv::Mat& img, const cv::Rect& area, const Panel& p, const std::st
     for (std::size_t i = 0; i < s.x.size() && i < s.y.size(); ++i) {
       if (usable(s.y[i]) && std::isfinite(s.x[i])) pts.emplace_back(px(s.x[i]), py(s.y[i]));
     }
-    if (pts.size() == 1) cv::circle(img, pts[0], 3, bgr, cv::FILLED, cv::LINE_AA);
-    if (pts.size() > 1) cv::polylines(img, pts, false, bgr, 2, cv::LINE_AA);
     const int ly = plot.y + 14 + 16 * static_cast<int>(k);
-    cv::line(img, {plot.x + plot.width - 150, ly - 4}, {plot.x + plot.width - 130, ly - 4}, bgr, 2,
-             cv::LINE_AA);
+    if (s.marker > 0) {
+      for (const cv::Point& q : pts) cv::circle(img, q, s.marker, bgr, cv::FILLED, cv::LINE_AA);
+      cv::circle(img, {plot.x + plot.width - 140, ly - 4}, s.marker, bgr, cv::FILLED, cv::LINE_AA);
+    } else {
+      if (pts.size() == 1) cv::circle(img, pts[0], 3, bgr, cv::FILLED, cv::LINE_AA);
+      if (pts.size() > 1) cv::polylines(img, pts, false, bgr, 2, cv::LINE_AA);
+      cv::line(img, {plot.x + plot.width - 150, ly - 4}, {plot.x + plot.width - 130, ly - 4}, bgr, 2,
+               cv::LINE_AA);
+    }
     cv::putText(img, s.name, {plot.x + plot.width - 124, ly}, font, 0.4, black, 1, cv::LINE_AA);
   }
 }

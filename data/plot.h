@@ -1,8 +1,10 @@
 // Training curves as a PNG: one panel per group of series (e.g. losses, validation MAE/RMSE), drawn with OpenCV.
+// A panel can also show points over named categories (x_ticks), as `ablation` does for variants and seeds.
 #pragma once
 
 #include <filesystem>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace endodepth::data {
@@ -10,6 +12,7 @@ namespace endodepth::data {
 struct Series {
   std::string name;
   std::vector<double> x, y;  // non-finite y values are skipped
+  int marker = 0;            // > 0: each point a filled disc of this radius (px) and no line joins them
 };
 
 struct Panel {
@@ -17,6 +20,9 @@ struct Panel {
   std::string y_label;
   bool log_y = false;  // logarithmic y axis (values <= 0 are skipped)
   std::vector<Series> series;
+  // Category ticks (x value, label): when given, the x axis shows these labels instead of numbers and reaches
+  // half a unit beyond the first and last tick.
+  std::vector<std::pair<double, std::string>> x_ticks;
 };
 
 // Draws the panels side by side (each `panel_width` x `height` pixels) with axes, ticks, a legend and the x label;

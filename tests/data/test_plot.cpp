@@ -41,5 +41,30 @@ TEST(Plot, WritesPanelsWithTheSeriesDrawn) {
   if (std::getenv("ENDODEPTH_KEEP_TEST_OUTPUT") == nullptr) std::filesystem::remove(path);
 }
 
+// Points over named categories (as `ablation` draws its variants and seeds): discs, no line between them.
+TEST(Plot, DrawsMarkersOverCategories) {
+  const auto path = std::filesystem::temp_directory_path() /
+                    ("endodepth_plot_points_" + std::to_string(::getpid()) + ".png");
+  Series pts{"seeds", {0, 1, 2}, {1.0, 3.0, 2.0}, 5};
+  Panel p{"MAE", "mm", false, {pts}, {{0, "A"}, {1, "B"}, {2, "C"}}};
+  writeCurvesPng(path, {p}, "variant", 400, 300);
+  const cv::Mat img = cv::imread(path.string(), cv::IMREAD_COLOR);
+  ASSERT_FALSE(img.empty());
+  EXPECT_EQ(img.cols, 400);
+  int n = 0, mid = 0;
+  for (int y = 0; y < img.rows; ++y) {
+    for (int x = 0; x < img.cols; ++x) {
+      if (img.at<cv::Vec3b>(y, x) != cv::Vec3b(180, 119, 31)) continue;
+      ++n;
+      // Half a unit of margin: the categories sit at 1/6, 3/6, 5/6 of the plot area (x 70..384); nothing of
+      // the first colour lies between the first and second category's discs except the legend's disc.
+      if (x > 150 && x < 200 && y > 60) ++mid;
+    }
+  }
+  EXPECT_GT(n, 3 * 40) << "three filled discs of radius 5";
+  EXPECT_EQ(mid, 0) << "no line joins the points";
+  if (std::getenv("ENDODEPTH_KEEP_TEST_OUTPUT") == nullptr) std::filesystem::remove(path);
+}
+
 }  // namespace
 }  // namespace endodepth::data
