@@ -140,6 +140,9 @@ endodepth_add_test(test_report SOURCES eval/test_report.cpp LIBS endodepth_eval 
                    nlohmann_json::nlohmann_json LABELS eval report)
 target_compile_definitions(test_report PRIVATE ENDODEPTH_BINARY="$<TARGET_FILE:endodepth>")
 add_dependencies(test_report endodepth)
+# eval/ablation.h: means and stds over seeds, the paired bootstrap reproduced on the host, known answers, the
+# report and the plot.
+endodepth_add_test(test_ablation SOURCES eval/test_ablation.cpp LIBS endodepth_eval LABELS eval)
 # Point-cloud splatting on the device against a host reference with the same float operations.
 endodepth_add_test(test_cloud_render SOURCES eval/test_cloud_render.cpp LIBS endodepth_eval endodepth_data LABELS eval kernels)
 set_source_files_properties(eval/test_cloud_render.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
