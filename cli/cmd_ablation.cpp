@@ -1,19 +1,27 @@
 // `endodepth ablation`: the paper's ablation (Table 1) on one dataset - STTR-light trained with STTR's losses
 // only, plus L_p2p, plus L_n2n, plus L_OP (= alpha1 L_p2p + alpha2 L_n2n), each with the same seed,
 // initialisation, sample order, augmentations and step budget, then evaluated on the same test frames and printed
-// as one table (docs/ablation.md).
+// as one table (docs/ablation.md). With several seeds (--seeds) every variant is trained once per seed from the
+// same initial weights, and the report gives means and standard deviations over the seeds and the paired
+// differences to STTR with bootstrap intervals (eval/ablation.h).
 //
 //   OUT/<variant>/          the run folder of each variant (train/trainer.h) and its evaluation (eval/)
+//   OUT/<variant>/seed<S>/  ... of each variant and seed, with several seeds
 //   OUT/pretrain/           the optional shared pre-training run (--pretrain-steps; STTR's losses only)
+//   OUT/init.safetensors    with several seeds, neither --init nor --pretrain-steps: the initial weights of
+//                           every run (the seeded initialisation of the first seed)
 //   OUT/ablation.md         the table (Markdown) with the budget, seed and settings
-//   OUT/ablation.json/.csv  every variant's ALL figures and per-sequence figures
-#include <fmt/core.h>
+//   OUT/ablation.json/.csv  every variant's ALL figures and per-sequence figures; with several seeds every
+//                           seed's figures and the statistics
+//   OUT/ablation.png        with several seeds: a point per seed and the mean of each variant
+#include <fmt/format.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <tuple>
 #include <vector>
@@ -21,7 +29,9 @@
 #include "cli/common.h"
 #include "cli/sttr_cli.h"
 #include "data/fs.h"
+#include "eval/ablation.h"
 #include "eval/evaluation.h"
+#include "nets/sttr.h"
 #include "runtime/error.h"
 #include "train/trainer.h"
 
@@ -39,6 +49,7 @@ struct AblationFlags {
   float op_weight = 0.05f;
   float beta = 0.1f;
   std::uint64_t seed = 1;
+  std::string seeds;  // comma-separated; empty = --seed
   double test_split = 0.1;
   int val_every = 0;
   int test_max = 0;
@@ -78,6 +89,33 @@ std::vector<Variant> selected(const AblationFlags& f) {
   return out;
 }
 
+// --seeds (or --seed): distinct non-negative integers.
+std::vector<std::uint64_t> parseSeeds(const AblationFlags& f) {
+  if (f.seeds.empty()) return {f.seed};
+  std::vector<std::uint64_t> out;
+  std::stringstream ss(f.seeds);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    std::uint64_t v = 0;
+    try {
+      if (item.empty() || item.find_first_not_of("0123456789") != std::string::npos) {
+        throw std::invalid_argument(item);
+      }
+      v = std::stoull(item);
+    } catch (const std::exception&) {
+      throw Error(fmt::format("--seeds {}: '{}' is not a non-negative integer", f.seeds, item));
+    }
+    if (std::find(out.begin(), out.end(), v) != out.end()) {
+      throw Error(fmt::format("--seeds {}: seed {} is given twice", f.seeds, v));
+    }
+    out.push_back(v);
+  }
+  if (out.empty() || f.seeds.back() == ',') {
+    throw Error(fmt::format("--seeds '{}': expected a comma-separated list of seeds", f.seeds));
+  }
+  return out;
+}
+
 train::TrainConfig baseConfig(const AblationFlags& f, const data::fs::path& out) {
   train::TrainConfig c;
   c.dataset = f.dataset;
@@ -106,6 +144,29 @@ train::TrainConfig baseConfig(const AblationFlags& f, const data::fs::path& out)
   return c;
 }
 
+// One variant's figures at one seed, as ablation.json lists them.
+nlohmann::json runJson(const Variant& v, const train::TrainResult& tr, const eval::EvalResult& er,
+                       const data::fs::path& metrics) {
+  return {{"variant", v.key},
+          {"label", v.label},
+          {"op_weight", v.op_weight},
+          {"alpha1", v.alpha1},
+          {"alpha2", v.alpha2},
+          {"steps", tr.final_step},
+          {"seconds_per_step", tr.seconds_per_step},
+          {"mae_mm", er.all.depth.mae()},
+          {"rmse_mm", er.all.depth.rmse()},
+          {"epe_px", er.all.disp.epe()},
+          {"bad3", er.all.disp.badRate()},
+          {"weights", tr.final_weights.string()},
+          {"metrics", metrics.string()}};
+}
+
+nlohmann::json statsJson(const eval::MeanStd& m) {
+  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(nullptr); };
+  return {{"n", m.n}, {"mean", num(m.mean)}, {"std", num(m.sd)}};
+}
+
 void runAblation(AblationFlags& f) {
   if (f.steps <= 0) throw Error(fmt::format("--steps {}: must be > 0", f.steps));
   if (f.pretrain_steps < 0) throw Error(fmt::format("--pretrain-steps {}: must be >= 0", f.pretrain_steps));
@@ -115,15 +176,22 @@ void runAblation(AblationFlags& f) {
         fmt::format("--test-split {}: must be in (0, 0.5] when no --test folder is given", f.test_split));
   }
   const std::vector<Variant> vs = selected(f);
+  const std::vector<std::uint64_t> seeds = parseSeeds(f);
+  const bool multi = seeds.size() > 1;
+  f.seed = seeds[0];  // the pre-training's seed and, with one seed, every run's
   const data::fs::path out(f.out);
+  // One seed: OUT/<variant>/ as always; several: OUT/<variant>/seed<S>/.
+  auto runDir = [&](const Variant& v, std::uint64_t seed) {
+    return multi ? out / v.key / fmt::format("seed{}", seed) : out / v.key;
+  };
   // Validate every configuration before the first step (a typo should not cost a run).
   baseConfig(f, out / "check").validate();
   // Every run folder must be fresh (the trainer refuses to overwrite a run; say so before the first step).
-  std::vector<std::string> folders;
-  if (f.pretrain_steps > 0) folders.push_back("pretrain");
-  for (const Variant& v : vs) folders.push_back(v.key);
-  for (const std::string& name : folders) {
-    const data::fs::path dir = out / name;
+  std::vector<data::fs::path> folders;
+  if (f.pretrain_steps > 0) folders.push_back(out / "pretrain");
+  for (const std::uint64_t seed : seeds)
+    for (const Variant& v : vs) folders.push_back(runDir(v, seed));
+  for (const data::fs::path& dir : folders) {
     if (!data::fs::is_directory(dir)) continue;
     for (const auto& e : data::fs::directory_iterator(dir)) {
       if (e.path().filename().string().rfind("ckpt_", 0) == 0) {
@@ -147,6 +215,14 @@ void runAblation(AblationFlags& f) {
       fmt::print(stderr, "ablation: shared pre-training, {} steps (STTR losses)\n", f.pretrain_steps);
     const train::TrainResult r = train::runTraining(pre);
     init = r.final_weights.string();
+  } else if (multi && init.empty()) {
+    // The same initial weights for every seed: the seeded initialisation of the first one, drawn once.
+    nets::Initializer init0(0);
+    nets::SttrLight model(init0);
+    nets::initSttrWeights(model, seeds[0]);
+    const data::fs::path w = out / "init.safetensors";
+    nets::saveSttrWeights(model, w, {{"init_seed", std::to_string(seeds[0])}});
+    init = w.string();
   }
 
   // The test frames: --test, else the held-out tail of --data (the trainer's validation split).
@@ -179,71 +255,135 @@ void runAblation(AblationFlags& f) {
   const specular::Despecularizer stage(f.despecular);
   eo.despecular = stage.enabled() ? &stage : nullptr;
 
-  std::vector<eval::TableRow> rows;
-  nlohmann::json jv = nlohmann::json::array();
-  for (const Variant& v : vs) {
-    train::TrainConfig c = baseConfig(f, out / v.key);
-    c.init = init;
-    c.loss.op_weight = v.op_weight;
-    c.loss.op.alpha1 = v.alpha1;
-    c.loss.op.alpha2 = v.alpha2;
-    if (!f.quiet) {
-      fmt::print(stderr, "ablation: {} ({} steps, op weight {}, alpha1 {}, alpha2 {})\n", v.label, c.steps,
-                 v.op_weight, v.alpha1, v.alpha2);
+  // Seed after seed, every variant (a stopped study leaves whole seeds behind).
+  std::vector<eval::AblationRuns> runs;
+  for (const Variant& v : vs) runs.push_back({v.key, v.label, {}});
+  std::vector<nlohmann::json> run_json(vs.size(), nlohmann::json::array());
+  for (const std::uint64_t seed : seeds) {
+    for (std::size_t i = 0; i < vs.size(); ++i) {
+      const Variant& v = vs[i];
+      train::TrainConfig c = baseConfig(f, runDir(v, seed));
+      c.init = init;
+      c.seed = seed;
+      c.loss.op_weight = v.op_weight;
+      c.loss.op.alpha1 = v.alpha1;
+      c.loss.op.alpha2 = v.alpha2;
+      if (!f.quiet) {
+        fmt::print(stderr, "ablation: {}{} ({} steps, op weight {}, alpha1 {}, alpha2 {})\n", v.label,
+                   multi ? fmt::format(", seed {}", seed) : "", c.steps, v.op_weight, v.alpha1, v.alpha2);
+      }
+      const train::TrainResult tr = train::runTraining(c);
+      auto model = std::shared_ptr<nets::SttrLight>(nets::loadSttrModel(tr.final_weights.string()));
+      model->eval();
+      eval::SttrPredictor predictor(model, v.label);
+      eo.out = runDir(v, seed) / "eval";
+      eval::EvalResult er = eval::evaluate(test_frames, predictor, eo);
+      eval::writeEvalOutputs(eo.out, er);
+      nlohmann::json rj = runJson(v, tr, er, eo.out / "metrics.json");
+      if (multi) rj["seed"] = seed;
+      run_json[i].push_back(std::move(rj));
+      runs[i].runs.push_back(std::move(er));
     }
-    const train::TrainResult tr = train::runTraining(c);
-    auto model = std::shared_ptr<nets::SttrLight>(nets::loadSttrModel(tr.final_weights.string()));
-    model->eval();
-    eval::SttrPredictor predictor(model, v.label);
-    eo.out = out / v.key / "eval";
-    const eval::EvalResult er = eval::evaluate(test_frames, predictor, eo);
-    eval::writeEvalOutputs(eo.out, er);
-    rows.push_back({v.label, er});
-    jv.push_back({{"variant", v.key},
-                  {"label", v.label},
-                  {"op_weight", v.op_weight},
-                  {"alpha1", v.alpha1},
-                  {"alpha2", v.alpha2},
-                  {"steps", tr.final_step},
-                  {"seconds_per_step", tr.seconds_per_step},
-                  {"mae_mm", er.all.depth.mae()},
-                  {"rmse_mm", er.all.depth.rmse()},
-                  {"epe_px", er.all.disp.epe()},
-                  {"bad3", er.all.disp.badRate()},
-                  {"weights", tr.final_weights.string()},
-                  {"metrics", (eo.out / "metrics.json").string()}});
   }
   const double minutes = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / 60.0;
 
+  const eval::BootstrapOptions bootstrap;
+  std::string seed_text = fmt::format("seed {}", f.seed);
+  if (multi) {
+    std::vector<std::string> list;
+    for (const std::uint64_t s : seeds) list.push_back(std::to_string(s));
+    seed_text = fmt::format("seeds {} (sample order and augmentations; the same init for every seed)",
+                            fmt::join(list, ", "));
+  }
   const std::string settings = fmt::format(
       "dataset {} ({}), test {} ({} frames), {} steps per variant{}, crop {}, lr {}, OP weight {}, beta {}, "
-      "seed "
       "{}, init {}, despecular {}; {:.1f} min in all",
       f.dataset, f.data, f.test.empty() ? fmt::format("last {:.0f}% of --data", 100 * f.test_split) : f.test,
       count, f.steps,
       f.pretrain_steps > 0 ? fmt::format(" after {} shared pre-training steps", f.pretrain_steps) : "",
-      f.crop == "0x0" ? "whole image" : f.crop, f.lr, f.op_weight, f.beta, f.seed,
-      f.init.empty() ? "seeded" : f.init, f.despecular.method, minutes);
-  eval::TableOptions md;
-  md.style = eval::TableStyle::Markdown;
-  const std::string table = eval::formatTable(rows);
-  fmt::print("{}\n{}\n", settings, table);
+      f.crop == "0x0" ? "whole image" : f.crop, f.lr, f.op_weight, f.beta, seed_text,
+      !f.init.empty()        ? f.init
+      : f.pretrain_steps > 0 ? "seeded"
+      : multi                ? fmt::format("seeded with seed {}, drawn once", seeds[0])
+                             : "seeded",
+      f.despecular.method, minutes);
+
+  if (!multi) {
+    std::vector<eval::TableRow> rows;
+    nlohmann::json jv = nlohmann::json::array();
+    for (std::size_t i = 0; i < vs.size(); ++i) {
+      rows.push_back({vs[i].label, runs[i].runs[0]});
+      jv.push_back(run_json[i][0]);
+    }
+    eval::TableOptions md;
+    md.style = eval::TableStyle::Markdown;
+    const std::string table = eval::formatTable(rows);
+    fmt::print("{}\n{}\n", settings, table);
+    data::writeFileAtomic(out / "ablation.md",
+                          fmt::format("# Ablation\n\n{}\n\n{}\n", settings, eval::formatTable(rows, md)));
+    nlohmann::json j;
+    j["settings"] = settings;
+    j["steps"] = f.steps;
+    j["pretrain_steps"] = f.pretrain_steps;
+    j["seed"] = f.seed;
+    j["variants"] = jv;
+    data::writeFileAtomic(out / "ablation.json", j.dump(2) + "\n");
+    std::string csv = "variant,label,mae_mm,rmse_mm,epe_px,bad3\n";
+    for (const auto& v : jv) {
+      csv += fmt::format("{},{},{:.6f},{:.6f},{:.6f},{:.6f}\n", v["variant"].get<std::string>(),
+                         v["label"].get<std::string>(), v["mae_mm"].get<double>(), v["rmse_mm"].get<double>(),
+                         v["epe_px"].get<double>(), v["bad3"].get<double>());
+    }
+    data::writeFileAtomic(out / "ablation.csv", csv);
+    printProfileIfEnabled(f.dev);
+    return;
+  }
+
+  const eval::AblationSummary summary = eval::summarizeAblation(seeds, runs, "sttr", bootstrap);
+  fmt::print("{}\n{}", settings, eval::formatAblationText(summary));
   data::writeFileAtomic(out / "ablation.md",
-                        fmt::format("# Ablation\n\n{}\n\n{}\n", settings, eval::formatTable(rows, md)));
+                        fmt::format("# Ablation\n\n{}\n\n{}", settings, eval::formatAblationTables(summary)));
   nlohmann::json j;
   j["settings"] = settings;
   j["steps"] = f.steps;
   j["pretrain_steps"] = f.pretrain_steps;
-  j["seed"] = f.seed;
+  j["seeds"] = seeds;
+  j["init"] = init.empty() ? nlohmann::json(nullptr) : nlohmann::json(init);
+  j["bootstrap"] = {{"resamples", bootstrap.resamples},
+                    {"level", bootstrap.level},
+                    {"rng_seed", bootstrap.rng_seed},
+                    {"statistic", "mean over seeds of MAE(variant) - MAE(baseline), pixel-weighted"},
+                    {"resampling", "seeds with replacement, then test frames with replacement within each"}};
+  j["baseline"] =
+      summary.baseline_key.empty() ? nlohmann::json(nullptr) : nlohmann::json(summary.baseline_key);
+  nlohmann::json jv = nlohmann::json::array();
+  for (std::size_t i = 0; i < vs.size(); ++i) {
+    const eval::AblationVariantSummary& a = summary.variants[i];
+    nlohmann::json e = {{"variant", vs[i].key},
+                        {"label", vs[i].label},
+                        {"op_weight", vs[i].op_weight},
+                        {"alpha1", vs[i].alpha1},
+                        {"alpha2", vs[i].alpha2},
+                        {"runs", run_json[i]},
+                        {"mae_mm", statsJson(a.mae_stats)},
+                        {"rmse_mm", statsJson(a.rmse_stats)},
+                        {"epe_px", statsJson(a.epe_stats)},
+                        {"bad3", statsJson(a.bad3_stats)}};
+    if (a.paired) {
+      e["paired_mae_diff_mm"] = {{"per_seed", a.paired->per_seed},
+                                 {"mean", a.paired->mean},
+                                 {"ci_low", a.paired->ci_low},
+                                 {"ci_high", a.paired->ci_high},
+                                 {"baseline_mae_std_mm", summary.baseline_mae_sd},
+                                 {"exceeds_noise", a.exceeds_noise},
+                                 {"verdict", a.verdict}};
+    }
+    jv.push_back(std::move(e));
+  }
   j["variants"] = jv;
   data::writeFileAtomic(out / "ablation.json", j.dump(2) + "\n");
-  std::string csv = "variant,label,mae_mm,rmse_mm,epe_px,bad3\n";
-  for (const auto& v : jv) {
-    csv += fmt::format("{},{},{:.6f},{:.6f},{:.6f},{:.6f}\n", v["variant"].get<std::string>(),
-                       v["label"].get<std::string>(), v["mae_mm"].get<double>(), v["rmse_mm"].get<double>(),
-                       v["epe_px"].get<double>(), v["bad3"].get<double>());
-  }
-  data::writeFileAtomic(out / "ablation.csv", csv);
+  data::writeFileAtomic(out / "ablation.csv", eval::formatAblationCsv(summary));
+  eval::writeAblationPlot(out / "ablation.png", summary);
   printProfileIfEnabled(f.dev);
 }
 
@@ -274,7 +414,14 @@ void registerAblation(CLI::App& app) {
   cmd->add_option("--op-weight", f.op_weight, "Weight w of the OP terms in the +L variants")
       ->capture_default_str();
   cmd->add_option("--beta", f.beta, "OP loss: weight of the normal smoothness term")->capture_default_str();
-  cmd->add_option("--seed", f.seed, "Seed of every variant")->capture_default_str();
+  auto* seed =
+      cmd->add_option("--seed", f.seed, "Seed of every variant (= --seeds N)")->capture_default_str();
+  cmd->add_option(
+         "--seeds", f.seeds,
+         "Comma-separated seeds: every variant trained once per seed (sample order and augmentations) "
+         "from the same initial weights; the report gives means, stds and paired differences to STTR "
+         "with bootstrap intervals (docs/ablation.md)")
+      ->excludes(seed);
   cmd->add_option("--val-every", f.val_every, "Validate on the test frames every N steps (0 = at the end)")
       ->capture_default_str();
   cmd->add_option("--max-depth", f.max_depth, "Depth cap of the metrics in mm (< 0: the dataset's default)")

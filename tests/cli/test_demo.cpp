@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -124,6 +125,101 @@ TEST(Ablation, TrainsTheFourVariantsAndWritesTheTable) {
   const testing::CliResult bad = run("ablation --data " + (dir / "data").string() + " --only sttr,foo");
   EXPECT_NE(bad.status, 0);
   EXPECT_NE(bad.out.find("unknown variant 'foo'"), std::string::npos) << bad.out;
+  fs::remove_all(dir);
+}
+
+double num(const nlohmann::json& j) {
+  return j.is_null() ? std::nan("") : j.get<double>();
+}
+
+// Two seeds: a run folder per variant and seed, the report's aggregates recomputed from its own per-seed figures;
+// --seeds N with one seed is --seed N (the same figures and files); bad --seeds are errors before anything runs.
+TEST(Ablation, SeveralSeedsGiveMeansStdsAndPairedDifferences) {
+  const fs::path dir = tempDir("ablation_seeds");
+  const std::string data = (dir / "data").string();
+  ASSERT_EQ(run("synth --out " + data + " --kind endo --count 6 --size 128x128 --seed 5 --quiet").status, 0);
+  const std::string common = "ablation --data " + data + " --steps 2 --test-split 0.34 --quiet";
+  // Two variants keep it short; the four variants' own test is the one above.
+  const testing::CliResult r =
+      run(common + " --out " + (dir / "two").string() + " --only sttr,op --seeds 1,2");
+  ASSERT_EQ(r.status, 0) << r.out;
+  const fs::path two = dir / "two";
+  for (const char* f : {"ablation.md", "ablation.json", "ablation.csv", "ablation.png", "init.safetensors"})
+    EXPECT_TRUE(fs::exists(two / f)) << f;
+  for (const char* key : {"sttr", "op"})
+    for (const char* seed : {"seed1", "seed2"})
+      EXPECT_TRUE(fs::exists(two / key / seed / "eval" / "metrics.json")) << key << "/" << seed;
+
+  const auto j = nlohmann::json::parse(slurp(two / "ablation.json"));
+  EXPECT_EQ(j["seeds"], nlohmann::json::array({1, 2}));
+  EXPECT_EQ(j["baseline"], "sttr");
+  EXPECT_EQ(j["bootstrap"]["resamples"].get<int>(), 2000);
+  ASSERT_EQ(j["variants"].size(), 2u);
+  const auto& base = j["variants"][0];
+  ASSERT_EQ(base["variant"], "sttr");
+  for (const auto& v : j["variants"]) {
+    ASSERT_EQ(v["runs"].size(), 2u) << v.dump();
+    for (const char* m : {"mae_mm", "rmse_mm", "epe_px", "bad3"}) {
+      const double a = v["runs"][0][m].get<double>(), b = v["runs"][1][m].get<double>();
+      EXPECT_NEAR(num(v[m]["mean"]), (a + b) / 2, 1e-12) << v["variant"] << " " << m;
+      // Sample std of two values: |a - b| / sqrt(2).
+      EXPECT_NEAR(num(v[m]["std"]), std::fabs(a - b) / std::sqrt(2.0), 1e-12) << v["variant"] << " " << m;
+    }
+    EXPECT_EQ(v["runs"][0]["seed"].get<int>(), 1);
+    EXPECT_EQ(v["runs"][1]["seed"].get<int>(), 2);
+    if (v["variant"] == "sttr") {
+      EXPECT_FALSE(v.contains("paired_mae_diff_mm"));
+      continue;
+    }
+    const auto& d = v["paired_mae_diff_mm"];
+    double mean = 0;
+    for (std::size_t s = 0; s < 2; ++s) {
+      const double diff = v["runs"][s]["mae_mm"].get<double>() - base["runs"][s]["mae_mm"].get<double>();
+      EXPECT_NEAR(d["per_seed"][s].get<double>(), diff, 1e-9);
+      mean += diff / 2;
+    }
+    EXPECT_NEAR(d["mean"].get<double>(), mean, 1e-9);
+    EXPECT_LE(d["ci_low"].get<double>(), d["ci_high"].get<double>());
+    EXPECT_NEAR(d["baseline_mae_std_mm"].get<double>(), num(base["mae_mm"]["std"]), 1e-12);
+    const bool excludes0 = d["ci_low"].get<double>() > 0 || d["ci_high"].get<double>() < 0;
+    EXPECT_EQ(d["exceeds_noise"].get<bool>(), excludes0 && std::fabs(mean) > num(base["mae_mm"]["std"]))
+        << "the rule of docs/ablation.md";
+  }
+  const std::string md = slurp(two / "ablation.md");
+  EXPECT_NE(md.find("seeds 1, 2"), std::string::npos) << md;
+  EXPECT_NE(md.find("2000 resamples"), std::string::npos) << md;
+  EXPECT_NE(md.find("STTR+L_OP: depth MAE"), std::string::npos) << md;
+  EXPECT_NE(slurp(two / "ablation.csv").find("op,STTR+L_OP,mean,"), std::string::npos);
+
+  // One seed through --seeds and through --seed: today's layout and the same figures.
+  const std::string sub = common + " --only sttr";
+  ASSERT_EQ(run(sub + " --out " + (dir / "list").string() + " --seeds 1").status, 0);
+  ASSERT_EQ(run(sub + " --out " + (dir / "one").string() + " --seed 1").status, 0);
+  const auto a = nlohmann::json::parse(slurp(dir / "list" / "ablation.json"));
+  const auto b = nlohmann::json::parse(slurp(dir / "one" / "ablation.json"));
+  EXPECT_EQ(a["seed"], b["seed"]);
+  ASSERT_EQ(a["variants"].size(), 1u);
+  ASSERT_EQ(b["variants"].size(), 1u);
+  for (const char* m : {"mae_mm", "rmse_mm", "epe_px", "bad3", "steps"}) {
+    EXPECT_EQ(a["variants"][0][m], b["variants"][0][m]) << m;
+    // The first seed of the two-seed study started from the same weights (drawn with seed 1, kept in
+    // init.safetensors) with the same sample order.
+    EXPECT_EQ(a["variants"][0][m], j["variants"][0]["runs"][0][m]) << m;
+  }
+  EXPECT_EQ(slurp(dir / "list" / "ablation.csv"), slurp(dir / "one" / "ablation.csv"));
+  EXPECT_FALSE(fs::exists(dir / "one" / "ablation.png")) << "one seed: the outputs as they always were";
+  EXPECT_FALSE(fs::exists(dir / "list" / "ablation.png"));
+  EXPECT_TRUE(fs::exists(dir / "list" / "sttr" / "eval" / "metrics.json")) << "one seed: OUT/<variant>/";
+
+  for (const char* bad : {"--seeds 1,x", "--seeds 1,1", "--seeds 1,", "--seeds -2"}) {
+    const testing::CliResult e = run(common + " --out " + (dir / "bad").string() + " " + bad);
+    EXPECT_EQ(e.status, 1) << bad;
+    EXPECT_NE(e.out.find("--seeds"), std::string::npos) << bad << "\n" << e.out;
+    EXPECT_FALSE(fs::exists(dir / "bad")) << bad << ": nothing written";
+  }
+  const testing::CliResult both = run(common + " --out " + (dir / "bad").string() + " --seed 3 --seeds 1,2");
+  EXPECT_EQ(both.status, 1);
+  EXPECT_NE(both.out.find("--seed"), std::string::npos) << both.out;
   fs::remove_all(dir);
 }
 
