@@ -40,17 +40,17 @@ std::string verdictSentence(const AblationVariantSummary& v, const std::string& 
                             double baseline_sd, const BootstrapOptions& b) {
   const PairedDifference& d = *v.paired;
   const bool excludes0 = d.ci_low > 0.0 || d.ci_high < 0.0;
-  const std::string dir = d.mean < 0 ? "lower" : d.mean > 0 ? "higher" : "no different";
+  const std::string change =
+      d.mean == 0.0 ? fmt::format("the same as {} on average over the seeds", baseline_label)
+                    : fmt::format("{} than {} by {:.2f} mm on average over the seeds",
+                                  d.mean < 0 ? "lower" : "higher", baseline_label, std::fabs(d.mean));
   std::string s = fmt::format(
-      "{}: depth MAE {} than {} by {:.2f} mm on average over the seeds ({:.0f}% CI [{:+.2f}, {:+.2f}] mm; "
-      "{}'s "
-      "std over the seeds {:.2f} mm): ",
-      v.label, dir, baseline_label, std::fabs(d.mean), 100.0 * b.level, d.ci_low, d.ci_high, baseline_label,
-      baseline_sd);
+      "{}: depth MAE {} ({:.0f}% CI [{:+.2f}, {:+.2f}] mm; {}'s std over the seeds {:.2f} mm): ", v.label,
+      change, 100.0 * b.level, d.ci_low, d.ci_high, baseline_label, baseline_sd);
   if (v.exceeds_noise) return s + "the difference exceeds the noise.";
   if (!excludes0) return s + "within the noise (the interval includes 0).";
-  return s +
-         "within the noise (the interval excludes 0, but the difference is not larger than the seeds' std).";
+  return s + "within the noise (the interval excludes 0, but the difference is not larger than " +
+         baseline_label + "'s std over the seeds).";
 }
 
 }  // namespace
@@ -206,9 +206,8 @@ std::string formatAblationTables(const AblationSummary& s, int precision) {
     t += "\nNo paired differences: the baseline (sttr) is not among the variants.\n";
   } else {
     t += fmt::format(
-        "\nPaired MAE difference to {} (variant - {}, seed by seed), {:.0f}% percentile-bootstrap CI over "
-        "seeds "
-        "and test frames ({} resamples, RNG seed {}):\n\n",
+        "\nPaired MAE difference to {} (variant - {}, seed by seed), {:.0f}% percentile-bootstrap CI\n"
+        "over seeds and test frames ({} resamples, RNG seed {}):\n\n",
         s.baseline_label, s.baseline_label, 100.0 * b.level, b.resamples, b.rng_seed);
     t += "| model | per seed (mm) | mean (mm) | CI (mm) | exceeds the noise |\n|---|---|---:|---|---|\n";
     for (const AblationVariantSummary& v : s.variants) {
@@ -224,8 +223,8 @@ std::string formatAblationTables(const AblationSummary& s, int precision) {
       if (v.paired) t += "- " + v.verdict + "\n";
     }
   }
-  t += "\nEvery seed:\n\n| model | seed | MAE (mm) | RMSE (mm) | EPE (px) | 3px (%) "
-       "|\n|---|---:|---:|---:|---:|---:|\n";
+  t += "\nEvery seed:\n\n";
+  t += "| model | seed | MAE (mm) | RMSE (mm) | EPE (px) | 3px (%) |\n|---|---:|---:|---:|---:|---:|\n";
   for (const AblationVariantSummary& v : s.variants) {
     for (std::size_t i = 0; i < s.seeds.size(); ++i) {
       t +=

@@ -144,6 +144,29 @@ TEST(AblationStats, IdenticalVariantsGiveExactlyZero) {
   EXPECT_EQ(d.ci_high, 0.0);
   EXPECT_EQ(d.bootstrap.resamples, 2000) << "the default";
   EXPECT_FALSE(exceedsNoise(d, 0.0)) << "an interval [0, 0] does not exclude 0";
+
+  // Through the summary: a variant identical to the baseline is "the same", within the noise.
+  std::vector<AblationRuns> runs(2);
+  runs[0] = {"sttr", "STTR", {}};
+  for (const FrameDepths& seed : v) {
+    EvalResult r;
+    for (std::size_t f = 0; f < seed.size(); ++f) {
+      FrameResult fr;
+      fr.name = "pair_" + std::to_string(f);
+      fr.metrics.depth = seed[f];
+      r.all.depth.merge(seed[f]);
+      r.frames.push_back(fr);
+    }
+    runs[0].runs.push_back(r);
+  }
+  runs[1] = {"n2n", "STTR+L_n2n", runs[0].runs};
+  const AblationSummary s = summarizeAblation({1, 2, 3, 4}, runs, "sttr");
+  ASSERT_TRUE(s.variants[1].paired.has_value());
+  EXPECT_EQ(s.variants[1].paired->ci_low, 0.0);
+  EXPECT_EQ(s.variants[1].paired->ci_high, 0.0);
+  EXPECT_FALSE(s.variants[1].exceeds_noise);
+  EXPECT_NE(s.variants[1].verdict.find("the same as STTR"), std::string::npos) << s.variants[1].verdict;
+  EXPECT_NE(s.variants[1].verdict.find("within the noise (the interval includes 0)"), std::string::npos);
 }
 
 TEST(AblationStats, ConstantOffsetGivesAOnePointIntervalAndTheRule) {
