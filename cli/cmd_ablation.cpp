@@ -1,8 +1,8 @@
 // `endodepth ablation`: the paper's ablation (Table 1) on one dataset - STTR-light trained with STTR's losses
 // only, plus L_p2p, plus L_n2n, plus L_OP (= alpha1 L_p2p + alpha2 L_n2n), each with the same seed,
 // initialisation, sample order, augmentations and step budget, then evaluated on the same test frames and printed
-// as one table (docs/ablation.md). With several seeds (--seeds) every variant is trained once per seed from the
-// same initial weights, and the report gives means and standard deviations over the seeds and the paired
+// as one table (docs/ablation.md). With several seeds (--seeds) every variant is trained once per seed from
+// the same initial weights, and the report gives means and standard deviations over the seeds and the paired
 // differences to STTR with bootstrap intervals (eval/ablation.h).
 //
 //   OUT/<variant>/          the run folder of each variant (train/trainer.h) and its evaluation (eval/)

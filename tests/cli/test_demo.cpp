@@ -132,8 +132,9 @@ double num(const nlohmann::json& j) {
   return j.is_null() ? std::nan("") : j.get<double>();
 }
 
-// Two seeds: a run folder per variant and seed, the report's aggregates recomputed from its own per-seed figures;
-// --seeds N with one seed is --seed N (the same figures and files); bad --seeds are errors before anything runs.
+// Two seeds: a run folder per variant and seed, the report's aggregates recomputed from its own per-seed
+// figures; --seeds N with one seed is --seed N (the same figures and files); bad --seeds are errors before
+// anything runs.
 TEST(Ablation, SeveralSeedsGiveMeansStdsAndPairedDifferences) {
   const fs::path dir = tempDir("ablation_seeds");
   const std::string data = (dir / "data").string();

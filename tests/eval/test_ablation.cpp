@@ -206,7 +206,8 @@ TEST(AblationStats, BadShapesAndOptionsAreErrors) {
   EXPECT_THROW(pairedMaeDifference(v, v, o), Error);
 }
 
-// An evaluation with the given per-frame depth sums (the ALL figures their merge) and fixed disparity figures.
+// An evaluation with the given per-frame depth sums (the ALL figures their merge) and fixed disparity
+// figures.
 EvalResult evalOf(const FrameDepths& frames, double epe, double bad3) {
   EvalResult r;
   for (std::size_t f = 0; f < frames.size(); ++f) {
