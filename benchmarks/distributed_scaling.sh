@@ -41,12 +41,16 @@ mpirun "${root[@]}" --oversubscribe -x POCL_MAX_PTHREAD_COUNT -np "$ranks" "$bin
   > "$tmp/many.txt" 2>&1
 t1=$(median_step "$tmp/one/log.csv")
 tn=$(median_step "$tmp/many/log.csv")
-ar=$(sed -n 's/.*(\([0-9.]*\) s of it reducing gradients.*/\1/p' "$tmp/many.txt" | tail -1)
-ar=${ar:-nan}
-awk -v t1="$t1" -v tn="$tn" -v ar="$ar" -v n="$ranks" -v crop="$crop" -v b="$batch" 'BEGIN {
+line=$(grep "s of it reducing gradients" "$tmp/many.txt" | tail -1)
+ar=$(sed -n 's/.*(\([0-9.]*\) s of it reducing gradients.*/\1/p' <<< "$line")
+mpi=$(sed -n 's/.*: \([0-9.]*\) s in MPI_Allreduce.*/\1/p' <<< "$line")
+wait=$(sed -n 's/.*, \([0-9.]*\) s waiting for the slowest rank.*/\1/p' <<< "$line")
+ar=${ar:-nan} mpi=${mpi:-nan} wait=${wait:-nan}
+awk -v t1="$t1" -v tn="$tn" -v ar="$ar" -v mpi="$mpi" -v wait="$wait" -v n="$ranks" -v crop="$crop" -v b="$batch" 'BEGIN {
   bytes = 4 * 2333347  # the gradient bucket: one float per parameter
   printf "{\"crop\": \"%s\", \"global_batch\": %d, \"ranks\": %d, \"threads_per_process\": 1,\n", crop, b, n
-  printf " \"one_process_step_s\": %.3f, \"ranks_step_s\": %.3f, \"allreduce_s\": %.4f,\n", t1, tn, ar
-  printf " \"allreduce_GBps\": %.2f, \"speedup\": %.3f, \"efficiency\": %.3f}\n",
-         (ar > 0 ? 2 * (n - 1) / n * bytes / ar / 1e9 : 0), t1 / tn, t1 / tn / n
+  printf " \"one_process_step_s\": %.3f, \"ranks_step_s\": %.3f,\n", t1, tn
+  printf " \"reduce_s\": %.4f, \"mpi_allreduce_s\": %.4f, \"rank_wait_s\": %.4f, \"copies_s\": %.4f,\n", ar, mpi, wait, ar - mpi - wait
+  printf " \"mpi_allreduce_GBps\": %.2f, \"speedup\": %.3f, \"efficiency\": %.3f}\n",
+         (mpi > 0 ? 2 * (n - 1) / n * bytes / mpi / 1e9 : 0), t1 / tn, t1 / tn / n
 }'

@@ -352,7 +352,8 @@ class TrainingRun {
     double loss = 0, rr = 0, l1_raw = 0, l1 = 0, occ_be = 0, op = NAN, p2p = NAN, n2n = NAN;
   } values_;
   Tensor clip_coef_;
-  double allreduce_s_ = 0;  // seconds spent reducing gradients, this process
+  // Seconds spent reducing gradients, this process: in all, in MPI_Allreduce, waiting for the slowest rank.
+  double allreduce_s_ = 0, mpi_s_ = 0, wait_s_ = 0;
   // output
   std::unique_ptr<data::CsvLog> log_;
   std::optional<data::Progress> progress_;
@@ -633,6 +634,9 @@ void TrainingRun::forwardBackward(const std::vector<data::Sample>& samples) {
 // one flat host bucket: afterwards every rank holds the gradient of the whole batch.
 void TrainingRun::reduceGradients() {
   if (!comm_->distributed()) return;
+  // The backward pass is still queued on the device: wait for it first, so that the time below is the copies and
+  // the reduction alone (waiting for the slowest rank included).
+  Context::global().finish();
   const auto t0 = std::chrono::steady_clock::now();
   const std::vector<Tensor>& params = opt_->params();
   std::vector<float> bucket;
@@ -647,7 +651,13 @@ void TrainingRun::reduceGradients() {
       bucket.resize(bucket.size() + static_cast<std::size_t>(p.numel()), 0.0f);
     }
   }
+  using Clock = std::chrono::steady_clock;
+  const auto t_wait = Clock::now();
+  comm_->barrier();  // (for the timing: the wait for the slowest rank apart from the reduction itself)
+  const auto t_mpi = Clock::now();
   comm_->allreduceSum(bucket.data(), bucket.size());
+  mpi_s_ += std::chrono::duration<double>(Clock::now() - t_mpi).count();
+  wait_s_ += std::chrono::duration<double>(t_mpi - t_wait).count();
   for (std::size_t i = 0; i < params.size(); ++i) {
     const Tensor g = params[i].grad();
     if (!g.defined()) continue;
@@ -890,16 +900,22 @@ TrainResult TrainingRun::finish() {
   if (step_ > start_) {
     res_.seconds_per_step = seconds_ / static_cast<double>(step_ - start_);
     res_.allreduce_seconds_per_step = allreduce_s_ / static_cast<double>(step_ - start_);
+    res_.mpi_allreduce_seconds_per_step = mpi_s_ / static_cast<double>(step_ - start_);
+    res_.rank_wait_seconds_per_step = wait_s_ / static_cast<double>(step_ - start_);
   }
   say_(fmt::format(
       "train: step {} of {} ({} samples skipped for lack of GT){}; weights {}, last checkpoint {}{}\n", step_,
       total_, skipped_,
       std::isfinite(res_.seconds_per_step)
-          ? fmt::format(", {:.2f} s/step{}", res_.seconds_per_step,
-                        comm_->distributed()
-                            ? fmt::format(" ({:.3f} s of it reducing gradients over {} ranks)",
-                                          res_.allreduce_seconds_per_step, comm_->size())
-                            : std::string())
+          ? fmt::format(
+                ", {:.2f} s/step{}", res_.seconds_per_step,
+                comm_->distributed()
+                    ? fmt::format(" ({:.3f} s of it reducing gradients over {} ranks: {:.4f} s in "
+                                  "MPI_Allreduce, {:.4f} s waiting for the slowest rank, the rest "
+                                  "copies)",
+                                  res_.allreduce_seconds_per_step, comm_->size(),
+                                  res_.mpi_allreduce_seconds_per_step, res_.rank_wait_seconds_per_step)
+                    : std::string())
           : std::string(),
       res_.final_weights.string(), res_.last_checkpoint.string(),
       best_step_ >= 0 ? fmt::format(", best {} (step {}, val MAE {:.3f} mm)", res_.best_checkpoint.string(),

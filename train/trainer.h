@@ -126,10 +126,12 @@ struct TrainResult {
   std::int64_t skipped = 0;      // samples skipped for lack of valid GT (whole run, across resumes)
   double last_loss = std::numeric_limits<double>::quiet_NaN();  // total loss of the last step of this process
   double seconds_per_step = std::numeric_limits<double>::quiet_NaN();  // mean over this process's steps
-  double allreduce_seconds_per_step = 0;  // ... of it reducing gradients over the ranks (0 alone)
-  ValResult final_val;                    // at the last step (when there is a validation set)
-  ValResult best_val;                     // the best validation MAE seen so far (also across resumes)
-  std::int64_t best_step = -1;            // its step
+  double allreduce_seconds_per_step = 0;      // ... of it reducing gradients over the ranks (0 alone)
+  double mpi_allreduce_seconds_per_step = 0;  // ... of that in MPI_Allreduce
+  double rank_wait_seconds_per_step = 0;      // ... of that waiting for the slowest rank
+  ValResult final_val;                        // at the last step (when there is a validation set)
+  ValResult best_val;                         // the best validation MAE seen so far (also across resumes)
+  std::int64_t best_step = -1;                // its step
   std::filesystem::path run_dir, last_checkpoint, best_checkpoint, final_weights, log_csv, curves_png;
 };
 
