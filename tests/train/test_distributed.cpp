@@ -99,7 +99,8 @@ class Distributed : public ::testing::Test {
     for (const auto& [name, p] : model->namedParameters()) out.push_back(p.toHost());
     return out;
   }
-  static std::vector<double> losses(const fs::path& log) {
+  // Column `col` of log.csv (3 = loss, 14 = val_mae), one value per row that has it.
+  static std::vector<double> losses(const fs::path& log, int col = 3) {
     std::ifstream in(log);
     std::string line;
     std::getline(in, line);  // header: step,epoch,lr,loss,...
@@ -107,8 +108,8 @@ class Distributed : public ::testing::Test {
     while (std::getline(in, line)) {
       std::stringstream ss(line);
       std::string cell;
-      for (int c = 0; c < 4 && std::getline(ss, cell, ','); ++c) {
-        if (c == 3) out.push_back(std::stod(cell));
+      for (int c = 0; c <= col && std::getline(ss, cell, ','); ++c) {
+        if (c == col && !cell.empty()) out.push_back(std::stod(cell));
       }
     }
     return out;
@@ -174,6 +175,23 @@ TEST_F(Distributed, TwoRanksTrainAsOneProcessWithMicroBatchesOfOne) {
   EXPECT_EQ(checked.status, 0) << checked.out << checked.err;
   fmt::print("equivalence: loss step 1 {:.3g} rel, gradient {:.3g} rel, weights after 3 steps {:.3g} abs\n",
              std::abs(l2[0] - l1[0]) / std::abs(l1[0]), grad.rel, w.abs);
+}
+
+TEST_F(Distributed, ShardedValidationGivesTheOneProcessFigures) {
+  // Two pairs train, two validate: each rank evaluates one, the pixel sums are reduced. A learning rate of 1e-12
+  // keeps the weights of the two runs equal to far below what a prediction notices (AdamW moves each by at most
+  // ~lr), so the figures must agree to float precision.
+  const auto one = single(trainArgs("val1", 1, "--micro-batch 1 --val-split 0.5 --val-every 1", "1e-12"));
+  ASSERT_EQ(one.status, 0) << one.out << one.err;
+  const auto two = ranks(2, trainArgs("val2", 1, "--val-split 0.5 --val-every 1", "1e-12"));
+  ASSERT_EQ(two.status, 0) << two.out << two.err;
+  for (int col : {14, 15, 16, 17}) {  // val_mae, val_rmse, val_epe, val_bad3
+    const std::vector<double> a = losses(dir_ / "val1" / "log.csv", col),
+                              b = losses(dir_ / "val2" / "log.csv", col);
+    ASSERT_EQ(a.size(), 1U);
+    ASSERT_EQ(b.size(), 1U);
+    EXPECT_NEAR(b[0], a[0], 1e-5 * std::abs(a[0]) + 1e-9) << "log.csv column " << col;
+  }
 }
 
 TEST_F(Distributed, AResumedTwoRankRunGivesTheUninterruptedWeights) {
