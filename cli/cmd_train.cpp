@@ -135,6 +135,7 @@ void trainOnRanks(TrainFlags& f, const std::shared_ptr<train::Comm>& comm) {
   c.loss.parseSttrWeights(f.loss);
   c.debug_nan_step = envStep("ENDODEPTH_DEBUG_NAN_STEP");
   c.debug_nan_rank = static_cast<int>(envStep("ENDODEPTH_DEBUG_NAN_RANK")) - 1;
+  c.debug_fail_step = envStep("ENDODEPTH_DEBUG_FAIL_STEP");
   // Flag and device errors before training; under MPI every rank learns of any rank's (train::agree).
   std::string error;
   DeviceFlags dev;
@@ -244,7 +245,8 @@ void registerTrain(CLI::App& app) {
   cmd->footer(
       "Data parallel: `mpirun -np N endodepth train ...` (docs/distributed.md). Testing only: "
       "ENDODEPTH_DEBUG_NAN_STEP=N makes the loss of step N NaN (to exercise the non-finite stop), on rank "
-      "ENDODEPTH_DEBUG_NAN_RANK=R+1 only when set.");
+      "ENDODEPTH_DEBUG_NAN_RANK=R+1 only when set; ENDODEPTH_DEBUG_FAIL_STEP=N throws an error there "
+      "instead.");
   cmd->callback([] { runTrainCommand(f); });
 }
 

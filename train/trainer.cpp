@@ -595,6 +595,8 @@ void TrainingRun::forwardBackward(const std::vector<data::Sample>& samples) {
   const int parts = cfg_.batch / micro_;  // micro-batches of the global batch, over all ranks
   const bool nan_here =
       cfg_.debug_nan_step == step_ + 1 && (cfg_.debug_nan_rank < 0 || cfg_.debug_nan_rank == comm_->rank());
+  if (cfg_.debug_fail_step == step_ + 1 && (cfg_.debug_nan_rank < 0 || cfg_.debug_nan_rank == comm_->rank()))
+    throw Error(fmt::format("step {}: a failure on this rank (ENDODEPTH_DEBUG_FAIL_STEP)", step_ + 1));
   // loss, rr, l1_raw, l1, occ_be, op, p2p, n2n, micro-batches with an OP loss
   std::vector<double> sums(9, 0.0);
   const auto first = samples.begin() + static_cast<std::ptrdiff_t>(comm_->rank() * share_);

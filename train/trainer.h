@@ -97,6 +97,9 @@ struct TrainConfig {
   // `endodepth train` reads ENDODEPTH_DEBUG_NAN_STEP and ENDODEPTH_DEBUG_NAN_RANK.
   std::int64_t debug_nan_step = 0;
   int debug_nan_rank = -1;
+  // Testing only: throw an error on that rank (debug_nan_rank) at this step (0 = never), as a device failure
+  // would; `endodepth train` reads ENDODEPTH_DEBUG_FAIL_STEP.
+  std::int64_t debug_fail_step = 0;
 
   // Called after every optimizer step (e.g. the demo's own display).
   struct StepReport {

@@ -79,6 +79,7 @@ class Distributed : public ::testing::Test {
     if (!train::builtWithMpi() || mpirun().empty()) GTEST_SKIP() << "this build has no MPI, or no mpirun";
     ::unsetenv("ENDODEPTH_DEBUG_NAN_STEP");
     ::unsetenv("ENDODEPTH_DEBUG_NAN_RANK");
+    ::unsetenv("ENDODEPTH_DEBUG_FAIL_STEP");
   }
   static std::string trainArgs(const std::string& out, int steps, const std::string& extra = "",
                                const std::string& lr = "1e-4", int batch = 2) {
@@ -206,6 +207,15 @@ TEST_F(Distributed, AResumedTwoRankRunGivesTheUninterruptedWeights) {
                            (dir_ / "data").string(), (dir_ / "part").string()));
   ASSERT_EQ(rest.status, 0) << rest.out << rest.err;
   EXPECT_EQ(weights(dir_ / "whole" / "final.safetensors"), weights(dir_ / "part" / "final.safetensors"));
+  // Resumed by one process: it continues, and says that the split of the batches changed.
+  const auto alone =
+      single(fmt::format("train --dataset synthetic --data {} --crop 128x128 --batch 2 --steps 5 "
+                         "--seed 3 --lr 1e-4 --no-augment --checkpoint-every 1 --keep 10 --quiet "
+                         "--resume {}",
+                         (dir_ / "data").string(), (dir_ / "part").string()));
+  EXPECT_EQ(alone.status, 0) << alone.out << alone.err;
+  EXPECT_NE(alone.err.find("written by a run on 2 rank(s) and this one has 1"), std::string::npos)
+      << alone.err;
 }
 
 TEST_F(Distributed, ANonFiniteLossOnOneRankStopsEveryRank) {
@@ -221,6 +231,24 @@ TEST_F(Distributed, ANonFiniteLossOnOneRankStopsEveryRank) {
   // The checkpoint of step 1 is there and loads.
   EXPECT_NO_THROW(nets::verifyCheckpoint(dir_ / "nan" / "ckpt_00000001.safetensors"));
   EXPECT_FALSE(fs::exists(dir_ / "nan" / "ckpt_00000002.safetensors"));
+}
+
+TEST_F(Distributed, AnErrorOnOneRankStopsEveryRank) {
+  ::setenv("ENDODEPTH_DEBUG_FAIL_STEP", "3", 1);
+  ::setenv("ENDODEPTH_DEBUG_NAN_RANK", "2", 1);  // rank 1 alone; rank 0 would wait for it in the reduction
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto r = ranks(2, trainArgs("fail", 5));
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_NE(r.status, 0);
+  EXPECT_NE(r.err.find("error (rank 1 of 2): step 3: a failure on this rank"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("stopping every rank"), std::string::npos) << r.err;
+  EXPECT_LT(s, 120.0);
+  // Rank 0 wrote step 1's checkpoint before it took part in step 2's reduction; step 2's may have been cut off by
+  // the abort (then its temporary is all that is left: the writes are atomic). The newest that verifies loads.
+  EXPECT_NO_THROW(nets::verifyCheckpoint(dir_ / "fail" / "ckpt_00000001.safetensors"));
+  const std::optional<fs::path> last = nets::CheckpointKeeper(dir_ / "fail", 10).latestValid();
+  ASSERT_TRUE(last.has_value());
+  EXPECT_NO_THROW(nets::loadSttrModel(*last));
 }
 
 TEST_F(Distributed, AKilledRankEndsTheJobAndTheLastCheckpointLoads) {
