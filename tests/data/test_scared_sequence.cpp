@@ -319,12 +319,11 @@ TEST(DataScaredSequence, DamagedInputIsAnErrorNamingTheFile) {
   // A truncated video: the frames it lacks are an error naming it.
   std::ofstream(frame_data, std::ios::binary | std::ios::trunc) << fd_whole;
   truncateFile(kf / "data" / "rgb.mp4", 0.4);
-  EXPECT_THROW(
-      {
-        const auto ds = openAnyDataset(kf, "scared-sequence");
-        for (std::size_t i = 0; i < ds->size(); ++i) ds->load(i);
-      },
-      Error);
+  ENDODEPTH_EXPECT_ERROR(([&] {
+                           const auto ds = openAnyDataset(kf, "scared-sequence");
+                           for (std::size_t i = 0; i < ds->size(); ++i) ds->load(i);
+                         }()),
+                         "rgb.mp4");
 }
 
 // ---------------------------------------------------------------------------------------------- GT filter
