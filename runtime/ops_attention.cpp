@@ -42,6 +42,14 @@ bool useBlocks(int W) {
   return env == nullptr || std::string(env) != "0";
 }
 
+// Whether the backward pass recomputes the attention probabilities (the default) instead of keeping them on the
+// tape from the forward: ENDODEPTH_ATTN_RECOMPUTE=0 keeps them (read on every call, so that a test can check
+// that both give the same bits and a benchmark can compare their memory and time).
+bool recomputeProbabilities() {
+  const char* env = std::getenv("ENDODEPTH_ATTN_RECOMPUTE");
+  return env == nullptr || std::string(env) != "0";
+}
+
 // The W % 16 == 0 kernels (attn_combine_softmax, attn_softmax_bwd_block): a work-item does 16 whole rows, so the
 // groups are small; one fixed size, so that PoCL compiles each kernel once (1 to 64 measured within noise of
 // each other on PoCL's CPU device at B E = 512, W = 128, i.e. 4096 work-items).
@@ -133,33 +141,34 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
   const Tensor Xq = o.flip_pos ? PT : PR;  // read for q . k_r
   const Tensor Xk = o.flip_pos ? PR : PT;  // read for k . q_r
 
-  // logits
-  Tensor A = Tensor::empty({B, E, W, W});
-  for (int e = 0; e < E; ++e) {
-    gemm(B, W, W, D, 1.0f, view(QKV, e * D, W * C3, C3, 1), view(QKV, C + e * D, W * C3, 1, C3), 0.0f,
-         outView(A, e * WW, E * WW, W));
-  }
-  Tensor QKR, KQR;
-  if (has_pos) {
-    QKR = Tensor::empty({B, E, W, W});
-    KQR = Tensor::empty({B, E, W, W});
-    // The tables transposed ([2C, P], XqT[c][p] = Xq[p][c]): the banded operand of entry i is then a row-major
-    // view starting at column i, which the GEMM reads in place (consecutive entries overlap) instead of packing
-    // 2W - 1 rows per entry.
-    const Tensor XqT = Tensor::empty({C2, P}), XkT = Tensor::empty({C2, P});
-    launch1d({kFile, "transpose_rows"}, static_cast<std::int64_t>(P) * C2, kLocal, PT.buffer(), XqT.buffer(),
-             P, C2, o.flip_pos ? 0 : 1);
-    launch1d({kFile, "transpose_rows"}, static_cast<std::int64_t>(P) * C2, kLocal, PT.buffer(), XkT.buffer(),
-             P, C2, o.flip_pos ? 1 : 0);
+  // The attention probabilities softmax_j(logits) [B, E, W, W], and with `raw` defined also the summed raw logits.
+  // The backward pass calls this again instead of keeping the probabilities of every call alive on the tape:
+  // the same launches in the same order give the same bits, and only attn_raw_sum is left out.
+  auto probabilities = [=](const Tensor& raw) {
+    Tensor A = Tensor::empty({B, E, W, W});
     for (int e = 0; e < E; ++e) {
-      gemm(W, B, W, D, 1.0f, view(QKV, e * D, C3, W * C3, 1), view(XqT, (C + e * D) * P, 1, P, 1), 0.0f,
-           outView(QKR, e * WW, W, E * WW));
-      gemm(W, B, W, D, 1.0f, view(QKV, C + e * D, C3, W * C3, 1), view(XkT, e * D * P, 1, P, 1), 0.0f,
-           outView(KQR, e * WW, W, E * WW));
+      gemm(B, W, W, D, 1.0f, view(QKV, e * D, W * C3, C3, 1), view(QKV, C + e * D, W * C3, 1, C3), 0.0f,
+           outView(A, e * WW, E * WW, W));
     }
-  }
-  Tensor raw = o.want_raw ? Tensor::empty({B, W, W}) : Tensor();
-  {
+    Tensor QKR, KQR;
+    if (has_pos) {
+      QKR = Tensor::empty({B, E, W, W});
+      KQR = Tensor::empty({B, E, W, W});
+      // The tables transposed ([2C, P], XqT[c][p] = Xq[p][c]): the banded operand of entry i is then a row-major
+      // view starting at column i, which the GEMM reads in place (consecutive entries overlap) instead of
+      // packing 2W - 1 rows per entry.
+      const Tensor XqT = Tensor::empty({C2, P}), XkT = Tensor::empty({C2, P});
+      launch1d({kFile, "transpose_rows"}, static_cast<std::int64_t>(P) * C2, kLocal, PT.buffer(),
+               XqT.buffer(), P, C2, o.flip_pos ? 0 : 1);
+      launch1d({kFile, "transpose_rows"}, static_cast<std::int64_t>(P) * C2, kLocal, PT.buffer(),
+               XkT.buffer(), P, C2, o.flip_pos ? 1 : 0);
+      for (int e = 0; e < E; ++e) {
+        gemm(W, B, W, D, 1.0f, view(QKV, e * D, C3, W * C3, 1), view(XqT, (C + e * D) * P, 1, P, 1), 0.0f,
+             outView(QKR, e * WW, W, E * WW));
+        gemm(W, B, W, D, 1.0f, view(QKV, C + e * D, C3, W * C3, 1), view(XkT, e * D * P, 1, P, 1), 0.0f,
+             outView(KQR, e * WW, W, E * WW));
+      }
+    }
     const cl::Buffer& qkr = has_pos ? QKR.buffer() : A.buffer();
     const cl::Buffer& kqr = has_pos ? KQR.buffer() : A.buffer();
     const bool fused = useBlocks(W);  // attn_combine_softmax: 16 x 16 blocks
@@ -170,20 +179,21 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
       launch1d({kFile, "attn_logits_combine"}, static_cast<std::int64_t>(B) * E * WW, kLocal, A.buffer(), qkr,
                kqr, has_pos ? 1 : 0, B * E, W, scale, o.causal ? 1 : 0);
     }
-    if (o.want_raw)
+    if (raw.defined())
       launch1d({kFile, "attn_raw_sum"}, static_cast<std::int64_t>(B) * WW, kLocal, A.buffer(), raw.buffer(),
                B, E, W);
     if (!fused || o.want_raw)  // in place
       launch1d({kFile, "attn_softmax"}, static_cast<std::int64_t>(B) * E * W, kLocal, A.buffer(), B * E * W,
                W);
-  }
-  QKR = Tensor();
-  KQR = Tensor();
+    return A;
+  };
+  Tensor raw = o.want_raw ? Tensor::empty({B, W, W}) : Tensor();
+  const Tensor A0 = probabilities(raw);
 
   // attention-weighted values and the output projection
   Tensor O = Tensor::empty({R, C});
   for (int e = 0; e < E; ++e) {
-    gemm(B, W, D, W, 1.0f, view(A, e * WW, E * WW, W, 1), view(QKV, C2 + e * D, W * C3, C3, 1), 0.0f,
+    gemm(B, W, D, W, 1.0f, view(A0, e * WW, E * WW, W, 1), view(QKV, C2 + e * D, W * C3, C3, 1), 0.0f,
          outView(O, e * D, W * C, C));
   }
   Tensor out = Tensor::empty({B, W, C});
@@ -191,6 +201,7 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
            GemmOperand::rowMajor(Wo.buffer(), C, C, true), bo.buffer(), 0, outView(out, 0, 0, C));
 
   if (needsGrad({query, key_value, Win, bin, Wo, bo})) {
+    const Tensor kept = recomputeProbabilities() ? Tensor() : A0;
     std::vector<Tensor> outputs{out};
     if (o.want_raw) outputs.push_back(raw);
     record(op, {query, key_value, Win, bin, Wo, bo}, outputs, [=](const std::vector<Tensor>& g) {
@@ -217,6 +228,7 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
         }
       }
       if (!need_in || (!has_go && !has_gr)) return;
+      const Tensor A = kept.defined() ? kept : probabilities(Tensor());
 
       Tensor dQKV = Tensor::empty({R, C3});
       Tensor G = Tensor::empty({B, E, W, W});

@@ -5,7 +5,9 @@
 
 #include <cmath>
 #include <cstdlib>
+#include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "data/synth.h"
@@ -152,6 +154,47 @@ TEST(SttrStep, ObjectiveAddsTheWeightedOpLossWithPerSampleIntrinsics) {
   }
 }
 
+// The loss and every parameter's gradient of one objective with the environment variables `env` set (and then
+// restored), for the switches that select between bit-identical code paths.
+struct LossAndGrads {
+  float loss = 0.0f;
+  std::vector<std::vector<float>> grads;
+};
+
+LossAndGrads objectiveUnder(nets::SttrLight& model, const SttrBatch& batch, const SttrLossConfig& cfg,
+                            const std::vector<std::pair<std::string, std::string>>& env) {
+  std::vector<std::pair<std::string, std::optional<std::string>>> saved;
+  for (const auto& [name, value] : env) {
+    const char* before = std::getenv(name.c_str());
+    saved.emplace_back(name, before != nullptr ? std::optional<std::string>(before) : std::nullopt);
+    ::setenv(name.c_str(), value.c_str(), 1);
+  }
+  LossAndGrads r;
+  for (const auto& [name, p] : model.namedParameters()) p.zeroGrad();
+  const SttrObjective o = sttrObjective(model, batch, cfg);
+  o.total.backward();
+  r.loss = o.total.item();
+  for (const auto& [name, p] : model.namedParameters())
+    r.grads.push_back(p.grad().defined() ? p.grad().toHost() : std::vector<float>{});
+  clearTape();
+  for (const auto& [name, value] : saved) {
+    if (value) {
+      ::setenv(name.c_str(), value->c_str(), 1);
+    } else {
+      ::unsetenv(name.c_str());
+    }
+  }
+  return r;
+}
+
+void expectSameBits(const LossAndGrads& a, const LossAndGrads& b) {
+  EXPECT_EQ(a.loss, b.loss);
+  ASSERT_EQ(a.grads.size(), b.grads.size());
+  std::size_t differ = 0;
+  for (std::size_t i = 0; i < a.grads.size(); ++i) differ += a.grads[i] != b.grads[i] ? 1 : 0;
+  EXPECT_EQ(differ, 0U) << differ << " of " << a.grads.size() << " parameter gradients differ";
+}
+
 // At 128x128 the transformer's width is W = 32, so its attention runs the 16-row block kernels
 // (attn_combine_softmax, attn_softmax_bwd_block); they are bit-identical to the general kernels
 // (ENDODEPTH_ATTN_BLOCKS=0), which this checks through the whole objective: the loss and every parameter's
@@ -164,30 +207,28 @@ TEST(SttrStep, AttentionBlockKernelsMatchTheGeneralPathThroughTheNetwork) {
   model.train();
   SttrLossConfig cfg;
   cfg.op_weight = 0.05f;
-  float loss[2] = {0, 0};
-  std::vector<std::vector<float>> grads[2];
-  const char* before = std::getenv("ENDODEPTH_ATTN_BLOCKS");
-  const std::string saved = before != nullptr ? before : "";
-  for (int general = 0; general < 2; ++general) {
-    ::setenv("ENDODEPTH_ATTN_BLOCKS", general ? "0" : "1", 1);
-    for (const auto& [name, p] : model.namedParameters()) p.zeroGrad();
-    const SttrObjective o = sttrObjective(model, batch, cfg);
-    o.total.backward();
-    loss[general] = o.total.item();
-    for (const auto& [name, p] : model.namedParameters())
-      grads[general].push_back(p.grad().defined() ? p.grad().toHost() : std::vector<float>{});
-    clearTape();
+  expectSameBits(objectiveUnder(model, batch, cfg, {{"ENDODEPTH_ATTN_BLOCKS", "1"}}),
+                 objectiveUnder(model, batch, cfg, {{"ENDODEPTH_ATTN_BLOCKS", "0"}}));
+}
+
+// The backward pass recomputes the attention probabilities instead of keeping them on the tape; with the same
+// launches in the same order that gives the gradients of the kept probabilities (ENDODEPTH_ATTN_RECOMPUTE=0) bit
+// for bit, on both kernel paths.
+TEST(SttrStep, RecomputedAttentionProbabilitiesGiveTheSameGradients) {
+  const SttrBatch batch = makeSttrBatch({synthSample(128, 128, 7)});
+  nets::Initializer init(0);
+  nets::SttrLight model(init);
+  nets::initSttrWeights(model, 5);
+  model.train();
+  SttrLossConfig cfg;
+  cfg.op_weight = 0.05f;
+  for (const char* blocks : {"1", "0"}) {
+    SCOPED_TRACE(std::string("ENDODEPTH_ATTN_BLOCKS=") + blocks);
+    expectSameBits(objectiveUnder(model, batch, cfg,
+                                  {{"ENDODEPTH_ATTN_BLOCKS", blocks}, {"ENDODEPTH_ATTN_RECOMPUTE", "1"}}),
+                   objectiveUnder(model, batch, cfg,
+                                  {{"ENDODEPTH_ATTN_BLOCKS", blocks}, {"ENDODEPTH_ATTN_RECOMPUTE", "0"}}));
   }
-  if (before != nullptr) {
-    ::setenv("ENDODEPTH_ATTN_BLOCKS", saved.c_str(), 1);
-  } else {
-    ::unsetenv("ENDODEPTH_ATTN_BLOCKS");
-  }
-  EXPECT_EQ(loss[0], loss[1]);
-  ASSERT_EQ(grads[0].size(), grads[1].size());
-  std::size_t differ = 0;
-  for (std::size_t i = 0; i < grads[0].size(); ++i) differ += grads[0][i] != grads[1][i] ? 1 : 0;
-  EXPECT_EQ(differ, 0U) << differ << " of " << grads[0].size() << " parameter gradients differ";
 }
 
 TEST(SttrStep, FrameMetricsOfTheGroundTruthAreZero) {
