@@ -33,11 +33,22 @@ bool needsGrad(const std::vector<Tensor>& inputs) {
 
 void record(std::string op, std::vector<Tensor> inputs, std::vector<Tensor> outputs,
             std::function<void(const std::vector<Tensor>&)> backward) {
+  // The node keeps handles: what the backward function reads, it has captured itself.
   for (auto& o : outputs) {
     o.impl()->requires_grad = true;
     o.impl()->is_leaf = false;
+    o = o.gradHandle();
   }
+  for (auto& i : inputs)
+    if (i.defined()) i = i.gradHandle();
   t_tape.push_back(Node{std::move(op), std::move(inputs), std::move(outputs), std::move(backward)});
+}
+
+std::vector<Tensor> gradHandles(const std::vector<Tensor>& ts) {
+  std::vector<Tensor> out;
+  out.reserve(ts.size());
+  for (const Tensor& t : ts) out.push_back(t.defined() ? t.gradHandle() : Tensor());
+  return out;
 }
 
 std::size_t tapeSize() {
@@ -50,9 +61,10 @@ void clearTape() {
 
 GradSlot gradSlot(const Tensor& input) {
   TensorImpl* impl = input.impl();
-  if (impl->grad) return GradSlot{Tensor(impl->grad), 1.0f};
+  GradCell& cell = impl->cell();
+  if (cell.grad) return GradSlot{Tensor(cell.grad), 1.0f};
   Tensor g = Tensor::empty(impl->shape);
-  impl->grad = g.implPtr();
+  cell.grad = g.implPtr();
   return GradSlot{g, 0.0f};
 }
 
@@ -81,13 +93,15 @@ void runBackward(const Tensor& root, const Tensor& grad_root) {
     grads.reserve(it->outputs.size());
     bool any = false;
     for (const auto& o : it->outputs) {
-      grads.push_back(o.impl()->grad ? Tensor(o.impl()->grad) : Tensor());
-      any = any || o.impl()->grad != nullptr;
+      const GradCell& cell = o.impl()->cell();
+      grads.push_back(cell.grad ? Tensor(cell.grad) : Tensor());
+      any = any || cell.grad != nullptr;
     }
     if (!any) continue;
     it->backward(grads);
     for (const auto& o : it->outputs) {
-      if (!o.impl()->is_leaf && !o.impl()->retain_grad) o.impl()->grad.reset();
+      GradCell& cell = o.impl()->cell();
+      if (!o.impl()->is_leaf && !cell.retain_grad) cell.grad.reset();
     }
     // Release this node's references early: its inputs' data may be freed now if nothing else holds them.
     it->inputs.clear();

@@ -19,6 +19,7 @@ namespace endodepth {
 
 struct Node {
   std::string op;
+  // Gradient handles (Tensor::gradHandle): the node itself keeps no tensor's data alive.
   std::vector<Tensor> inputs;
   std::vector<Tensor> outputs;
   // Receives one gradient per output (an undefined Tensor for an output that got none).
@@ -50,6 +51,9 @@ class NoGradGuard {
 // True when any input requires grad and recording is on: the op's output must then require grad and be
 // recorded.
 bool needsGrad(const std::vector<Tensor>& inputs);
+
+// Tensor::gradHandle of each (undefined ones stay undefined).
+std::vector<Tensor> gradHandles(const std::vector<Tensor>& ts);
 
 // Records a node; marks outputs as non-leaf, requiring grad.
 void record(std::string op, std::vector<Tensor> inputs, std::vector<Tensor> outputs,

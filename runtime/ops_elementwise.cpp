@@ -53,7 +53,7 @@ Tensor add(const Tensor& a, const Tensor& b) {
   Tensor y = Tensor::empty(a.shape());
   launch1d({kFile, "add_fwd"}, n, kLocal, a.buffer(), b.buffer(), y.buffer(), n);
   if (needsGrad({a, b})) {
-    record("add", {a, b}, {y}, [a, b](const std::vector<Tensor>& g) {
+    record("add", {a, b}, {y}, [a = a.gradHandle(), b = b.gradHandle()](const std::vector<Tensor>& g) {
       for (const Tensor& in : {a, b}) {
         if (!in.requiresGrad()) continue;
         GradSlot s = gradSlot(in);
@@ -73,13 +73,15 @@ Tensor addRelu(const Tensor& a, const Tensor& b) {
     // As relu(add(a, b)): relu's mask from the output (see relu), accumulated straight into each input's gradient
     // (what add's backward would add, in the same single rounding).
     const Tensor y_saved = y.detach();
-    record("addRelu", {a, b}, {y}, [a, b, y_saved, n](const std::vector<Tensor>& g) {
-      for (const Tensor& in : {a, b}) {
-        if (!in.requiresGrad()) continue;
-        GradSlot s = gradSlot(in);
-        launch1d({kFile, "relu_bwd"}, n, kLocal, g[0].buffer(), y_saved.buffer(), s.beta, s.grad.buffer(), n);
-      }
-    });
+    record("addRelu", {a, b}, {y},
+           [a = a.gradHandle(), b = b.gradHandle(), y_saved, n](const std::vector<Tensor>& g) {
+             for (const Tensor& in : {a, b}) {
+               if (!in.requiresGrad()) continue;
+               GradSlot s = gradSlot(in);
+               launch1d({kFile, "relu_bwd"}, n, kLocal, g[0].buffer(), y_saved.buffer(), s.beta,
+                        s.grad.buffer(), n);
+             }
+           });
   }
   return y;
 }
@@ -110,7 +112,7 @@ Tensor scale(const Tensor& x, float s) {
   Tensor y = Tensor::empty(x.shape());
   launch1d({kFile, "scale_fwd"}, n, kLocal, x.buffer(), s, y.buffer(), n);
   if (needsGrad({x})) {
-    record("scale", {x}, {y}, [x, s](const std::vector<Tensor>& g) {
+    record("scale", {x}, {y}, [x = x.gradHandle(), s](const std::vector<Tensor>& g) {
       GradSlot slot = gradSlot(x);
       axpbyInto(s, g[0], slot.beta, slot.grad);
     });
@@ -126,13 +128,11 @@ Tensor relu(const Tensor& x) {
   if (needsGrad({x})) {
     // The backward reads the output, not the input: y = fmax(x, 0) is > 0 exactly where x > 0 (NaN maps to 0,
     // -0 to +-0), so the mask and hence the gradient are the same bits, and x's contents are not needed after
-    // the forward (the next op, typically a convolution, keeps y anyway). x itself is still referenced for its
-    // gradient slot: the tape (Node::inputs / outputs) owns every recorded tensor's storage until backward, so
-    // this frees memory only once the tape holds gradient identities without storage. y is held through a
-    // detached handle (same storage) so the node does not own its own output. No op writes into another op's
-    // output, so y still holds the forward values when the backward runs.
+    // the forward (the next op, typically a convolution, keeps y anyway): x is held as a gradient handle, so its
+    // memory is freed once nothing else reads it. y is held through a detached tensor (same storage). No op
+    // writes into another op's output, so y still holds the forward values when the backward runs.
     const Tensor y_saved = y.detach();
-    record("relu", {x}, {y}, [x, y_saved, n](const std::vector<Tensor>& g) {
+    record("relu", {x}, {y}, [x = x.gradHandle(), y_saved, n](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(x);
       launch1d({kFile, "relu_bwd"}, n, kLocal, g[0].buffer(), y_saved.buffer(), s.beta, s.grad.buffer(), n);
     });

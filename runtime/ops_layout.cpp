@@ -70,7 +70,7 @@ Tensor reshape(const Tensor& x, const Shape& shape) {
   }
   Tensor y = viewAs(x, s);
   if (needsGrad({x})) {
-    record("reshape", {x}, {y}, [x](const std::vector<Tensor>& g) {
+    record("reshape", {x}, {y}, [x = x.gradHandle()](const std::vector<Tensor>& g) {
       GradSlot slot = gradSlot(x);
       axpbyInto(1.0f, viewAs(g[0], x.shape()), slot.beta, slot.grad);
     });
@@ -107,7 +107,7 @@ Tensor permute(const Tensor& x, const std::vector<int>& dims) {
   Tensor y = Tensor::empty(out_shape);
   permuteInto(x, xs, d4, y, 0.0f);
   if (needsGrad({x})) {
-    record("permute", {x}, {y}, [x, d4, xs](const std::vector<Tensor>& g) {
+    record("permute", {x}, {y}, [x = x.gradHandle(), d4, xs](const std::vector<Tensor>& g) {
       std::array<int, 4> inv{};
       std::array<std::int64_t, 4> ys{};
       for (int i = 0; i < 4; ++i) {

@@ -21,7 +21,7 @@ Tensor avgPool2d(const Tensor& x, int k) {
   Tensor y = Tensor::empty({x.size(0), x.size(1), Ho, Wo});
   cnn::launchRows(file, "avgpool_fwd", std::int64_t{NC} * Ho, Wo, x.buffer(), H, W, k, Ho, Wo, y.buffer());
   if (needsGrad({x})) {
-    record(op, {x}, {y}, [x, NC, H, W, k, Ho, Wo](const std::vector<Tensor>& g) {
+    record(op, {x}, {y}, [x = x.gradHandle(), NC, H, W, k, Ho, Wo](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(x);
       cnn::launchRows(file, "avgpool_bwd", std::int64_t{NC} * H, W, g[0].buffer(), H, W, k, Ho, Wo, s.beta,
                       s.grad.buffer());

@@ -23,7 +23,7 @@ Tensor reduceSum(const char* op, const Tensor& x, bool mean_of) {
   launch1d({kFile, "sum_partial"}, kPartials, kLocal, x.buffer(), n, partials.buffer(), 0);
   launch1d({kFile, "sum_final"}, 1, 1, partials.buffer(), kPartials, s, y.buffer());
   if (needsGrad({x})) {
-    record(op, {x}, {y}, [x, n, s](const std::vector<Tensor>& g) {
+    record(op, {x}, {y}, [x = x.gradHandle(), n, s](const std::vector<Tensor>& g) {
       GradSlot slot = gradSlot(x);
       launch1d({kFile, "sum_bwd"}, n, kLocal, g[0].buffer(), s, slot.beta, slot.grad.buffer(), n);
     });

@@ -25,7 +25,7 @@ Tensor resize(const char* op, const char* fwd, const char* bwd, const Tensor& x,
   Tensor y = Tensor::empty({x.size(0), x.size(1), h, w});
   cnn::launchRows(kFile, fwd, std::int64_t{NC} * Ho, Wo, x.buffer(), H, W, Ho, Wo, rh, rw, y.buffer());
   if (needsGrad({x})) {
-    record(op, {x}, {y}, [x, bwd, NC, H, W, Ho, Wo, rh, rw](const std::vector<Tensor>& g) {
+    record(op, {x}, {y}, [x = x.gradHandle(), bwd, NC, H, W, Ho, Wo, rh, rw](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(x);
       if (bwd == nullptr) {  // bilinear: separable, along x into [N * C, Ho, W], then along y
         const Tensor tmp = Tensor::empty({NC, Ho, W});

@@ -52,7 +52,7 @@ Tensor maskedMean(const Tensor& x, const Tensor& mask) {
            partials.buffer());
   launch1d({kFile, "stats_masked_final"}, 1, 1, partials.buffer(), y.buffer(), count.buffer());
   if (needsGrad({x})) {
-    record("maskedMean", {x}, {y}, [x, mask, count, n](const std::vector<Tensor>& g) {
+    record("maskedMean", {x}, {y}, [x = x.gradHandle(), mask, count, n](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(x);
       launch1d({kFile, "stats_masked_bwd"}, n, kLocal, mask.buffer(), count.buffer(), g[0].buffer(), s.beta,
                s.grad.buffer(), n);

@@ -47,7 +47,7 @@ Tensor windowOp(const char* op, const Tensor& x, const Window& w, const Shape& o
   Tensor y = Tensor::empty(out_shape);
   windowGet(x, w, 0.0f, y, op);
   if (needsGrad({x})) {
-    record(op, {x}, {y}, [x, w, op](const std::vector<Tensor>& g) {
+    record(op, {x}, {y}, [x = x.gradHandle(), w, op](const std::vector<Tensor>& g) {
       GradSlot s = gradSlot(x);
       cnn::toInt(x.numel(), op);
       cnn::launchRows(kFile, "window_scatter_bwd", x.numel() / std::max(1, w.W), w.W, g[0].buffer(), w.C, w.H,
@@ -99,7 +99,7 @@ Tensor concat(const std::vector<Tensor>& xs, int dim) {
                     w.y0, w.x0, w.c, w.h, w.w, y.buffer());
   }
   if (needsGrad(xs)) {
-    record(op, xs, {y}, [xs, wins](const std::vector<Tensor>& g) {
+    record(op, xs, {y}, [xs = gradHandles(xs), wins](const std::vector<Tensor>& g) {
       for (std::size_t i = 0; i < xs.size(); ++i) {
         if (!xs[i].requiresGrad()) continue;
         GradSlot s = gradSlot(xs[i]);

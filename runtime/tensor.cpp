@@ -79,7 +79,12 @@ std::int64_t Tensor::size(int i) const {
 }
 
 const cl::Buffer& Tensor::buffer() const {
-  return need(impl_, "Tensor::buffer").storage->buffer();
+  const TensorImpl& impl = need(impl_, "Tensor::buffer");
+  if (!impl.storage) {
+    throw Error(fmt::format("Tensor::buffer: tensor {}{} is a gradient handle without data", shapeStr(),
+                            impl.name.empty() ? "" : " (" + impl.name + ")"));
+  }
+  return impl.storage->buffer();
 }
 
 std::vector<float> Tensor::toHost() const {
@@ -117,11 +122,11 @@ Tensor& Tensor::setRequiresGrad(bool on) {
 
 Tensor Tensor::grad() const {
   need(impl_, "Tensor::grad");
-  return impl_->grad ? Tensor(impl_->grad) : Tensor();
+  return impl_->grad_cell && impl_->grad_cell->grad ? Tensor(impl_->grad_cell->grad) : Tensor();
 }
 
 void Tensor::zeroGrad() const {
-  if (impl_) impl_->grad.reset();
+  if (impl_ && impl_->grad_cell) impl_->grad_cell->grad.reset();
 }
 
 Tensor Tensor::detach() const {
@@ -129,6 +134,18 @@ Tensor Tensor::detach() const {
   auto impl = std::make_shared<TensorImpl>();
   impl->shape = impl_->shape;
   impl->storage = impl_->storage;
+  impl->name = impl_->name;
+  return Tensor(std::move(impl));
+}
+
+Tensor Tensor::gradHandle() const {
+  need(impl_, "Tensor::gradHandle");
+  auto impl = std::make_shared<TensorImpl>();
+  impl->shape = impl_->shape;
+  impl->requires_grad = impl_->requires_grad;
+  impl->is_leaf = impl_->is_leaf;
+  impl_->cell();
+  impl->grad_cell = impl_->grad_cell;
   impl->name = impl_->name;
   return Tensor(std::move(impl));
 }

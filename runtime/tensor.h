@@ -21,14 +21,26 @@ using Shape = std::vector<std::int64_t>;
 std::string shapeString(const Shape& s);
 std::int64_t shapeNumel(const Shape& s);
 
+struct TensorImpl;
+
+// A tensor's gradient, shared by the tensor and its gradient handles (Tensor::gradHandle).
+struct GradCell {
+  std::shared_ptr<TensorImpl> grad;
+  bool retain_grad = false;  // keep the gradient of a non-leaf after backward
+};
+
 struct TensorImpl {
   Shape shape;
-  std::shared_ptr<Storage> storage;
+  std::shared_ptr<Storage> storage;  // null in a gradient handle
   bool requires_grad = false;
-  bool is_leaf = true;       // created by the user, not by an op
-  bool retain_grad = false;  // keep the gradient of a non-leaf after backward
-  std::shared_ptr<TensorImpl> grad;
-  std::string name;  // optional, for messages (parameters carry their state_dict name)
+  bool is_leaf = true;                  // created by the user, not by an op
+  std::shared_ptr<GradCell> grad_cell;  // created on first use
+  std::string name;                     // optional, for messages (parameters carry their state_dict name)
+
+  GradCell& cell() {
+    if (!grad_cell) grad_cell = std::make_shared<GradCell>();
+    return *grad_cell;
+  }
 };
 
 class Tensor {
@@ -62,13 +74,20 @@ class Tensor {
   bool requiresGrad() const { return impl_ && impl_->requires_grad; }
   Tensor& setRequiresGrad(bool on);
   bool isLeaf() const { return impl_ && impl_->is_leaf; }
-  void retainGrad() const { impl_->retain_grad = true; }
+  void retainGrad() const { impl_->cell().retain_grad = true; }
   // The accumulated gradient; undefined when none has been computed.
   Tensor grad() const;
   // Drops the accumulated gradient.
   void zeroGrad() const;
   // Same storage, no autograd history.
   Tensor detach() const;
+  // The same tensor for autograd without its data: the same gradient (gradSlot, grad(), retainGrad()), shape,
+  // name and flags (as they are now), no storage (buffer() throws). Backward functions capture it for the inputs
+  // whose values they do not read, and tape nodes keep their inputs and outputs as handles, so that a tensor's
+  // memory returns to the pool as soon as nothing reads it.
+  Tensor gradHandle() const;
+  // False for a gradient handle.
+  bool hasStorage() const { return impl_ && impl_->storage; }
   // A new tensor with copied contents (device to device), no history.
   Tensor clone() const;
 

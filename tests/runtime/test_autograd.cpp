@@ -2,6 +2,7 @@
 #include <gtest/gtest.h>
 
 #include "runtime/autograd.h"
+#include "runtime/context.h"
 #include "runtime/error.h"
 #include "runtime/ops.h"
 #include "runtime/optim.h"
@@ -93,6 +94,47 @@ TEST(Autograd, UnrelatedBranchesGetNoGradient) {
   sum(x).backward();
   EXPECT_TRUE(x.grad().defined());
   EXPECT_FALSE(z.grad().defined());
+}
+
+TEST(Autograd, AGradientHandleSharesTheGradientButNotTheData) {
+  const Tensor x = Tensor::fromHost({1.0f, 2.0f}, {2}, true);
+  const Tensor h = x.gradHandle();
+  EXPECT_FALSE(h.hasStorage());
+  EXPECT_TRUE(x.hasStorage());
+  EXPECT_EQ(h.shape(), x.shape());
+  EXPECT_TRUE(h.requiresGrad());
+  EXPECT_THROW(static_cast<void>(h.buffer()), Error) << "a handle has no data";
+  GradSlot s = gradSlot(h);
+  EXPECT_EQ(s.beta, 0.0f);
+  s.grad.copyFromHost({5.0f, 6.0f});
+  ASSERT_TRUE(x.grad().defined());
+  EXPECT_TRUE(allClose(x.grad(), {5.0f, 6.0f}, 0, 0, "the gradient written through the handle"));
+  EXPECT_EQ(gradSlot(x).beta, 1.0f) << "the second contribution accumulates, through either";
+  x.zeroGrad();
+  EXPECT_FALSE(h.grad().defined());
+}
+
+// The tape keeps no tensor's data that no backward function reads: an intermediate whose only consumer is add
+// (whose backward needs no values) goes back to the pool once the caller drops it, and the gradient is still
+// right.
+TEST(Autograd, TheTapeFreesWhatNoBackwardReads) {
+  clearTape();
+  const auto in_use = [] { return Context::global().pool()->stats().bytes_in_use; };
+  const std::int64_t n = 1 << 16;  // 256 KiB per tensor
+  const Tensor x = Tensor::full({n}, 1.0f, true);
+  const std::size_t before = in_use();
+  Tensor y;
+  {
+    const Tensor t = scale(x, 2.0f);  // read by nobody's backward: scale's and add's read no values
+    y = add(x, t);
+    EXPECT_GE(in_use(), before + 2 * n * sizeof(float));
+  }
+  EXPECT_LT(in_use(), before + 2 * n * sizeof(float)) << "t is freed: only y is left";
+  EXPECT_GE(in_use(), before + n * sizeof(float));
+  sum(y).backward();
+  const std::vector<float> g = x.grad().toHost();
+  EXPECT_EQ(g.front(), 3.0f);
+  EXPECT_EQ(g.back(), 3.0f);
 }
 
 // A few optimizer steps of a small network, returned as the bits of its weights.
