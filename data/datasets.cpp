@@ -414,12 +414,9 @@ void finishGt(Sample& s, std::string_view what, bool require_gt) {
   }
 }
 
-namespace {
-// One raw SCARED frame: rectified views, and the points `xyz` (raw left frame, may be empty) moved into the
-// rectified left frame as GT depth and disparity.
 Sample rectifiedScaredSample(const Rectifier& rect, const cv::Mat& left, const cv::Mat& right,
                              const cv::Mat& xyz, const std::string& name, std::string_view what,
-                             bool require_gt) {
+                             bool require_gt, bool skip_without_gt) {
   Sample s;
   s.name = name;
   std::tie(s.left, s.right) = rect.rectify(left, right);
@@ -427,11 +424,18 @@ Sample rectifiedScaredSample(const Rectifier& rect, const cv::Mat& left, const c
   if (!xyz.empty()) {
     cv::Mat disp;
     rect.projectPoints(xyz, s.depth_mm, disp);
+    if (skip_without_gt && cv::countNonZero(s.depth_mm > 0) == 0) {
+      // Every point is unknown or outside the rectified view: no GT, marked to be skipped, not an error.
+      s.depth_mm.setTo(0.0f);
+      s.disparity_px = cv::Mat::zeros(s.left.size(), CV_32F);
+      s.valid = cv::Mat::zeros(s.left.size(), CV_8U);
+      s.skip = "no GT pixel in the frame";
+      return s;
+    }
   }
   finishGt(s, what, require_gt);
   return s;
 }
-}  // namespace
 
 Sample loadScaredKeyframe(const ScaredFiles& f, const RectifyOptions& rectify, bool require_gt) {
   const cv::Mat left = readRgb8(f.left, "SCARED left image");

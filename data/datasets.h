@@ -117,6 +117,14 @@ struct ScaredFiles {
 Sample loadScaredKeyframe(const ScaredFiles& files, const RectifyOptions& rectify = {},
                           bool require_gt = false);
 
+// One raw SCARED frame as every SCARED reader gives it: the views rectified with `rect`, and the points `xyz` (raw
+// left camera frame, X,Y,Z mm, 0 or NaN unknown; may be empty) moved into the rectified left frame as GT depth and
+// disparity (finishGt, naming `what`). With `skip_without_gt`, a frame none of whose points lands in the rectified
+// view comes back with zero GT and Sample::skip set instead of an error.
+Sample rectifiedScaredSample(const Rectifier& rect, const cv::Mat& left, const cv::Mat& right,
+                             const cv::Mat& xyz, const std::string& name, std::string_view what,
+                             bool require_gt, bool skip_without_gt = false);
+
 // The GT filter of DatasetOptions on one sample (depth, disparity and validity updated together); returns the
 // pixels it removed. A sample without depth GT is left as it is.
 std::size_t filterGtBilateral(Sample& s, const BilateralGtFilter& f);

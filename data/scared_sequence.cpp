@@ -168,22 +168,7 @@ class ScaredSequenceDataset final : public Dataset {
     std::string member;
     const cv::Mat xyz = readPoints(q, frame, left.size(), member);
     const std::string what = fmt::format("{}: {}", q.points.string(), member);
-    Sample s;
-    s.name = name(i);
-    std::tie(s.left, s.right) = cursor_.rect->rectify(left, right);
-    s.camera = cursor_.rect->calib().camera;
-    cv::Mat disp;
-    cursor_.rect->projectPoints(xyz, s.depth_mm, disp);
-    if (cv::countNonZero(s.depth_mm > 0) == 0) {
-      // Every point is unknown or outside the rectified view: no GT, marked to be skipped, not an error.
-      s.depth_mm.setTo(0.0f);
-      s.disparity_px = cv::Mat::zeros(s.left.size(), CV_32F);
-      s.valid = cv::Mat::zeros(s.left.size(), CV_8U);
-      s.skip = "no GT pixel in the frame";
-      return s;
-    }
-    finishGt(s, what, opt_.require_gt);
-    return s;
+    return rectifiedScaredSample(*cursor_.rect, left, right, xyz, name(i), what, opt_.require_gt, true);
   }
 
  private:
