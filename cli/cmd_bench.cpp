@@ -27,6 +27,7 @@
 #include <vector>
 
 #include "cli/common.h"
+#include "cli/sttr_cli.h"
 #include "nets/sttr.h"
 #include "runtime/context.h"
 #include "runtime/error.h"
@@ -42,7 +43,8 @@ struct BenchOptions {
   std::uint64_t seed = 1;
   int profile_top = 15;
   bool memory_stages = false;
-  std::string memory_budget = "1.5G";  // infer: nets::SttrInferOptions::memory_budget
+  std::string memory_budget = "1.5G";         // infer: nets::SttrInferOptions::memory_budget
+  std::string attention_probs = "recompute";  // train-step: setAttentionRecompute
   DeviceFlags device;
 };
 
@@ -93,6 +95,7 @@ std::int64_t hostPeakRssBytes() {
 }
 
 void runBench(const BenchOptions& o) {
+  applyAttentionProbsFlag(o.attention_probs);
   train::SttrBenchStep::Kind kind;
   if (o.what == "train-step") {
     kind = train::SttrBenchStep::Kind::kTrain;
@@ -146,6 +149,7 @@ void runBench(const BenchOptions& o) {
   j["width"] = W;
   j["device"] = ctx.device().name;
   j["repeat"] = o.repeat;
+  if (kind == train::SttrBenchStep::Kind::kTrain) j["attention_probs"] = o.attention_probs;
   j["times_s"] = times;
   j["median_s"] = median(times);
   j["mean_s"] = std::accumulate(times.begin(), times.end(), 0.0) / static_cast<double>(times.size());
@@ -231,6 +235,7 @@ void registerBench(CLI::App& app) {
       "(train-step) or the peak during and the bytes in use after each (infer), above those before the step, "
       "as `memory_stages`");
   addMemoryBudgetFlag(*cmd, o.memory_budget);
+  addAttentionProbsFlag(*cmd, o.attention_probs);
   addDeviceFlags(*cmd, o.device);
   cmd->callback([] { runBench(o); });
 }

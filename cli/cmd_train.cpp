@@ -26,6 +26,7 @@ struct TrainFlags {
   train::TrainConfig cfg;
   std::string data, val, out, init, resume;
   std::string crop = "256x512";
+  std::string attention_probs = "recompute";
   std::string loss = "rr:1,l1_raw:1,l1:1,occ_be:1";
   bool no_augment = false;
 };
@@ -76,6 +77,7 @@ DeviceFlags rankDevice(const TrainFlags& f, const train::Comm& comm) {
 void trainOnRanks(TrainFlags& f, const std::shared_ptr<train::Comm>& comm);
 
 void runTrainCommand(TrainFlags& f) {
+  applyAttentionProbsFlag(f.attention_probs);
   const std::shared_ptr<train::Comm> comm = train::worldComm();
   if (!comm->distributed()) {
     trainOnRanks(f, comm);
@@ -194,6 +196,7 @@ void registerTrain(CLI::App& app) {
          "Samples per forward pass, gradients accumulated (0 = a rank's whole share); a batch of B in "
          "micro-batches of m trains as B/m ranks would")
       ->capture_default_str();
+  addAttentionProbsFlag(*cmd, f.attention_probs);
   cmd->add_option("--rank-devices", f.rank_devices,
                   "Under MPI: one device per rank, comma-separated (e.g. 0:0,0:1; default: local rank modulo "
                   "the devices --device matches)");

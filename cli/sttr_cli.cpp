@@ -5,6 +5,7 @@
 #include "data/image_io.h"
 #include "eval/predict.h"
 #include "runtime/error.h"
+#include "runtime/ops_attention.h"
 
 namespace endodepth::cli {
 
@@ -38,6 +39,18 @@ void addModelFlag(CLI::App& cmd, std::string& model) {
 void checkModelName(const std::string& model) {
   if (model != "sttr-light")
     throw Error(fmt::format("--model {}: unknown model (available: sttr-light)", model));
+}
+
+void addAttentionProbsFlag(CLI::App& cmd, std::string& value) {
+  cmd.add_option("--attention-probs", value,
+                 "What the attention's backward works from: recompute (the probabilities are recomputed, "
+                 "0.40 GB less at 256x512) or keep (kept from the forward, ~10% faster; the same bits)")
+      ->check(CLI::IsMember({"recompute", "keep"}))
+      ->capture_default_str();
+}
+
+void applyAttentionProbsFlag(const std::string& value) {
+  setAttentionRecompute(value != "keep");
 }
 
 }  // namespace endodepth::cli

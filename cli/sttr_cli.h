@@ -23,5 +23,9 @@ std::pair<Tensor, Tensor> sttrInputs(const StereoPair& pair);
 // Adds --model (only "sttr-light") to a subcommand.
 void addModelFlag(CLI::App& cmd, std::string& model);
 void checkModelName(const std::string& model);
+// Adds --attention-probs recompute|keep (train, bench): whether the attention's backward recomputes its
+// probabilities or keeps them from the forward (runtime/ops_attention.h, setAttentionRecompute).
+void addAttentionProbsFlag(CLI::App& cmd, std::string& value);
+void applyAttentionProbsFlag(const std::string& value);
 
 }  // namespace endodepth::cli

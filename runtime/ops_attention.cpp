@@ -16,6 +16,7 @@
 
 #include <fmt/format.h>
 
+#include <atomic>
 #include <cmath>
 #include <cstdlib>
 #include <string>
@@ -42,13 +43,9 @@ bool useBlocks(int W) {
   return env == nullptr || std::string(env) != "0";
 }
 
-// Whether the backward pass recomputes the attention probabilities (the default) instead of keeping them on the
-// tape from the forward: ENDODEPTH_ATTN_RECOMPUTE=0 keeps them (read on every call, so that a test can check
-// that both give the same bits and a benchmark can compare their memory and time).
-bool recomputeProbabilities() {
-  const char* env = std::getenv("ENDODEPTH_ATTN_RECOMPUTE");
-  return env == nullptr || std::string(env) != "0";
-}
+// setAttentionRecompute's choice: -1 until it is called (then the environment decides, read on every call so
+// that a test can compare both paths), else 0 or 1.
+std::atomic<int> g_recompute{-1};
 
 // The W % 16 == 0 kernels (attn_combine_softmax, attn_softmax_bwd_block): a work-item does 16 whole rows, so the
 // groups are small; one fixed size, so that PoCL compiles each kernel once (1 to 64 measured within noise of
@@ -72,6 +69,17 @@ void requireShape(const Tensor& t, const Shape& s, const char* what) {
 }
 
 }  // namespace
+
+void setAttentionRecompute(bool on) {
+  g_recompute.store(on ? 1 : 0);
+}
+
+bool attentionRecompute() {
+  const int v = g_recompute.load();
+  if (v >= 0) return v == 1;
+  const char* env = std::getenv("ENDODEPTH_ATTN_RECOMPUTE");
+  return env == nullptr || std::string(env) != "0";
+}
 
 Tensor relativePositionEncoding(int W, int num_feats, float temperature) {
   if (W < 1 || num_feats < 1) {
@@ -201,7 +209,7 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
            GemmOperand::rowMajor(Wo.buffer(), C, C, true), bo.buffer(), 0, outView(out, 0, 0, C));
 
   if (needsGrad({query, key_value, Win, bin, Wo, bo})) {
-    const Tensor kept = recomputeProbabilities() ? Tensor() : A0;
+    const Tensor kept = attentionRecompute() ? Tensor() : A0;
     std::vector<Tensor> outputs{out};
     if (o.want_raw) outputs.push_back(raw);
     record(op, {query, key_value, Win, bin, Wo, bo}, outputs, [=](const std::vector<Tensor>& g) {

@@ -52,4 +52,11 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
                                               const RelAttentionWeights& weights,
                                               const RelAttentionOptions& options);
 
+// What the backward pass of multiheadAttentionRelative works from: it recomputes the probabilities softmax(logits)
+// from the kept q|k|v and encodings (the default: the tape then holds no [B, 4, W, W] tensor, 0.40 GB of a 256x512
+// training step), or keeps them from the forward (about 10% less time per training step on PoCL). Both give the
+// same bits. Until setAttentionRecompute is called, ENDODEPTH_ATTN_RECOMPUTE=0 selects keeping.
+void setAttentionRecompute(bool on);
+bool attentionRecompute();
+
 }  // namespace endodepth

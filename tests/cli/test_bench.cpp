@@ -114,6 +114,22 @@ TEST(Bench, TrainStepJson) {
   EXPECT_GE(j["device_bytes_persistent"].get<std::int64_t>(), 3 * endodepth::nets::kSttrParameterCount * 4);
 }
 
+// --attention-probs: keeping the attention probabilities on the tape (keep) holds more device memory at the end of
+// the forward than recomputing them in the backward (the default), and the step computes the same loss.
+TEST(Bench, TrainStepAttentionProbsRecomputeOrKeep) {
+  const nlohmann::json a = benchJson("bench --what train-step --size 128x128 --repeat 1");
+  const nlohmann::json b =
+      benchJson("bench --what train-step --size 128x128 --repeat 1 --attention-probs keep");
+  EXPECT_EQ(a.value("attention_probs", ""), "recompute");
+  EXPECT_EQ(b.value("attention_probs", ""), "keep");
+  EXPECT_EQ(a["loss"].get<double>(), b["loss"].get<double>());
+  // 18 calls of [B, 4, w, w] floats at w = 32: 6 self-attention calls on both views' rows (B = 64, 6.3 MB in all)
+  // and 12 cross-attention calls (B = 32, 6.3 MB).
+  EXPECT_GT(b["peak_device_bytes"].get<std::int64_t>(), a["peak_device_bytes"].get<std::int64_t>() + 3000000)
+      << a.dump() << "\n"
+      << b.dump();
+}
+
 TEST(Bench, ProfileAddsTopKernels) {
   const Result r = run("bench --what infer --size 128x128 --repeat 1 --profile", true);
   ASSERT_EQ(r.status, 0) << r.out;
@@ -136,7 +152,8 @@ TEST(Bench, BadArgumentsNameTheFlag) {
         Case{"bench --size 128x128", "--what"}, Case{"bench --what infer", "--size"},
         Case{"bench --what infer --size 128x128 --memory-budget 1.5X", "--memory-budget"},
         Case{"bench --what infer --size 128x128 --memory-budget -1G", "--memory-budget"},
-        Case{"bench --what infer --size 128x128 --memory-budget 1..5G", "--memory-budget"}}) {
+        Case{"bench --what infer --size 128x128 --memory-budget 1..5G", "--memory-budget"},
+        Case{"bench --what train-step --size 128x128 --attention-probs drop", "--attention-probs"}}) {
     const Result r = run(c.args, true);
     EXPECT_NE(r.status, 0) << c.args << "\n" << r.out;
     EXPECT_NE(r.out.find(c.flag), std::string::npos) << c.args << "\n" << r.out;
