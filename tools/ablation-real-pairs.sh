@@ -1,0 +1,89 @@
+#!/usr/bin/env bash
+# Evaluates every run of an `endodepth ablation` study on the real pairs with ground truth, next to StereoSGBM, and
+# writes real_pairs.md (per variant the mean and sample std over the seeds, and every run) beside ablation.md.
+#
+# Usage: tools/ablation-real-pairs.sh ABLATION_DIR [REAL_DATA_DIR]
+#   ABLATION_DIR   the --out folder of `endodepth ablation` (its ablation.json lists every run's weights)
+#   REAL_DATA_DIR  the real fixtures (default: ../shared/data beside the checkout, or $ENDODEPTH_TEST_DATA)
+# Environment: ENDODEPTH (the binary, default build/bin/endodepth).
+#
+# The pairs and settings are those of the shipped model's evaluation (tools/evaluate-endo-model.sh): Middlebury 2014
+# Motorcycle at --scale 0.5, SCARED dataset_5 keyframe_1 rectified with its official calibration at --scale 0.25
+# with depth <= 150 mm; both with --fill-occluded, SGBM with its invalid pixels filled by the same rule.
+set -euo pipefail
+
+root=$(cd "$(dirname "$0")/.." && pwd)
+abl=${1:?usage: tools/ablation-real-pairs.sh ABLATION_DIR [REAL_DATA_DIR]}
+real=${2:-${ENDODEPTH_TEST_DATA:-$root/../shared/data}}
+bin=${ENDODEPTH:-$root/build/bin/endodepth}
+[ -f "$abl/ablation.json" ] || { echo "ablation-real-pairs: $abl/ablation.json is missing" >&2; exit 1; }
+mb=$real/middlebury2014_motorcycle_Q_sttr
+d5=$real/scared_ds5_kf1_toolkit
+for d in "$mb" "$d5"; do [ -d "$d" ] || { echo "ablation-real-pairs: $d is missing" >&2; exit 1; }; done
+out=$abl/real
+mkdir -p "$out"
+
+# SCARED dataset_5 keyframe_1 as a one-frame folder dataset (rectified; rectify warns that the rows do not line up).
+"$bin" rectify --calib "$d5/endoscope_calibration.yaml" --left "$d5/left_51.png" --right "$d5/right_51.png" \
+  --depth-png "$d5/left_depthmap_51.png" --depth-scale 256 --out "$out/ds5_rectified" > "$out/ds5_rectify.txt" 2>&1
+f=$out/ds5_folder
+rm -rf "$f" && mkdir -p "$f/left" "$f/right" "$f/depth"
+cp "$out/ds5_rectified/left.png" "$f/left/kf1.png"
+cp "$out/ds5_rectified/right.png" "$f/right/kf1.png"
+cp "$out/ds5_rectified/depth.exr" "$f/depth/kf1.exr"
+cp "$out/ds5_rectified/calib.json" "$f/calib.json"
+
+ev() {  # ev OUT ARGS...: one evaluation, its metrics.json under OUT
+  "$bin" eval --quiet --save-frames 1 --out "$1" "${@:2}" > /dev/null
+}
+ev "$out/sgbm/mb" --dataset middlebury --data "$mb" --model sgbm
+ev "$out/sgbm/ds5" --dataset folder --data "$f" --model sgbm --max-depth 150
+runs=$(python3 -c "
+import json, sys
+j = json.load(open(sys.argv[1]))
+for v in j['variants']:
+    for r in v.get('runs', [v]):
+        print(v['variant'], r.get('seed', j.get('seed', 0)), r['weights'])" "$abl/ablation.json")
+while read -r variant seed weights; do
+  [ -n "$variant" ] || continue
+  o=$out/$variant/seed$seed
+  ev "$o/mb" --dataset middlebury --data "$mb" --weights "$weights" --scale 0.5 --fill-occluded
+  ev "$o/ds5" --dataset folder --data "$f" --weights "$weights" --scale 0.25 --fill-occluded --max-depth 150
+  echo "ablation-real-pairs: $variant seed $seed done" >&2
+done <<< "$runs"
+
+python3 - "$abl" <<'PY'
+import json, os, statistics, sys
+abl = sys.argv[1]
+out = os.path.join(abl, "real")
+j = json.load(open(os.path.join(abl, "ablation.json")))
+def m(path):
+    a = json.load(open(os.path.join(path, "metrics.json")))["all"]
+    return a["disparity"]["epe_px"], 100 * a["disparity"]["bad3"], a["depth"]["mae_mm"], a["depth"]["rmse_mm"]
+def fmt(xs):
+    return f"{statistics.mean(xs):.2f} ± {statistics.stdev(xs):.2f}" if len(xs) > 1 else f"{xs[0]:.2f}"
+lines = ["# The ablation's runs on the real pairs", "",
+         "Middlebury 2014 Motorcycle (741x497, `--scale 0.5 --fill-occluded`): EPE and 3-px error over the "
+         "non-occluded GT pixels. SCARED dataset_5 keyframe_1 (1280x1024, official calibration, known to be wrong; "
+         "`--scale 0.25 --fill-occluded`, depth <= 150 mm): depth MAE and RMSE against the toolkit depth. "
+         "Mean ± sample std over the seeds; StereoSGBM with its invalid pixels filled.", "",
+         "| model | seeds | Motorcycle EPE (px) | Motorcycle 3-px (%) | dataset_5 MAE (mm) | dataset_5 RMSE (mm) |",
+         "|---|---:|---:|---:|---:|---:|"]
+per_run = []
+for v in j["variants"]:
+    rows = []
+    for r in v.get("runs", [v]):
+        seed = r.get("seed", j.get("seed", 0))
+        d = os.path.join(out, v["variant"], f"seed{seed}")
+        mb, d5 = m(os.path.join(d, "mb")), m(os.path.join(d, "ds5"))
+        rows.append((mb[0], mb[1], d5[2], d5[3]))
+        per_run.append(f"| {v['label']} | {seed} | {mb[0]:.2f} | {mb[1]:.1f} | {d5[2]:.2f} | {d5[3]:.2f} |")
+    cols = list(zip(*rows))
+    lines.append(f"| {v['label']} | {len(rows)} | " + " | ".join(fmt(list(c)) for c in cols) + " |")
+mb, d5 = m(os.path.join(out, "sgbm", "mb")), m(os.path.join(out, "sgbm", "ds5"))
+lines.append(f"| StereoSGBM | | {mb[0]:.2f} | {mb[1]:.1f} | {d5[2]:.2f} | {d5[3]:.2f} |")
+lines += ["", "Every run:", "", "| model | seed | Motorcycle EPE (px) | Motorcycle 3-px (%) | dataset_5 MAE (mm) | "
+          "dataset_5 RMSE (mm) |", "|---|---:|---:|---:|---:|---:|"] + per_run
+open(os.path.join(out, "real_pairs.md"), "w").write("\n".join(lines) + "\n")
+print("\n".join(lines))
+PY
