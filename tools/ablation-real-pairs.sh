@@ -3,7 +3,7 @@
 # writes real_pairs.md (per variant the mean and sample std over the seeds, and every run) beside ablation.md.
 #
 # Usage: tools/ablation-real-pairs.sh ABLATION_DIR [REAL_DATA_DIR]
-#   ABLATION_DIR   the --out folder of `endodepth ablation` (its ablation.json lists every run's weights)
+#   ABLATION_DIR   the --out folder of `endodepth ablation` (its ablation.json names the variants and seeds)
 #   REAL_DATA_DIR  the real fixtures (default: ../shared/data beside the checkout, or $ENDODEPTH_TEST_DATA)
 # Environment: ENDODEPTH (the binary, default build/bin/endodepth).
 #
@@ -16,7 +16,7 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 abl=${1:?usage: tools/ablation-real-pairs.sh ABLATION_DIR [REAL_DATA_DIR]}
 real=${2:-${ENDODEPTH_TEST_DATA:-$root/../shared/data}}
 bin=${ENDODEPTH:-$root/build/bin/endodepth}
-[ -f "$abl/ablation.json" ] || { echo "ablation-real-pairs: $abl/ablation.json is missing" >&2; exit 1; }
+[ -d "$abl" ] || { echo "ablation-real-pairs: $abl is not a folder" >&2; exit 1; }
 mb=$real/middlebury2014_motorcycle_Q_sttr
 d5=$real/scared_ds5_kf1_toolkit
 for d in "$mb" "$d5"; do [ -d "$d" ] || { echo "ablation-real-pairs: $d is missing" >&2; exit 1; }; done
@@ -24,33 +24,44 @@ out=$abl/real
 mkdir -p "$out"
 
 # SCARED dataset_5 keyframe_1 as a one-frame folder dataset (rectified; rectify warns that the rows do not line up).
-"$bin" rectify --calib "$d5/endoscope_calibration.yaml" --left "$d5/left_51.png" --right "$d5/right_51.png" \
-  --depth-png "$d5/left_depthmap_51.png" --depth-scale 256 --out "$out/ds5_rectified" > "$out/ds5_rectify.txt" 2>&1
 f=$out/ds5_folder
-rm -rf "$f" && mkdir -p "$f/left" "$f/right" "$f/depth"
-cp "$out/ds5_rectified/left.png" "$f/left/kf1.png"
-cp "$out/ds5_rectified/right.png" "$f/right/kf1.png"
-cp "$out/ds5_rectified/depth.exr" "$f/depth/kf1.exr"
-cp "$out/ds5_rectified/calib.json" "$f/calib.json"
+if [ ! -f "$f/calib.json" ]; then
+  rm -rf "$out/ds5_rectified" "$f"
+  "$bin" rectify --calib "$d5/endoscope_calibration.yaml" --left "$d5/left_51.png" --right "$d5/right_51.png" \
+    --depth-png "$d5/left_depthmap_51.png" --depth-scale 256 --out "$out/ds5_rectified" > "$out/ds5_rectify.txt" 2>&1
+  mkdir -p "$f/left" "$f/right" "$f/depth"
+  cp "$out/ds5_rectified/left.png" "$f/left/kf1.png"
+  cp "$out/ds5_rectified/right.png" "$f/right/kf1.png"
+  cp "$out/ds5_rectified/depth.exr" "$f/depth/kf1.exr"
+  cp "$out/ds5_rectified/calib.json" "$f/calib.json"
+fi
 
-ev() {  # ev OUT ARGS...: one evaluation, its metrics.json under OUT
-  "$bin" eval --quiet --save-frames 1 --out "$1" "${@:2}" > /dev/null
+ev() {  # ev OUT ARGS...: one evaluation, its metrics.json under OUT (kept when it is there)
+  [ -f "$1/metrics.json" ] || "$bin" eval --quiet --save-frames 1 --out "$1" "${@:2}" > /dev/null
 }
 ev "$out/sgbm/mb" --dataset middlebury --data "$mb" --model sgbm
 ev "$out/sgbm/ds5" --dataset folder --data "$f" --model sgbm --max-depth 150
-runs=$(python3 -c "
-import json, sys
-j = json.load(open(sys.argv[1]))
-for v in j['variants']:
-    for r in v.get('runs', [v]):
-        print(v['variant'], r.get('seed', j.get('seed', 0)), r['weights'])" "$abl/ablation.json")
-while read -r variant seed weights; do
-  [ -n "$variant" ] || continue
+# Every finished run (OUT/<variant>/seed<S>/ with several seeds, OUT/<variant>/ with one); runs evaluated before are
+# kept, so the script can be run while the study goes on and again at its end.
+for weights in "$abl"/*/seed*/final.safetensors "$abl"/*/final.safetensors; do
+  [ -f "$weights" ] || continue
+  d=$(dirname "$weights")
+  case $d in */seed*) variant=$(basename "$(dirname "$d")") seed=${d##*/seed} ;; *) variant=$(basename "$d") seed=0 ;; esac
+  [ "$variant" != pretrain ] || continue
   o=$out/$variant/seed$seed
   ev "$o/mb" --dataset middlebury --data "$mb" --weights "$weights" --scale 0.5 --fill-occluded
   ev "$o/ds5" --dataset folder --data "$f" --weights "$weights" --scale 0.25 --fill-occluded --max-depth 150
   echo "ablation-real-pairs: $variant seed $seed done" >&2
-done <<< "$runs"
+done
+if [ ! -f "$abl/ablation.json" ]; then
+  echo "ablation-real-pairs: no $abl/ablation.json yet (the study is still running): the table comes at its end" >&2
+  exit 0
+fi
+init=$(python3 -c "import json, sys; print(json.load(open(sys.argv[1])).get('init') or '')" "$abl/ablation.json")
+if [ -n "$init" ]; then  # the weights every run started from
+  ev "$out/init/mb" --dataset middlebury --data "$mb" --weights "$init" --scale 0.5 --fill-occluded
+  ev "$out/init/ds5" --dataset folder --data "$f" --weights "$init" --scale 0.25 --fill-occluded --max-depth 150
+fi
 
 python3 - "$abl" <<'PY'
 import json, os, statistics, sys
@@ -73,13 +84,16 @@ per_run = []
 for v in j["variants"]:
     rows = []
     for r in v.get("runs", [v]):
-        seed = r.get("seed", j.get("seed", 0))
+        seed = r.get("seed", 0)
         d = os.path.join(out, v["variant"], f"seed{seed}")
         mb, d5 = m(os.path.join(d, "mb")), m(os.path.join(d, "ds5"))
         rows.append((mb[0], mb[1], d5[2], d5[3]))
         per_run.append(f"| {v['label']} | {seed} | {mb[0]:.2f} | {mb[1]:.1f} | {d5[2]:.2f} | {d5[3]:.2f} |")
     cols = list(zip(*rows))
     lines.append(f"| {v['label']} | {len(rows)} | " + " | ".join(fmt(list(c)) for c in cols) + " |")
+if os.path.isdir(os.path.join(out, "init")):
+    mb, d5 = m(os.path.join(out, "init", "mb")), m(os.path.join(out, "init", "ds5"))
+    lines.append(f"| the initialisation | | {mb[0]:.2f} | {mb[1]:.1f} | {d5[2]:.2f} | {d5[3]:.2f} |")
 mb, d5 = m(os.path.join(out, "sgbm", "mb")), m(os.path.join(out, "sgbm", "ds5"))
 lines.append(f"| StereoSGBM | | {mb[0]:.2f} | {mb[1]:.1f} | {d5[2]:.2f} | {d5[3]:.2f} |")
 lines += ["", "Every run:", "", "| model | seed | Motorcycle EPE (px) | Motorcycle 3-px (%) | dataset_5 MAE (mm) | "
