@@ -15,12 +15,6 @@ namespace {
 const cv::Scalar kColours[] = {{31, 119, 180},  {255, 127, 14}, {44, 160, 44},   {214, 39, 40},
                                {148, 103, 189}, {140, 86, 75},  {227, 119, 194}, {23, 190, 207}};  // RGB
 
-std::string tickLabel(double v) {
-  const double a = std::fabs(v);
-  if (a != 0 && (a < 1e-2 || a >= 1e4)) return fmt::format("{:.1e}", v);
-  return fmt::format("{:.3g}", v);
-}
-
 void drawPanel(cv::Mat& img, const cv::Rect& area, const Panel& p, const std::string& x_label) {
   const int left = 70, right = 16, top = 30, bottom = 46;
   const cv::Rect plot(area.x + left, area.y + top, area.width - left - right, area.height - top - bottom);
@@ -71,10 +65,12 @@ void drawPanel(cv::Mat& img, const cv::Rect& area, const Panel& p, const std::st
       cv::line(img, {plot.x + 1, gy}, {plot.x + plot.width - 1, gy}, grid, 1);
       cv::line(img, {gx, plot.y + 1}, {gx, plot.y + plot.height - 1}, grid, 1);
     }
-    cv::putText(img, tickLabel(p.log_y ? std::pow(10.0, fy) : fy), {area.x + 4, gy + 4}, font, 0.4, black, 1,
-                cv::LINE_AA);
+    const double y_label = p.log_y ? std::pow(10.0, fy) : fy;
+    cv::putText(img, tickLabel(y_label, p.log_y ? 0.0 : (y1 - y0) / 4), {area.x + 4, gy + 4}, font, 0.4,
+                black, 1, cv::LINE_AA);
     if (p.x_ticks.empty()) {
-      cv::putText(img, tickLabel(fx), {gx - 14, plot.y + plot.height + 16}, font, 0.4, black, 1, cv::LINE_AA);
+      cv::putText(img, tickLabel(fx, (x1 - x0) / 4), {gx - 14, plot.y + plot.height + 16}, font, 0.4, black,
+                  1, cv::LINE_AA);
     }
   }
   for (const auto& [x, label] : p.x_ticks) {
@@ -109,6 +105,19 @@ void drawPanel(cv::Mat& img, const cv::Rect& area, const Panel& p, const std::st
 }
 
 }  // namespace
+
+std::string tickLabel(double v, double step) {
+  if (step > 0 && std::fabs(v) < 1e-9 * step) v = 0;  // no "-0.00" from rounding noise at zero
+  const double a = std::fabs(v);
+  if (a != 0 && (a < 1e-2 || a >= 1e4)) return fmt::format("{:.1e}", v);
+  if (!(step > 0) || !std::isfinite(step)) return fmt::format("{:.3g}", v);
+  // Enough decimals for the step's first significant digit, and one more when the step has a second (0.25, 5.9).
+  int decimals = static_cast<int>(std::ceil(-std::log10(step) - 1e-9));
+  const double mantissa = step * std::pow(10.0, decimals);
+  if (std::fabs(mantissa - std::round(mantissa)) > 1e-6 * mantissa) ++decimals;
+  decimals = std::clamp(decimals, 0, 6);
+  return fmt::format("{:.{}f}", v, decimals);
+}
 
 void writeCurvesPng(const std::filesystem::path& path, const std::vector<Panel>& panels,
                     const std::string& x_label, int panel_width, int height) {

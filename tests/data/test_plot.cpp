@@ -6,6 +6,8 @@
 #include <cstdlib>
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
+#include <string>
+#include <vector>
 
 #include "data/plot.h"
 
@@ -39,6 +41,24 @@ TEST(Plot, WritesPanelsWithTheSeriesDrawn) {
   EXPECT_GT(count({640, 0, 640, 420}, {180, 119, 31}), 50);
   EXPECT_EQ(count({1280, 0, 640, 420}, {180, 119, 31}), 0) << "the empty panel draws no series";
   if (std::getenv("ENDODEPTH_KEEP_TEST_OUTPUT") == nullptr) std::filesystem::remove(path);
+}
+
+// Tick labels carry as many decimals as the tick step needs: five ticks 0.09 mm apart around 17.36 mm (an
+// ablation's MAE axis) read 17.18 ... 17.54, where three significant digits repeated labels (17.5, 17.5).
+TEST(Plot, TickLabelsTellNeighbouringTicksApart) {
+  const double y0 = 17.18, step = 0.09;
+  std::vector<std::string> labels;
+  for (int t = 0; t <= 4; ++t) labels.push_back(tickLabel(y0 + step * t, step));
+  EXPECT_EQ(labels, (std::vector<std::string>{"17.18", "17.27", "17.36", "17.45", "17.54"}));
+  EXPECT_EQ(tickLabel(40.12, 5.9), "40.1");
+  EXPECT_EQ(tickLabel(40.12, 6), "40");
+  EXPECT_EQ(tickLabel(900, 300), "900");  // a step axis: no "9e+02"
+  EXPECT_EQ(tickLabel(0.25, 0.25), "0.25");
+  EXPECT_EQ(tickLabel(0.5, 0.1), "0.5");
+  EXPECT_EQ(tickLabel(-1e-17, 0.05), "0.00") << "no negative zero from rounding noise";
+  EXPECT_EQ(tickLabel(3.0e-3, 1e-3), "3.0e-03");
+  EXPECT_EQ(tickLabel(25000, 5000), "2.5e+04");
+  EXPECT_EQ(tickLabel(17.364, 0.0), "17.4") << "a log axis keeps three significant digits";
 }
 
 // Points over named categories (as `ablation` draws its variants and seeds): discs, no line between them.
