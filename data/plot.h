@@ -25,13 +25,13 @@ struct Panel {
   std::vector<std::pair<double, std::string>> x_ticks;
 };
 
-// Draws the panels side by side (each `panel_width` x `height` pixels) with axes, ticks, a legend and the x label;
-// writes the PNG atomically. Throws endodepth::Error naming the file on failure. Empty panels are drawn with a note.
 // The label of an axis tick at v on an axis whose ticks lie `step` apart: as many decimals as the step's first
 // significant digit needs (so neighbouring ticks differ), one more when the step has a second (0.25, 5.9);
 // scientific notation below 1e-2 or from 1e4 on; step <= 0 (a log axis): three significant digits.
 std::string tickLabel(double v, double step);
 
+// Draws the panels side by side (each `panel_width` x `height` pixels) with axes, ticks, a legend and the x label;
+// writes the PNG atomically. Throws endodepth::Error naming the file on failure. Empty panels are drawn with a note.
 void writeCurvesPng(const std::filesystem::path& path, const std::vector<Panel>& panels,
                     const std::string& x_label = "step", int panel_width = 640, int height = 420);
 
