@@ -13,6 +13,8 @@
 set -euo pipefail
 
 root=$(cd "$(dirname "$0")/.." && pwd)
+# shellcheck source=tools/scared-ds5-folder.sh
+. "$root/tools/scared-ds5-folder.sh"
 abl=${1:?usage: tools/ablation-real-pairs.sh ABLATION_DIR [REAL_DATA_DIR]}
 real=${2:-${ENDODEPTH_TEST_DATA:-$root/../shared/data}}
 bin=${ENDODEPTH:-$root/build/bin/endodepth}
@@ -23,18 +25,9 @@ for d in "$mb" "$d5"; do [ -d "$d" ] || { echo "ablation-real-pairs: $d is missi
 out=$abl/real
 mkdir -p "$out"
 
-# SCARED dataset_5 keyframe_1 as a one-frame folder dataset (rectified; rectify warns that the rows do not line up).
-f=$out/ds5_folder
-if [ ! -f "$f/calib.json" ]; then
-  rm -rf "$out/ds5_rectified" "$f"
-  "$bin" rectify --calib "$d5/endoscope_calibration.yaml" --left "$d5/left_51.png" --right "$d5/right_51.png" \
-    --depth-png "$d5/left_depthmap_51.png" --depth-scale 256 --out "$out/ds5_rectified" > "$out/ds5_rectify.txt" 2>&1
-  mkdir -p "$f/left" "$f/right" "$f/depth"
-  cp "$out/ds5_rectified/left.png" "$f/left/kf1.png"
-  cp "$out/ds5_rectified/right.png" "$f/right/kf1.png"
-  cp "$out/ds5_rectified/depth.exr" "$f/depth/kf1.exr"
-  cp "$out/ds5_rectified/calib.json" "$f/calib.json"
-fi
+# SCARED dataset_5 keyframe_1 as a one-frame folder dataset (made once).
+f=$out/ds5/folder
+[ -f "$f/calib.json" ] || ds5Folder "$bin" "$d5" "$out/ds5"
 
 ev() {  # ev OUT ARGS...: one evaluation, its metrics.json under OUT (kept when it is there)
   [ -f "$1/metrics.json" ] || "$bin" eval --quiet --save-frames 1 --out "$1" "${@:2}" > /dev/null

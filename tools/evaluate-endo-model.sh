@@ -13,6 +13,8 @@
 set -euo pipefail
 
 root=$(cd "$(dirname "$0")/.." && pwd)
+# shellcheck source=tools/scared-ds5-folder.sh
+. "$root/tools/scared-ds5-folder.sh"
 recipe=${1:?usage: tools/evaluate-endo-model.sh RECIPE_DIR OUT_DIR [REAL_DATA_DIR] [OTHER_WEIGHTS]}
 out=${2:?usage: tools/evaluate-endo-model.sh RECIPE_DIR OUT_DIR [REAL_DATA_DIR] [OTHER_WEIGHTS]}
 real=${3:-${ENDODEPTH_TEST_DATA:-$root/../shared/data}}
@@ -58,14 +60,8 @@ fi
 if [ -d "$real/scared_ds5_kf1_toolkit" ]; then
   echo "== SCARED dataset_5 keyframe_1 (official calibration, known to be wrong), 1280x1024"
   d5=$real/scared_ds5_kf1_toolkit
-  "$bin" rectify --calib "$d5/endoscope_calibration.yaml" --left "$d5/left_51.png" --right "$d5/right_51.png" \
-    --depth-png "$d5/left_depthmap_51.png" --depth-scale 256 --out "$out/ds5/rectified" > "$out/ds5_rectify.txt" 2>&1  # warns: the rows do not line up
+  ds5Folder "$bin" "$d5" "$out/ds5"
   f=$out/ds5/folder
-  rm -rf "$f" && mkdir -p "$f/left" "$f/right" "$f/depth"
-  cp "$out/ds5/rectified/left.png" "$f/left/kf1.png"
-  cp "$out/ds5/rectified/right.png" "$f/right/kf1.png"
-  cp "$out/ds5/rectified/depth.exr" "$f/depth/kf1.exr"
-  cp "$out/ds5/rectified/calib.json" "$f/calib.json"
   ev --dataset folder --data "$f" --weights "$shipped" --scale 0.25 --max-depth 150 --label "shipped@0.25" \
     --out "$out/ds5/shipped_0.25"
   for s in 0.25 0.5 1; do
