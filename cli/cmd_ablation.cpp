@@ -140,6 +140,7 @@ train::TrainConfig baseConfig(const AblationFlags& f, const data::fs::path& out)
     c.val_split = f.test_split;
   }
   c.val_every = f.val_every;
+  c.val_at_end = false;  // the test frames are evaluated right after training
   c.val_max_samples = f.test_max;
   return c;
 }
@@ -422,7 +423,10 @@ void registerAblation(CLI::App& app) {
          "from the same initial weights; the report gives means, stds and paired differences to STTR "
          "with bootstrap intervals (docs/ablation.md)")
       ->excludes(seed);
-  cmd->add_option("--val-every", f.val_every, "Validate on the test frames every N steps (0 = at the end)")
+  cmd->add_option(
+         "--val-every", f.val_every,
+         "Validate on the test frames every N steps during training (0 = never: the evaluation after "
+         "training scores the last step)")
       ->capture_default_str();
   cmd->add_option("--max-depth", f.max_depth, "Depth cap of the metrics in mm (< 0: the dataset's default)")
       ->capture_default_str();

@@ -747,7 +747,8 @@ ValResult TrainingRun::validate() {
 }
 
 std::optional<ValResult> TrainingRun::validateIfDue() {
-  if (!has_val_ || !((cfg_.val_every > 0 && step_ % cfg_.val_every == 0) || step_ == total_))
+  if (!has_val_ ||
+      !((cfg_.val_every > 0 && step_ % cfg_.val_every == 0) || (step_ == total_ && cfg_.val_at_end)))
     return std::nullopt;
   const ValResult val = validate();
   res_.final_val = val;

@@ -43,6 +43,8 @@ struct TrainConfig {
   std::filesystem::path val_data;  // optional validation dataset (same kind)
   double val_split = 0.0;          // fraction of `data` held out for validation (its last samples), [0, 0.9]
   int val_every = 0;               // validate every N steps (0: only at the end); needs a validation set
+  bool val_at_end = true;          // also validate at the last step (off for callers that evaluate the same
+                                   // frames right after training, e.g. `ablation`)
   int val_max_samples = 0;         // use at most N validation samples (0: all)
   float max_depth = -1.0f;  // validation depth cap in mm (< 0: 150 for scared, 300 for hamlyn, else none)
   int cache_samples = 64;   // keep up to N decoded (and despecularised) samples in memory

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <sstream>
 #include <string>
 
 #include "runtime/safetensors.h"
@@ -110,6 +111,16 @@ TEST(Ablation, TrainsTheFourVariantsAndWritesTheTable) {
     EXPECT_GT(v["mae_mm"].get<double>(), 0.0);
     const std::string key = v["variant"].get<std::string>();
     EXPECT_TRUE(fs::exists(dir / "out" / key / "eval" / "metrics.json")) << key;
+    // Without --val-every the test frames are evaluated once, after training: no validation row in the log.
+    std::istringstream log(slurp(dir / "out" / key / "log.csv"));
+    std::string line;
+    std::getline(log, line);
+    ASSERT_NE(line.find(",val_mae,"), std::string::npos) << line;
+    int rows = 0;
+    for (; std::getline(log, line); ++rows) {
+      EXPECT_TRUE(line.ends_with(",,,,")) << key << ": a validation in " << line;
+    }
+    EXPECT_GT(rows, 0) << key;
     const SafetensorsFile w = readSafetensors(v["weights"].get<std::string>());
     const HostTensor& t = w.tensors.at("transformer.cross_attn_layers.0.cross_attn.in_proj_weight");
     digests.insert(std::string(reinterpret_cast<const char*>(t.data.data()), t.data.size()));
