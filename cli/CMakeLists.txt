@@ -7,7 +7,7 @@ add_executable(endodepth
   cmd_rectify.cpp cmd_synth.cpp                     # data
   cmd_loss.cpp                                      # losses
   cmd_despecular.cpp cmd_despecular_train.cpp       # specularity removal
-  cmd_infer.cpp cmd_grad.cpp cmd_init_weights.cpp   # STTR-light
+  cmd_infer.cpp cmd_grad.cpp cmd_init_weights.cpp cmd_export_weights.cpp   # STTR-light
   cmd_train.cpp                                     # training
   cmd_eval.cpp                                      # evaluation (the paper's Table 1)
   cmd_bench.cpp                                     # whole-step benchmarks

@@ -74,6 +74,7 @@ void registerLoss(CLI::App& app);
 void registerInfer(CLI::App& app);            // cli/cmd_infer.cpp
 void registerGrad(CLI::App& app);             // cli/cmd_grad.cpp
 void registerInitWeights(CLI::App& app);      // cli/cmd_init_weights.cpp
+void registerExportWeights(CLI::App& app);    // cli/cmd_export_weights.cpp
 void registerDespecular(CLI::App& app);       // cli/cmd_despecular.cpp
 void registerDespecularTrain(CLI::App& app);  // cli/cmd_despecular_train.cpp
 void registerTrain(CLI::App& app);            // cli/cmd_train.cpp

@@ -93,6 +93,7 @@ int main(int argc, char** argv) {
   endodepth::cli::registerInfer(app);
   endodepth::cli::registerGrad(app);
   endodepth::cli::registerInitWeights(app);
+  endodepth::cli::registerExportWeights(app);
   endodepth::cli::registerDespecular(app);
   endodepth::cli::registerDespecularTrain(app);
   endodepth::cli::registerTrain(app);

@@ -19,6 +19,7 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <string>
 #include <vector>
 
@@ -28,10 +29,12 @@
 #include "data/image_io.h"
 #include "data/io_depth.h"
 #include "loss/sttr_loss.h"
+#include "nets/checkpoint.h"
 #include "nets/sttr.h"
 #include "runtime/autograd.h"
 #include "runtime/error.h"
 #include "runtime/ops_scalar_affine.h"
+#include "runtime/optim.h"
 #include "runtime/safetensors.h"
 #include "tests/support/cli_run.h"
 #include "tests/support/fixtures.h"
@@ -279,6 +282,55 @@ using RunResult = testing::CliResult;
 // stdout (the JSON) and stderr apart.
 RunResult runCli(const std::string& args, const std::filesystem::path& /*dir*/) {
   return testing::runCli(ENDODEPTH_BINARY, args, "", true);
+}
+
+// export-weights: a training checkpoint (weights + AdamW moments + train state) becomes a plain weight file with
+// the same parameter bits, the BatchNorm buffers of the official state_dict, no optimizer state, and the step.
+TEST(SttrCli, ExportWeightsTurnsACheckpointIntoAWeightFile) {
+  const auto dir = std::filesystem::temp_directory_path() / ("sttr_export_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  nets::Initializer init(5);
+  nets::SttrLight model(init);
+  nets::initSttrWeights(model, 5);
+  AdamW opt(model.parameters(), AdamWOptions{});
+  nets::TrainState st;
+  st.step = 42;
+  nets::saveCheckpoint(dir / "ckpt.safetensors", model, opt, st);
+  const std::string d = dir.string() + "/";
+  RunResult r = runCli("export-weights --in " + d + "ckpt.safetensors --out " + d + "w.safetensors", dir);
+  ASSERT_EQ(r.status, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["parameters"], nets::kSttrParameterCount);
+  EXPECT_EQ(j["train_step"], "42");
+  const SafetensorsFile ckpt = readSafetensors(dir / "ckpt.safetensors");
+  const SafetensorsFile w = readSafetensors(dir / "w.safetensors");
+  EXPECT_EQ(w.metadata.at("train.step"), "42");
+  EXPECT_EQ(w.metadata.at("exported_from"), "ckpt.safetensors");
+  EXPECT_EQ(w.tensors.size(), 337u) << "292 parameters + 45 num_batches_tracked, as the official state_dict";
+  std::size_t params = 0;
+  for (const auto& [name, t] : w.tensors) {
+    EXPECT_EQ(name.rfind("__optim__", 0), std::string::npos) << name;
+    if (name.ends_with("num_batches_tracked")) continue;
+    ++params;
+    ASSERT_TRUE(ckpt.tensors.count(name)) << name;
+    EXPECT_EQ(t.shape, ckpt.tensors.at(name).shape) << name;
+    EXPECT_EQ(t.data, ckpt.tensors.at(name).data) << name << ": not the checkpoint's bits";
+  }
+  EXPECT_EQ(params, 292u);
+  // the file is a weight file: it loads, and is not mistaken for a checkpoint to resume
+  EXPECT_NO_THROW(nets::loadSttrModel(dir / "w.safetensors"));
+  EXPECT_LT(std::filesystem::file_size(dir / "w.safetensors"),
+            std::filesystem::file_size(dir / "ckpt.safetensors"));
+  // a corrupt checkpoint is refused, naming it, and nothing is written
+  std::string bytes = testing::readFileBytes(dir / "ckpt.safetensors");
+  bytes[bytes.size() - 7] ^= 0x10;
+  { std::ofstream(dir / "bad.safetensors", std::ios::binary) << bytes; }
+  r = runCli("export-weights --in " + d + "bad.safetensors --out " + d + "w2.safetensors", dir);
+  EXPECT_EQ(r.status, 1);
+  EXPECT_NE(r.err.find("bad.safetensors"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("checksum mismatch"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "w2.safetensors"));
+  std::filesystem::remove_all(dir);
 }
 
 TEST(SttrCli, InitWeightsInferAndGradMatchTheReference) {

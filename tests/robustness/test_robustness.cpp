@@ -171,6 +171,8 @@ const Case kCases[] = {
     {"GradOutIsWeights", "grad --weights {T}/w.safetensors --left {F}/left.png --right {F}/right.png --disparity {F}/s/disparity/000000.pfm --out {T}/w.safetensors", 1, "the output would overwrite the input", "", "cp {F}/w.safetensors {T}/"},
     {"GradDisparityMissing", "grad --weights {F}/w.safetensors --left {F}/left.png --right {F}/right.png --disparity {F}/nope.pfm --out {O}.safetensors", 1, "{F}/nope.pfm"},
     {"InitWeightsOutIsFolder", "init-weights --out {F}/userdir", 1, "is a folder; give a file name"},
+    {"ExportWeightsOutIsIn", "export-weights --in {T}/w.safetensors --out {T}/w.safetensors", 1, "the output would overwrite the input", "", "cp {F}/w.safetensors {T}/"},
+    {"ExportWeightsInMissing", "export-weights --in {F}/nope.safetensors --out {O}.safetensors", 1, "{F}/nope.safetensors"},
 
     // --- synth, bench, training ------------------------------------------------------------------------------
     {"SynthHugeSize", "synth --out {O} --size 100000x100000 --count 1", 1, "--size 100000x100000: each side"},
@@ -329,7 +331,7 @@ TEST(Robustness, CoversEveryCommandWithAtLeastSixtyCases) {
   EXPECT_GE(std::size(kCases), 60u);
   for (const char* cmd :
        {"devices", "selftest", "demo", "ablation", "synth", "rectify", "loss", "infer", "grad",
-        "init-weights", "despecular", "despecular-train", "train", "eval", "bench", "video", "render"}) {
+        "init-weights", "export-weights", "despecular", "despecular-train", "train", "eval", "bench", "video", "render"}) {
     bool found = false;
     for (const Case& c : kCases) found = found || std::string(c.args).rfind(std::string(cmd) + " ", 0) == 0;
     EXPECT_TRUE(found) << "no case for `" << cmd << "`";
