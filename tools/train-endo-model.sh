@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The recipe behind models/sttr-light-endo.safetensors and models/specular-net.safetensors (docs/training.md,
 # models/README.md): render the synthetic data, pre-train STTR-light on `things`, fine-tune it on `laparoscopy` with
-# STTR's losses + 0.05 L_OP, train the specularity network on the laparoscopy pairs. About 2 hours on 2 CPU cores.
+# STTR's losses + 0.05 L_OP, export its best checkpoint (lowest validation MAE) as the weight file, train the
+# specularity network on the laparoscopy pairs. About 3 hours on 2 CPU cores.
 #
 # Usage: tools/train-endo-model.sh WORK_DIR [ENDODEPTH_BINARY]
 #
@@ -50,10 +51,14 @@ train pretrain "${common[@]}" --data things_train --steps 1200 --lr 1e-4 --lr-ba
   --lr-regression 2e-4 --op-weight 0 --val-every 400 --seed 1
 
 # 3. the laparoscopic training scenes; fine-tuning on them with STTR's losses + 0.05 L_OP, the learning rate
-#    halved after the first epoch (800 steps)
+#    halved after every epoch (800 steps), validated every 200 steps; the checkpoint with the lowest validation
+#    MAE (best.safetensors) becomes the weight file
 synth lap_train --kind laparoscopy --count 800 --seed 2001
-train finetune "${common[@]}" --data lap_train --init pretrain/final.safetensors --steps 1200 --lr 1e-4 \
-  --lr-backbone 1e-4 --lr-regression 2e-4 --lr-decay 0.5 --op-weight 0.05 --val-every 300 --seed 2
+train finetune "${common[@]}" --data lap_train --init pretrain/final.safetensors --steps 3200 --lr 1e-4 \
+  --lr-backbone 1e-4 --lr-regression 2e-4 --lr-decay 0.5 --op-weight 0.05 --val-every 200 --seed 2 \
+  --attention-probs keep
+[ -f finetune/sttr-light-endo.safetensors ] ||
+  "$bin" export-weights --in finetune/best.safetensors --out finetune/sttr-light-endo.safetensors
 
 # 4. the specularity network on the laparoscopy pairs (clean images and highlight masks come with them)
 if [ -f specular/weights.safetensors ]; then
@@ -66,4 +71,4 @@ else
     --log-every 100
 fi
 
-echo "== done: $work/finetune/final.safetensors (STTR-light), $work/specular/weights.safetensors (specularity)"
+echo "== done: $work/finetune/sttr-light-endo.safetensors (STTR-light), $work/specular/weights.safetensors (specularity)"
