@@ -329,9 +329,9 @@ INSTANTIATE_TEST_SUITE_P(Robustness, Battery, ::testing::ValuesIn(kCases),
 
 TEST(Robustness, CoversEveryCommandWithAtLeastSixtyCases) {
   EXPECT_GE(std::size(kCases), 60u);
-  for (const char* cmd :
-       {"devices", "selftest", "demo", "ablation", "synth", "rectify", "loss", "infer", "grad",
-        "init-weights", "export-weights", "despecular", "despecular-train", "train", "eval", "bench", "video", "render"}) {
+  for (const char* cmd : {"devices", "selftest", "demo", "ablation", "synth", "rectify", "loss", "infer",
+                          "grad", "init-weights", "export-weights", "despecular", "despecular-train", "train",
+                          "eval", "bench", "video", "render"}) {
     bool found = false;
     for (const Case& c : kCases) found = found || std::string(c.args).rfind(std::string(cmd) + " ", 0) == 0;
     EXPECT_TRUE(found) << "no case for `" << cmd << "`";
