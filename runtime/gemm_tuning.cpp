@@ -18,6 +18,8 @@ struct Entry {
 // Measured with endodepth_bench (BM_Gemm) on each device; see docs/performance.md. First match wins.
 const Entry kTable[] = {
     {"skylake-avx512", GemmConfig{"packed", 8, 32, 4, 16, 0, 2}},
+    // AVX2 (16 vector registers of 8 floats): the 8 x 32 tile's 16 float16 accumulators need 32 and spill.
+    {"haswell", GemmConfig{"packed", 8, 16, 4, 16, 0, 2}},
 };
 
 struct ConvEntry {
@@ -28,6 +30,7 @@ struct ConvEntry {
 // Measured with endodepth_bench (BM_Conv2d) on each device; see docs/kernels.md (conv2d). First match wins.
 const ConvEntry kConvTable[] = {
     {"skylake-avx512", ConvConfig{"direct", 8, 32, 8}},
+    {"haswell", ConvConfig{"direct", 4, 16, 8}},  // AVX2: 4 float16 accumulators (8 registers) instead of 16
 };
 
 }  // namespace
