@@ -233,6 +233,9 @@ void registerTrain(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--val-max", c.val_max_samples, "Validate on at most N samples (0 = all)")
       ->capture_default_str();
+  cmd->add_flag("--val-fill", c.val_fill,
+                "Validate at full coverage: occluded pixels filled as `eval --fill-occluded` does (the best "
+                "checkpoint is then chosen on the model card's test metrics)");
   cmd->add_option("--max-depth", c.max_depth,
                   "Validation depth cap in mm (< 0: 150 for scared, 300 for hamlyn, none otherwise)")
       ->capture_default_str();

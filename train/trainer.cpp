@@ -155,6 +155,7 @@ std::string describeConfig(const TrainConfig& c) {
   j["data"] = c.data.string();
   j["val"] = c.val_data.string();
   j["val_split"] = g(c.val_split);
+  if (c.val_fill) j["val_fill"] = true;  // the best checkpoint's metric: a resumed run must keep it
   j["crop"] = fmt::format("{}x{}", c.crop_h, c.crop_w);
   j["batch"] = c.batch;
   if (c.micro_batch > 0) j["micro_batch"] = c.micro_batch;
@@ -238,15 +239,16 @@ void writeCurves(const fs::path& log, const fs::path& png) {
 // Accumulates the pixel-weighted metrics of the frames with GT: this rank's share of them (every `ranks`-th
 // from `rank`).
 std::size_t validateInto(const nets::SttrLight& model, SampleSource& src,
-                         const std::vector<std::size_t>& indices, float max_depth, DepthMetrics& dm,
-                         DisparityMetrics& pm, int rank = 0, int ranks = 1) {
+                         const std::vector<std::size_t>& indices, float max_depth, bool fill,
+                         DepthMetrics& dm, DisparityMetrics& pm, int rank = 0, int ranks = 1) {
   std::size_t frames = 0;
   for (std::size_t k = static_cast<std::size_t>(rank); k < indices.size();
        k += static_cast<std::size_t>(ranks)) {
     const std::size_t i = indices[k];
     const data::Sample s = src.load(i);
     if (!s.hasGt()) continue;
-    const eval::SttrPrediction p = eval::predictSttr(model, s.left, s.right, s.camera);
+    eval::SttrPrediction p = eval::predictSttr(model, s.left, s.right, s.camera);
+    if (fill) eval::fillOccluded(p, s.camera);
     const eval::FrameMetrics f = eval::frameMetrics(p.disparity, p.depth, p.occlusion, s, max_depth);
     dm.merge(f.depth);
     pm.merge(f.disp);
@@ -710,8 +712,9 @@ ValResult TrainingRun::validate() {
   DisparityMetrics pm;
   ValResult v;
   const int r = comm_->rank(), n = comm_->size();
-  v.frames = validateInto(*model_, *train_src_, val_split_idx_, max_depth_, dm, pm, r, n);
-  if (val_ext_) v.frames += validateInto(*model_, *val_ext_, val_ext_idx_, max_depth_, dm, pm, r, n);
+  const bool fill = cfg_.val_fill;
+  v.frames = validateInto(*model_, *train_src_, val_split_idx_, max_depth_, fill, dm, pm, r, n);
+  if (val_ext_) v.frames += validateInto(*model_, *val_ext_, val_ext_idx_, max_depth_, fill, dm, pm, r, n);
   model_->train();
   if (comm_->distributed()) {  // the shards' sums (counts are exact in double up to 2^53)
     std::vector<double> sums = {static_cast<double>(v.frames),

@@ -46,6 +46,7 @@ struct TrainConfig {
   bool val_at_end = true;          // also validate at the last step (off for callers that evaluate the same
                                    // frames right after training, e.g. `ablation`)
   int val_max_samples = 0;         // use at most N validation samples (0: all)
+  bool val_fill = false;           // fill occluded pixels first, as `eval --fill-occluded` (full coverage)
   float max_depth = -1.0f;  // validation depth cap in mm (< 0: 150 for scared, 300 for hamlyn, else none)
   int cache_samples = 64;   // keep up to N decoded (and despecularised) samples in memory
   specular::StageConfig despecular;  // applied to both views of every sample (train and validation)

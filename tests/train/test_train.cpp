@@ -22,6 +22,7 @@
 
 #include "data/run_log.h"
 #include "data/synth.h"
+#include "eval/evaluation.h"
 #include "nets/checkpoint.h"
 #include "nets/sttr.h"
 #include "runtime/safetensors.h"
@@ -591,6 +592,37 @@ TEST(Train, LossFallsAndTheRunFolderIsComplete) {
   nets::SttrLight m(init);
   EXPECT_NO_THROW(nets::loadSttrWeights(m, r.final_weights));
   EXPECT_TRUE(std::isfinite(r.seconds_per_step));
+}
+
+// --val-fill: the validation of the trainer scores the held-out pair as `eval --fill-occluded` does (and
+// without it as plain `eval`), and validating either way leaves the training itself untouched.
+TEST(Train, ValidationAtFullCoverageMatchesEvalFillOccluded) {
+  TmpDir tmp("valfill");
+  const fs::path data = writeSynth(tmp.path / "syn", 2);
+  const auto ds = data::openDataset(data, "folder");
+  const data::Sample held_out = ds->load(1);  // val_split 0.5: the last sample
+  ASSERT_TRUE(held_out.hasGt());
+  TrainResult runs[2];
+  for (int fill = 0; fill < 2; ++fill) {
+    TrainConfig c = smallConfig(data, tmp.path / fmt::format("run{}", fill));
+    c.steps = 2;
+    c.val_split = 0.5;
+    c.val_fill = fill == 1;
+    runs[fill] = runTraining(c);
+    ASSERT_TRUE(runs[fill].final_val.valid());
+    eval::SttrPredictor predictor(nets::loadSttrModel(runs[fill].final_weights), "sttr-light", 1.0,
+                                  c.val_fill);
+    const eval::Prediction p = predictor.predict(held_out);
+    const eval::FrameMetrics f = eval::frameMetrics(p.disparity, p.depth, p.occlusion, held_out, 0.0f);
+    EXPECT_NEAR(runs[fill].final_val.mae_mm, f.depth.mae(), 1e-9 * f.depth.mae()) << "fill " << fill;
+    EXPECT_NEAR(runs[fill].final_val.rmse_mm, f.depth.rmse(), 1e-9 * f.depth.rmse()) << "fill " << fill;
+    EXPECT_NEAR(runs[fill].final_val.epe_px, f.disp.epe(), 1e-9 * f.disp.epe()) << "fill " << fill;
+    if (fill == 1) {
+      EXPECT_EQ(f.depth.invalid_predictions, 0) << "full coverage: every GT pixel has a depth";
+    }
+  }
+  expectSameTensors(runs[0].final_weights, runs[1].final_weights);
+  EXPECT_NE(runs[0].final_val.mae_mm, runs[1].final_val.mae_mm) << "the fill changes what is scored";
 }
 
 // despecular-train --resume RUN: the same newest-valid choice (a bit-flipped newest checkpoint is skipped with a
