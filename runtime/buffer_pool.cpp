@@ -109,7 +109,7 @@ cl::Buffer BufferPool::acquire(std::size_t bytes, std::size_t* capacity) {
     stats_.bytes_cached -= cls;
     ++stats_.reuses;
   } else {
-    dropCachedAbove(cls);
+    dropCachedAbove(cls, true);
     cl_int err = CL_SUCCESS;
     for (int attempt = 0; attempt < 2; ++attempt) {
       try {
@@ -139,6 +139,7 @@ cl::Buffer BufferPool::acquire(std::size_t bytes, std::size_t* capacity) {
   }
   stats_.bytes_in_use += cls;
   stats_.peak_bytes_in_use = std::max(stats_.peak_bytes_in_use, stats_.bytes_in_use);
+  stats_.high_water = std::max(stats_.high_water, stats_.bytes_in_use);
   stats_.peak_bytes_held = std::max(stats_.peak_bytes_held, stats_.bytes_in_use + stats_.bytes_cached);
   *capacity = cls;
   return b;
@@ -230,10 +231,21 @@ std::size_t BufferPool::cacheLimit() const {
   return cache_limit_;
 }
 
-void BufferPool::dropCachedAbove(std::size_t extra) {
+void BufferPool::setCacheSlack(std::size_t min_bytes, std::size_t divisor) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  slack_min_ = min_bytes;
+  slack_divisor_ = divisor;
+}
+
+void BufferPool::dropCachedAbove(std::size_t extra, bool new_allocation) {
+  std::size_t limit = cache_limit_;
+  if (new_allocation && slack_divisor_ > 0) {
+    const std::size_t slack = std::max(slack_min_, stats_.high_water / slack_divisor_);
+    limit = std::min(limit, std::max(stats_.high_water, stats_.bytes_in_use + extra) + slack);
+  }
   const auto over = [&] {
     const std::size_t held = stats_.bytes_in_use + stats_.bytes_cached;
-    return held > cache_limit_ || extra > cache_limit_ - held;
+    return held > limit || extra > limit - held;
   };
   while (!free_.empty() && over()) {
     auto largest = std::prev(free_.end());

@@ -1,6 +1,8 @@
 // A pool of device buffers. Freed buffers go back to a free list keyed by a size class and are handed out
-// again, so a training loop allocates from the driver only during its first step. Reuse is safe without host
-// synchronisation because the runtime uses one in-order command queue: a kernel queued after the buffer is
+// again, so a training loop's steps mostly reuse what the first one allocated. What the pool holds from the
+// driver (in use + cached) stays within a slack of the most it ever had in use (setCacheSlack): cached buffers
+// of classes the current phase does not ask for are dropped rather than kept next to new ones. Reuse is safe
+// without host synchronisation because the runtime uses one in-order command queue: a kernel queued after the buffer is
 // recycled runs after every kernel that used it before.
 //
 // Guard zones (ENDODEPTH_POOL_GUARD=1, set on every test by tests/CMakeLists.txt; off otherwise): every
@@ -29,6 +31,7 @@ struct PoolStats {
   std::size_t peak_bytes_in_use = 0;  // maximum of bytes_in_use since creation or resetPeak()
   std::size_t bytes_cached = 0;       // capacity of buffers sitting in free lists
   std::size_t peak_bytes_held = 0;  // maximum of bytes_in_use + bytes_cached (what the driver has handed out)
+  std::size_t high_water = 0;       // maximum of bytes_in_use since creation (resetPeak leaves it)
   std::size_t driver_allocations = 0;  // clCreateBuffer calls
   std::size_t reuses = 0;              // requests served from a free list
 };
@@ -60,9 +63,15 @@ class BufferPool : public std::enable_shared_from_this<BufferPool> {
   // Caps what the pool holds from the driver: bytes in use + cached stay at or below max(`bytes`, bytes in use).
   // Before a driver allocation, and after a release, cached buffers are dropped, largest first, until the total
   // fits or none is left (buffers in use are never touched, so a request larger than the cap still succeeds).
-  // Default: no cap (a training loop's steady state reuses everything). Setting it applies it at once.
+  // Default: no cap. Setting it applies it at once.
   void setCacheLimit(std::size_t bytes);
   std::size_t cacheLimit() const;
+  // The slack above the high water of bytes in use: before a driver allocation, cached buffers are dropped,
+  // largest first, until in use + cached + the request <= max(high water, in use + request) + slack, where
+  // slack = max(`min_bytes`, high water / `divisor`) (`divisor` 0: no such bound, everything freed stays cached).
+  // Default 32 MiB and 1/16: a 256x512 training step holds 1.58 GB for a 1.49 GB peak in use instead of 1.77 GB
+  // (docs/performance.md, "Training memory"), for a few dozen more driver allocations per step.
+  void setCacheSlack(std::size_t min_bytes, std::size_t divisor);
   void resetPeak();
   PoolStats stats() const;
 
@@ -79,8 +88,9 @@ class BufferPool : public std::enable_shared_from_this<BufferPool> {
   };
   // Checks the completed read-backs, waiting for the oldest while more than max_pending are left; mutex_ held.
   void resolveGuards(std::size_t max_pending);
-  // Drops cached buffers, largest first, until bytes in use + cached + `extra` <= cache_limit_; mutex_ held.
-  void dropCachedAbove(std::size_t extra);
+  // Drops cached buffers, largest first, until bytes in use + cached + `extra` <= the limit: cache_limit_ and,
+  // when `new_allocation`, the slack above the high water; mutex_ held.
+  void dropCachedAbove(std::size_t extra, bool new_allocation = false);
   void recordGuardFailure(std::string message);
 
   cl::Context context_;
@@ -89,6 +99,7 @@ class BufferPool : public std::enable_shared_from_this<BufferPool> {
   mutable std::mutex mutex_;
   std::multimap<std::size_t, cl::Buffer> free_;
   std::size_t cache_limit_ = std::numeric_limits<std::size_t>::max();
+  std::size_t slack_min_ = std::size_t{32} << 20, slack_divisor_ = 16;
   PoolStats stats_;
   std::deque<PendingGuard> pending_;  // a deque: the read targets stay put while it grows
   std::vector<std::string> guard_failures_;

@@ -153,6 +153,39 @@ TEST(BufferPool, CacheLimitDropsCachedBuffersLargestFirstAndNeverThoseInUse) {
   ctx.finish();
 }
 
+TEST(BufferPool, CachedBuffersStayWithinTheSlackAboveTheHighWater) {
+  auto& ctx = Context::global();
+  const std::size_t mb = 1u << 20;
+  std::size_t cap = 0;
+  for (const bool bounded : {true, false}) {
+    const auto pool = std::make_shared<BufferPool>(ctx.clContext(), ctx.queue(), false);
+    pool->setCacheSlack(2 * mb, bounded ? 16 : 0);
+    const auto take = [&](std::size_t bytes) { return std::make_pair(pool->acquire(bytes, &cap), cap); };
+    const auto give = [&](const std::pair<cl::Buffer, std::size_t>& b) {
+      pool->release(b.first, b.second, 1);
+    };
+    give(take(8 * mb));  // high water 8 MB
+    give(take(4 * mb));  // reuses nothing (another class); 8 + 4 <= max(8, 4) + 2? no: the 8 MB buffer goes
+    EXPECT_EQ(pool->stats().high_water, 8 * mb);
+    EXPECT_EQ(pool->stats().bytes_cached, bounded ? 4 * mb : 12 * mb);
+    give(take(mb));  // 4 + 1 <= 8 + 2: both stay cached
+    EXPECT_EQ(pool->stats().bytes_cached, bounded ? 5 * mb : 13 * mb);
+    const auto a = take(4 * mb);  // reused from the free list: no driver allocation, nothing dropped
+    EXPECT_EQ(pool->stats().reuses, 1u);
+    const auto b = take(16 * mb);  // the high water rises to 20 MB: 4 + 16 + 1 cached <= 20 + 2
+    EXPECT_EQ(pool->stats().high_water, 20 * mb);
+    EXPECT_EQ(pool->stats().bytes_cached, bounded ? mb : 9 * mb);
+    EXPECT_EQ(pool->stats().peak_bytes_held, bounded ? 21 * mb : 29 * mb);
+    give(a);
+    give(b);
+    EXPECT_EQ(pool->stats().bytes_cached, bounded ? 21 * mb : 29 * mb) << "releasing drops nothing";
+    EXPECT_EQ(pool->stats().driver_allocations, 4u);
+    pool->resetPeak();
+    EXPECT_EQ(pool->stats().high_water, 20 * mb) << "resetPeak keeps the high water";
+    ctx.finish();
+  }
+}
+
 // A pool with guard zones on the global context's queue, whatever ENDODEPTH_POOL_GUARD says.
 std::shared_ptr<BufferPool> guardedPool() {
   auto& ctx = Context::global();
