@@ -16,6 +16,8 @@
 //   CONV_CO   output channels of the register tile (default 8): CONV_CO broadcasts of the kernel per tap
 //   CONV_PX   output pixels of the register tile along a row, a multiple of 16 (default 32):
 //             CONV_CO * CONV_PX / 16 float16 accumulators (16 with the defaults, half the AVX-512 registers)
+//   CONV_DW_CO  output channels of the weight gradient's tile (default CONV_CO): CONV_DW_CO x 3 float16
+//             accumulators next to 3 float16 input vectors (with 8-float vector registers, AVX2, 1 fits)
 //   CONV_DW_ROWS  output rows per block of the weight gradient (default 8): each block gets its own
 //             weight-gradient-sized partial sum (summed in order afterwards), and its rows of g and xt (8 x 8 rows
 //             of g, 64 KiB, and 10 rows of xt, 660 KiB, at C = 64, Wo = 256) stay in L2 while the block's
@@ -28,6 +30,9 @@
 
 #ifndef CONV_CO
 #define CONV_CO 8
+#endif
+#ifndef CONV_DW_CO
+#define CONV_DW_CO CONV_CO
 #endif
 #ifndef CONV_PX
 #define CONV_PX 32
@@ -238,9 +243,9 @@ __kernel void conv_pad_cl(__global const float* src, const int C, const int H, c
 
 // Weight-gradient partial sums of one block of CONV_DW_ROWS output rows of image n (nb = n RB + block):
 //   part[nb][o][i][ky][kx] = sum_{oy in block, ox < Wo} g[n][o][oy][ox] xt[n][oy + ky][ox + kx][i],
-// the partial being [Co][Ci][kh][3]. A work-item owns CONV_CO output channels x 16 input channels (one float16,
-// channel-last, so no reduction across lanes) x the 3 taps kx of one ky: CONV_CO x 3 float16 accumulators; per
-// output pixel three vector loads of xt, CONV_CO broadcasts of g, 3 CONV_CO FMAs (the GEMM tile again: no
+// the partial being [Co][Ci][kh][3]. A work-item owns CONV_DW_CO output channels x 16 input channels (one float16,
+// channel-last, so no reduction across lanes) x the 3 taps kx of one ky: CONV_DW_CO x 3 float16 accumulators; per
+// output pixel three vector loads of xt, CONV_DW_CO broadcasts of g, 3 CONV_DW_CO FMAs (the GEMM tile again: no
 // column matrix). Global (Ct kh, Cot, N RB) with Ct = Cp / 16: the Ct kh work-items that read the same rows of g
 // run next to each other, then the Cot tiles that read the same rows of xt. Local (1, 1, 1).
 __kernel void conv_direct_dw(__global const float* xt, const int Ci, const int Cp, const int Hp, const int Wq,
@@ -250,21 +255,21 @@ __kernel void conv_direct_dw(__global const float* xt, const int Ci, const int C
   const int ct = get_global_id(1);
   const int nb = get_global_id(2);
   const int Ct = Cp / 16;
-  const int Cot = (Co + CONV_CO - 1) / CONV_CO;
+  const int Cot = (Co + CONV_DW_CO - 1) / CONV_DW_CO;
   if (q0 >= Ct * kh || ct >= Cot) return;
   const int ky = q0 % kh, it = q0 / kh;
   const int n = nb / RB, blk = nb % RB;
   const int oy0 = blk * CONV_DW_ROWS;
   const int rows = min(CONV_DW_ROWS, Ho - oy0);
-  const int o0 = ct * CONV_CO;
-  const int no = min(CONV_CO, Co - o0);
+  const int o0 = ct * CONV_DW_CO;
+  const int no = min(CONV_DW_CO, Co - o0);
   // Channels past Co read channel o0 (a valid row) and their sums are not stored.
-  __global const float* grow[CONV_CO];
+  __global const float* grow[CONV_DW_CO];
 #pragma unroll
-  for (int r = 0; r < CONV_CO; ++r) grow[r] = g + (((long)n * Co + o0 + (r < no ? r : 0)) * Ho + oy0) * Wo;
-  float16 acc[CONV_CO][CONV_KW];
+  for (int r = 0; r < CONV_DW_CO; ++r) grow[r] = g + (((long)n * Co + o0 + (r < no ? r : 0)) * Ho + oy0) * Wo;
+  float16 acc[CONV_DW_CO][CONV_KW];
 #pragma unroll
-  for (int r = 0; r < CONV_CO; ++r) {
+  for (int r = 0; r < CONV_DW_CO; ++r) {
 #pragma unroll
     for (int kx = 0; kx < CONV_KW; ++kx) acc[r][kx] = (float16)(0.0f);
   }
@@ -276,7 +281,7 @@ __kernel void conv_direct_dw(__global const float* xt, const int Ci, const int C
 #pragma unroll
       for (int kx = 0; kx < CONV_KW; ++kx) xv[kx] = vload16(0, xr + (long)(ox + kx) * Cp);
 #pragma unroll
-      for (int r = 0; r < CONV_CO; ++r) {
+      for (int r = 0; r < CONV_DW_CO; ++r) {
         const float16 gv = (float16)(grow[r][go + ox]);
 #pragma unroll
         for (int kx = 0; kx < CONV_KW; ++kx) acc[r][kx] = fma(gv, xv[kx], acc[r][kx]);
@@ -286,7 +291,7 @@ __kernel void conv_direct_dw(__global const float* xt, const int Ci, const int C
   __global float* pout = part + ((long)nb * Co + o0) * Ci * kh * CONV_KW;
   const int ni = min(16, Ci - it * 16);
 #pragma unroll
-  for (int r = 0; r < CONV_CO; ++r) {
+  for (int r = 0; r < CONV_DW_CO; ++r) {
     if (r >= no) break;
 #pragma unroll
     for (int kx = 0; kx < CONV_KW; ++kx) {

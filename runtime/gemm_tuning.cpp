@@ -30,31 +30,33 @@ struct ConvEntry {
 // Measured with endodepth_bench (BM_Conv2d) on each device; see docs/kernels.md (conv2d). First match wins.
 const ConvEntry kConvTable[] = {
     {"skylake-avx512", ConvConfig{"direct", 8, 32, 8}},
-    {"haswell", ConvConfig{"direct", 4, 16, 8}},  // AVX2: 4 float16 accumulators (8 registers) instead of 16
+    // AVX2: 4 float16 accumulators (8 registers) instead of 16; the weight gradient's 3 x 1 (6 registers)
+    {"haswell", ConvConfig{"direct", 4, 16, 8, 1}},
 };
 
 }  // namespace
 
 std::string ConvConfig::buildOptions() const {
-  return fmt::format("-DCONV_CO={} -DCONV_PX={} -DCONV_DW_ROWS={}", co, px, dw_rows);
+  return fmt::format("-DCONV_CO={} -DCONV_PX={} -DCONV_DW_ROWS={} -DCONV_DW_CO={}", co, px, dw_rows, dwCo());
 }
 
 ConvConfig convConfigFor(const DeviceInfo& device) {
   if (const char* env = std::getenv("ENDODEPTH_CONV"); env != nullptr && *env != '\0') {
     const std::string text = env;
     if (text == "gemm") return ConvConfig{"gemm", 8, 32, 8};
-    static const std::regex re(R"(direct(?::(\d+)x(\d+)x(\d+))?)");
+    static const std::regex re(R"(direct(?::(\d+)x(\d+)x(\d+)(?:x(\d+))?)?)");
     std::smatch m;
     if (std::regex_match(text, m, re)) {
       ConvConfig c;
       if (m[1].matched) c = ConvConfig{"direct", std::stoi(m[1]), std::stoi(m[2]), std::stoi(m[3])};
+      if (m[4].matched) c.dw_co = std::stoi(m[4]);
       if (c.co >= 1 && c.co <= 16 && c.px >= 16 && c.px <= 64 && c.px % 16 == 0 && c.dw_rows >= 1 &&
-          c.dw_rows <= 64)
+          c.dw_rows <= 64 && c.dw_co >= 0 && c.dw_co <= 16)
         return c;
     }
     throw Error(
         fmt::format("ENDODEPTH_CONV='{}' is not a conv configuration (expected 'gemm' or "
-                    "'direct[:COxPXxR]' with CO 1..16, PX 16/32/48/64, R 1..64)",
+                    "'direct[:COxPXxR[xDCO]]' with CO 1..16, PX 16/32/48/64, R 1..64, DCO 1..16)",
                     text));
   }
   for (const auto& e : kConvTable) {

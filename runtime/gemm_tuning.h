@@ -47,13 +47,16 @@ struct ConvConfig {
   int co = 8;       // output channels of the register tile (CONV_CO)
   int px = 32;      // output pixels of the register tile along a row, a multiple of 16 (CONV_PX)
   int dw_rows = 8;  // output rows per block of the weight gradient (CONV_DW_ROWS)
+  int dw_co = 0;    // output channels of the weight gradient's register tile (CONV_DW_CO); 0 = co
+
+  int dwCo() const { return dw_co > 0 ? dw_co : co; }
 
   // The -D options of kernels/conv_direct.cl.
   std::string buildOptions() const;
 };
 
-// ENDODEPTH_CONV if set ("gemm", or "direct[:COxPXxR]" e.g. "direct:8x32x8"), else the table entry for the
-// device, else "direct" for CPUs and "gemm" for other devices. Throws endodepth::Error on a malformed
+// ENDODEPTH_CONV if set ("gemm", or "direct[:COxPXxR[xDCO]]" e.g. "direct:8x32x8", "direct:4x16x8x1"), else
+// the table entry for the device, else "direct" for CPUs and "gemm" for other devices. Throws endodepth::Error on a malformed
 // ENDODEPTH_CONV. Read on every call (cheap), so a test can switch paths.
 ConvConfig convConfigFor(const DeviceInfo& device);
 

@@ -154,7 +154,7 @@ void directWeightGrad(const ConvConfig& cc, const Tensor& x, const Tensor& G, co
           cl::NDRange(cnn::sz((Wq + 15) / 16), cnn::sz(Cp / 16), cnn::sz(g.N * Hp)), cl::NDRange(1, 1, 1),
           x.buffer(), g.C, g.H, g.W, g.ph, g.pw, Hp, Wq, Cp, xt.buffer());
   const int RB = (g.Ho + cc.dw_rows - 1) / cc.dw_rows;
-  const int Cot = (Co + cc.co - 1) / cc.co;
+  const int Cot = (Co + cc.dwCo() - 1) / cc.dwCo();
   const int count = Co * g.C * g.kh * g.kw;
   const Tensor part = Tensor::empty({g.N * RB, count});
   ctx.run({kDirectFile, "conv_direct_dw", opts},

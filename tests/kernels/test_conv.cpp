@@ -211,6 +211,30 @@ TEST(Conv2d, DirectMatchesGemmPath) {
   EXPECT_TRUE(any_diff) << "the two paths gave the same bits everywhere: was ENDODEPTH_CONV read?";
 }
 
+// The weight gradient's tile width (CONV_DW_CO, the 4th field of ENDODEPTH_CONV) changes only how many output
+// channels a work-item holds, not the order of any sum: the same bits for 1, 3 (Co = 13 is not a multiple) and
+// 8 output channels per tile, forward and input gradient included.
+TEST(Conv2d, WeightGradientTileWidthKeepsTheBits) {
+  const ConvCase c{2, 20, 13, 70, 9, 3, 3, 1, 1, 1, 1, true};
+  const auto in = convInputs(c, false, 61);
+  std::vector<std::vector<float>> res[3];
+  const char* variants[3] = {"direct:4x16x8x1", "direct:4x16x8x3", "direct:4x16x8x8"};
+  for (int v = 0; v < 3; ++v) {
+    const ScopedConvVariant scoped(variants[v]);
+    std::vector<Tensor> t;
+    for (const auto& i : in) t.push_back(Tensor::fromHost({i.values.begin(), i.values.end()}, i.shape, true));
+    const Tensor y = conv2d(t[0], t[1], t[2], 1, 1);
+    const auto gv = randomValues(static_cast<std::size_t>(y.numel()), -1, 1, 62);
+    y.backward(Tensor::fromHost({gv.begin(), gv.end()}, y.shape()));
+    res[v] = {y.toHost(), t[0].grad().toHost(), t[1].grad().toHost(), t[2].grad().toHost()};
+  }
+  for (int v = 1; v < 3; ++v) {
+    for (std::size_t k = 0; k < res[0].size(); ++k) {
+      EXPECT_EQ(res[v][k], res[0][k]) << variants[v] << " against " << variants[0] << ", output/grad " << k;
+    }
+  }
+}
+
 class ConvTranspose2dGrad : public ::testing::TestWithParam<ConvCase> {};
 
 TEST_P(ConvTranspose2dGrad, ForwardAndGradients) {
