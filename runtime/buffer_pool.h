@@ -1,9 +1,9 @@
 // A pool of device buffers. Freed buffers go back to a free list keyed by a size class and are handed out
-// again, so a training loop's steps mostly reuse what the first one allocated. What the pool holds from the
-// driver (in use + cached) stays within a slack of the most it ever had in use (setCacheSlack): cached buffers
-// of classes the current phase does not ask for are dropped rather than kept next to new ones. Reuse is safe
-// without host synchronisation because the runtime uses one in-order command queue: a kernel queued after the buffer is
-// recycled runs after every kernel that used it before.
+// again, so a training loop's steps reuse what the first one allocated. Optionally (setCacheSlack, which
+// training sets) what the pool holds from the driver (in use + cached) stays within a slack of the most it ever
+// had in use: cached buffers of classes the current phase does not ask for are dropped rather than kept next to
+// new ones. Reuse is safe without host synchronisation because the runtime uses one in-order command queue: a
+// kernel queued after the buffer is recycled runs after every kernel that used it before.
 //
 // Guard zones (ENDODEPTH_POOL_GUARD=1, set on every test by tests/CMakeLists.txt; off otherwise): every
 // allocation gets kGuardBytes more, filled with a known pattern right after the requested bytes (not after the
@@ -69,8 +69,9 @@ class BufferPool : public std::enable_shared_from_this<BufferPool> {
   // The slack above the high water of bytes in use: before a driver allocation, cached buffers are dropped,
   // largest first, until in use + cached + the request <= max(high water, in use + request) + slack, where
   // slack = max(`min_bytes`, high water / `divisor`) (`divisor` 0: no such bound, everything freed stays cached).
-  // Default 32 MiB and 1/16: a 256x512 training step holds 1.58 GB for a 1.49 GB peak in use instead of 1.77 GB
-  // (docs/performance.md, "Training memory"), for a few dozen more driver allocations per step.
+  // Default: off (divisor 0). Training sets 32 MiB and 1/16 (train::boundPoolCacheForTraining): a 256x512 step
+  // then holds 1.57 GB for a 1.49 GB peak in use instead of 1.77 GB (docs/performance.md), for a few dozen more
+  // driver allocations per step; an inference step, whose buffers have more sizes, would reallocate ~90 per call.
   void setCacheSlack(std::size_t min_bytes, std::size_t divisor);
   void resetPeak();
   PoolStats stats() const;
@@ -99,7 +100,7 @@ class BufferPool : public std::enable_shared_from_this<BufferPool> {
   mutable std::mutex mutex_;
   std::multimap<std::size_t, cl::Buffer> free_;
   std::size_t cache_limit_ = std::numeric_limits<std::size_t>::max();
-  std::size_t slack_min_ = std::size_t{32} << 20, slack_divisor_ = 16;
+  std::size_t slack_min_ = std::size_t{32} << 20, slack_divisor_ = 0;
   PoolStats stats_;
   std::deque<PendingGuard> pending_;  // a deque: the read targets stay put while it grows
   std::vector<std::string> guard_failures_;

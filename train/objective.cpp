@@ -7,6 +7,7 @@
 
 #include "eval/predict.h"
 #include "runtime/autograd.h"
+#include "runtime/context.h"
 #include "runtime/error.h"
 #include "runtime/ops.h"
 #include "runtime/ops_tensor.h"
@@ -24,6 +25,10 @@ StereoRig rigOf(const data::Camera& c, float disp_min) {
 }
 
 }  // namespace
+
+void boundPoolCacheForTraining() {
+  Context::global().pool()->setCacheSlack(std::size_t{32} << 20, 16);
+}
 
 SttrBatch makeSttrBatch(const std::vector<data::Sample>& samples) {
   if (samples.empty()) throw Error("makeSttrBatch: no sample");

@@ -64,6 +64,7 @@ class SttrBenchStep {
     nets::initSttrWeights(*model_, seed);
     cfg_.op_weight = op_weight;
     if (kind_ == Kind::kTrain) {
+      boundPoolCacheForTraining();
       model_->train();
       batch_ = makeSttrBatch({sample_});
       AdamWOptions o;
