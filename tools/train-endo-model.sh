@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The recipe behind models/sttr-light-endo.safetensors and models/specular-net.safetensors (docs/training.md,
 # models/README.md): render the synthetic data, pre-train STTR-light on `things`, fine-tune it on `laparoscopy` with
-# STTR's losses + 0.05 L_OP, export its best checkpoint (lowest validation MAE) as the weight file, train the
-# specularity network on the laparoscopy pairs. About 3 hours on 2 CPU cores.
+# STTR's losses + 0.05 L_OP, fine-tune its best checkpoint once more on more pairs, export that run's best
+# checkpoint (lowest validation MAE) as the weight file, train the specularity network on the laparoscopy pairs.
+# About 3.5 hours on 2 CPU cores.
 #
 # Usage: tools/train-endo-model.sh WORK_DIR [ENDODEPTH_BINARY]
 #
@@ -57,10 +58,21 @@ synth lap_train --kind laparoscopy --count 800 --seed 2001
 train finetune "${common[@]}" --data lap_train --init pretrain/final.safetensors --steps 3200 --lr 1e-4 \
   --lr-backbone 1e-4 --lr-regression 2e-4 --lr-decay 0.5 --op-weight 0.05 --val-every 200 --seed 2 \
   --attention-probs keep
-[ -f finetune/sttr-light-endo.safetensors ] ||
-  "$bin" export-weights --in finetune/best.safetensors --out finetune/sttr-light-endo.safetensors
 
-# 4. the specularity network on the laparoscopy pairs (clean images and highlight masks come with them)
+# 4. a second fine-tuning from that checkpoint on twice the laparoscopic pairs (the first 800 are lap_train's), the
+#    learning rate restarted at a quarter of the first one and halved after every epoch (1600 steps), validated at
+#    full coverage (--val-fill, the test's protocol) on 64 other pairs every 400 steps; its best checkpoint becomes
+#    the weight file
+synth lap_train1600 --kind laparoscopy --count 1600 --seed 2001
+synth lap_val64 --kind laparoscopy --count 64 --seed 3002
+train refine --dataset synthetic --crop 128x256 --val lap_val64 --val-max 64 --val-fill --checkpoint-every 100 \
+  --log-every 10 --data lap_train1600 --init finetune/best.safetensors --steps 2400 --lr 2.5e-5 \
+  --lr-backbone 2.5e-5 --lr-regression 5e-5 --lr-decay 0.5 --op-weight 0.05 --val-every 400 --seed 3 \
+  --attention-probs keep
+[ -f refine/sttr-light-endo.safetensors ] ||
+  "$bin" export-weights --in refine/best.safetensors --out refine/sttr-light-endo.safetensors
+
+# 5. the specularity network on the laparoscopy pairs (clean images and highlight masks come with them)
 if [ -f specular/weights.safetensors ]; then
   echo "== specular: trained"
 elif compgen -G "specular/ckpt_*.safetensors" > /dev/null; then
@@ -71,4 +83,4 @@ else
     --log-every 100
 fi
 
-echo "== done: $work/finetune/sttr-light-endo.safetensors (STTR-light), $work/specular/weights.safetensors (specularity)"
+echo "== done: $work/refine/sttr-light-endo.safetensors (STTR-light), $work/specular/weights.safetensors (specularity)"
