@@ -56,7 +56,7 @@ ConvConfig convConfigFor(const DeviceInfo& device) {
     }
     throw Error(
         fmt::format("ENDODEPTH_CONV='{}' is not a conv configuration (expected 'gemm' or "
-                    "'direct[:COxPXxR[xDCO]]' with CO 1..16, PX 16/32/48/64, R 1..64, DCO 1..16)",
+                    "'direct[:COxPXxR[xDCO]]' with CO 1..16, PX 16/32/48/64, R 1..64, DCO 0..16 (0: CO))",
                     text));
   }
   for (const auto& e : kConvTable) {
