@@ -124,6 +124,26 @@ void BM_Copy(benchmark::State& state) {
 // (10 MiB), so that loss and copy are compared at the same working-set size.
 BENCHMARK(BM_Copy)->Arg(1 << 22)->Arg(1280 * 1024)->Unit(benchmark::kMillisecond)->UseRealTime();
 
+// The cost of one kernel launch: state.range(0) launches of a 64-element copy queued back to back, then one
+// finish. A whole training step makes ~5000 launches, so this per-launch time, times that count, is the part of
+// the step that no kernel's speed can remove.
+void BM_Launch(benchmark::State& state) {
+  const auto launches = state.range(0);
+  auto& ctx = Context::global();
+  const Tensor x = Tensor::full({64}, 1.0f);
+  Tensor y = Tensor::empty({64});
+  axpbyInto(1.0f, x, 0.0f, y);
+  ctx.finish();
+  for (auto _ : state) {
+    for (std::int64_t i = 0; i < launches; ++i) axpbyInto(1.0f, x, 0.0f, y);
+    ctx.finish();
+  }
+  state.counters["us_per_launch"] = benchmark::Counter(
+      static_cast<double>(state.iterations() * launches) * 1e-6,
+      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_Launch)->Arg(1000)->Unit(benchmark::kMillisecond)->UseRealTime();
+
 void BM_Add(benchmark::State& state) {
   const auto n = state.range(0);
   auto& ctx = Context::global();
@@ -199,6 +219,12 @@ BENCHMARK(BM_Conv2d)
     ->Args({2, 64, 128, 256, 64, 1})
     ->Args({2, 16, 128, 256, 16, 1})
     ->Args({2, 64, 64, 128, 64, 1})
+    ->Args({1, 17, 256, 512, 64, 0})
+    ->Args({1, 16, 256, 512, 64, 0})
+    ->Args({1, 64, 256, 512, 16, 0})
+    ->Args({1, 64, 256, 512, 17, 0})
+    ->Args({1, 17, 256, 512, 64, 1})
+    ->Args({1, 64, 256, 512, 16, 1})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 

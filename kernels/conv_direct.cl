@@ -59,8 +59,10 @@ __kernel void conv_pad(__global const float* src, const int H, const int W, cons
   }
   __global const float* s = src + ((long)nc * H + sy) * W;
   for (int x = 0; x < px; ++x) d[x] = 0.0f;
-  for (int x = 0; x < W; ++x) d[px + x] = s[x];
-  for (int x = px + W; x < Wp; ++x) d[x] = 0.0f;
+  int x = 0;
+  for (; x + 16 <= W; x += 16) vstore16(vload16(0, s + x), 0, d + px + x);
+  for (; x < W; ++x) d[px + x] = s[x];
+  for (x = px + W; x < Wp; ++x) d[x] = 0.0f;
 }
 
 // wp[ct][k][r] = weight of output channel o = ct CONV_CO + r, input channel i, tap (ky, kx), k = (i kh + ky) kw
@@ -84,14 +86,19 @@ __kernel void conv_pack_w(__global const float* w, const int Co, const int Ci, c
   wp[q] = v;
 }
 
-// y[n][o][oy][ox] = beta y + sum_{i, ky, kx} wp(o, i, ky, kx) xp[n][i][oy + ky][ox + kx] (+ bias[o]).
-// Global (ceil(Wo / CONV_PX), Ho, N), local (1, 1, 1). A work-item computes CONV_PX pixels of output row oy for
-// every output channel, CONV_CO at a time: the C x kh input row pieces it reads (C kh (CONV_PX + 2) floats,
-// 26 KiB for C = 64) stay in L1 for the Cot tiles.
+// y[n][o][oy][ox] = beta y + sum_{i, ky, kx} wp(o, i, ky, kx) xp[n][i][oy + ky][ox + kx] (+ bias[o]); relu:
+// y = max(y, 0) in the store (beta 0 only; the same bits as relu_fwd after it). Global (ceil(Wo / CONV_PX), Ho,
+// N), local (1, 1, 1). A work-item computes CONV_PX pixels of output row oy for every output channel, CONV_CO at a
+// time: the C x kh input row pieces it reads (C kh (CONV_PX + 2) floats, 26 KiB for C = 64, CONV_PX 32) stay in
+// L1 for the Cot tiles.
+// Why a padded copy rather than the border handled in the kernel: reading x in place (rows outside the plane
+// skipped, the vectors that cross a row's ends shifted in) was measured 1.5x slower at 2 x 64 x 128 x 256
+// (21.4 vs 14.4 ms including the copy, AMD EPYC AVX-512): planes of power-of-two size put every channel's rows
+// at a multiple of 4 KiB, so the Cot re-reads miss L1 (set conflicts); the copy's rows, Wp floats apart, do not.
 __kernel void conv_direct_fwd(__global const float* xp, const int C, const int Hp, const int Wp,
                               __global const float* wp, const int Co, const int kh, __global float* y,
                               const int Ho, const int Wo, const float beta, __global const float* bias,
-                              const int has_bias) {
+                              const int has_bias, const int relu) {
   const int ox0 = get_global_id(0) * CONV_PX;
   const int oy = get_global_id(1);
   const int n = get_global_id(2);
@@ -137,6 +144,7 @@ __kernel void conv_direct_fwd(__global const float* xp, const int C, const int H
         for (int v = 0; v < CONV_NV; ++v) {
           float16 res = acc[r][v] + (float16)(b0);
           if (beta != 0.0f) res = fma((float16)(beta), vload16(0, out + 16 * v), res);
+          if (relu) res = fmax(res, (float16)(0.0f));
           vstore16(res, 0, out + 16 * v);
         }
       } else {
@@ -145,7 +153,10 @@ __kernel void conv_direct_fwd(__global const float* xp, const int C, const int H
           float vals[16];
           vstore16(acc[r][v], 0, vals);
           for (int j = 0; j < 16; ++j) {
-            if (ox0 + 16 * v + j < Wo) ACCUMULATE(out[16 * v + j], beta, vals[j] + b0);
+            if (ox0 + 16 * v + j < Wo) {
+              ACCUMULATE(out[16 * v + j], beta, vals[j] + b0);
+              if (relu) out[16 * v + j] = fmax(out[16 * v + j], 0.0f);
+            }
           }
         }
       }

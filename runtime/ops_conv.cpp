@@ -12,12 +12,12 @@
 //
 // Direct path (CPUs, runtime/gemm_tuning.h convConfigFor "direct"): stride-1 convolutions with kw == 3 and
 // padding <= k - 1 (STTR-light's 3x3 s1 p1, the benchmarked shape) skip im2col altogether (kernels/conv_direct.cl):
-//   forward:  y = conv_direct_fwd(pad(x, p), pack(w))                         (bias fused into the store)
-//   dx:       dx = conv_direct_fwd(pad(G, k - 1 - p), pack(flip(w)^T))      (beta fused into the store)
+//   forward:  y = conv_direct_fwd(pad(x, p), pack(w))                (bias and the fused ReLU in the store)
+//   dx:       dx = conv_direct_fwd(pad(G, k - 1 - p), pack(flip(w)^T))  (beta fused into the store)
 //   dW:       per block of output rows a partial dW from G and a padded channel-last copy of x (conv_pad_cl),
 //             then a fixed-order sum over the blocks.
-// The padded copies cost one pass over the input / output gradient each; nothing of size C kh kw Ho Wo is
-// written.
+// The padded copies cost one pass over the input / output gradient each (and keep the rows of different
+// channels off each other's cache sets, see conv_direct_fwd); nothing of size C kh kw Ho Wo is written.
 #include "runtime/ops_conv.h"
 
 #include <algorithm>
@@ -129,15 +129,16 @@ Tensor packWeights(const ConvConfig& cc, const Tensor& w, int Co, int Ci, int kh
   return wp;
 }
 
-// out [N, Co, Ho, Wo] = beta out + conv(xp, wp) (+ bias), stride 1, kernel kh x 3 (conv_direct_fwd).
+// out [N, Co, Ho, Wo] = beta out + conv(xp, wp) (+ bias), then max(out, 0) with relu, stride 1, kernel kh x 3
+// (conv_direct_fwd).
 void directForward(const ConvConfig& cc, const Plane& xp, int N, int C, const Tensor& wp, int Co, int kh,
-                   const cl::Buffer& out, int Ho, int Wo, float beta, const Tensor& bias) {
+                   const cl::Buffer& out, int Ho, int Wo, float beta, const Tensor& bias, bool relu = false) {
   auto& ctx = Context::global();
   const bool has_bias = bias.defined();
   ctx.run({kDirectFile, "conv_direct_fwd", cc.buildOptions()},
           cl::NDRange(cnn::sz((Wo + cc.px - 1) / cc.px), cnn::sz(Ho), cnn::sz(N)), cl::NDRange(1, 1, 1),
           xp.t.buffer(), C, xp.Hp, xp.Wp, wp.buffer(), Co, kh, out, Ho, Wo, beta,
-          has_bias ? bias.buffer() : wp.buffer(), has_bias ? 1 : 0);
+          has_bias ? bias.buffer() : wp.buffer(), has_bias ? 1 : 0, relu ? 1 : 0);
 }
 
 // dw [Co, Ci, kh, 3] = beta dw + sum_n sum_p G(o, p) x(i, p + tap): the input padded channel-last
@@ -189,9 +190,8 @@ Tensor conv2dDirect(const ConvConfig& cc, const Tensor& x, const Tensor& w, cons
   {
     const Plane xp = padPlane(cc, x, g.N, g.C, g.H, g.W, g.ph, g.pw, Hp, Wp);
     directForward(cc, xp, g.N, g.C, packWeights(cc, w, Cout, g.C, g.kh, g.kw, false), Cout, g.kh, y.buffer(),
-                  g.Ho, g.Wo, 0.0f, bias);
+                  g.Ho, g.Wo, 0.0f, bias, relu);
   }
-  if (relu) reluInPlace(y);
   std::vector<Tensor> inputs{x, w};
   if (bias.defined()) inputs.push_back(bias);
   if (!needsGrad(inputs)) return y;
