@@ -212,7 +212,8 @@ void BM_Conv2d(benchmark::State& state) {
                                                benchmark::Counter::kIsIterationInvariantRate);
 }
 // The reference shape (3x3 64->64 on 2x64x128x256) and STTR-light's: the backbone/tokenizer 16->16 at 1/2 of
-// 256x512 and 64->64 at 1/4 (batch 2: left and right images).
+// 256x512 and 64->64 at 1/4 (batch 2: left and right images), and the context adjustment layer's full-resolution
+// 17->64 and 64->16 (with their input gradients' 64->17 and 16->64) at 256x512.
 BENCHMARK(BM_Conv2d)
     ->ArgNames({"N", "Cin", "H", "W", "Cout", "bwd"})
     ->Args({2, 64, 128, 256, 64, 0})

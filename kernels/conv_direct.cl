@@ -92,9 +92,10 @@ __kernel void conv_pack_w(__global const float* w, const int Co, const int Ci, c
 // time: the C x kh input row pieces it reads (C kh (CONV_PX + 2) floats, 26 KiB for C = 64, CONV_PX 32) stay in
 // L1 for the Cot tiles.
 // Why a padded copy rather than the border handled in the kernel: reading x in place (rows outside the plane
-// skipped, the vectors that cross a row's ends shifted in) was measured 1.5x slower at 2 x 64 x 128 x 256
-// (21.4 vs 14.4 ms including the copy, AMD EPYC AVX-512): planes of power-of-two size put every channel's rows
-// at a multiple of 4 KiB, so the Cot re-reads miss L1 (set conflicts); the copy's rows, Wp floats apart, do not.
+// skipped, the vectors that cross a row's ends shifted in) was measured about 1.5x slower at 2 x 64 x 128 x 256
+// (20.7-21.4 against 12.2-15.7 ms with the copy, AMD EPYC AVX-512): planes of power-of-two size put every
+// channel's rows at a multiple of 4 KiB, so the Cot re-reads miss L1 (set conflicts); the copy's rows, Wp floats
+// apart, do not.
 __kernel void conv_direct_fwd(__global const float* xp, const int C, const int Hp, const int Wp,
                               __global const float* wp, const int Co, const int kh, __global float* y,
                               const int Ho, const int Wo, const float beta, __global const float* bias,

@@ -30,8 +30,8 @@ struct ConvEntry {
 // Measured with endodepth_bench (BM_Conv2d) on each device; see docs/kernels.md (conv2d). First match wins.
 const ConvEntry kConvTable[] = {
     // AVX-512 on an AMD EPYC (PoCL names its LLVM target skylake-avx512): 4 output channels x 64 pixels (the same
-    // 16 float16 accumulators) read longer row pieces per channel; faster at every shape of BM_Conv2d there, most
-    // where Co is 16 or 17 (the context adjustment layer): docs/performance.md.
+    // 16 float16 accumulators) read longer row pieces per channel; no slower at any shape of BM_Conv2d there
+    // beyond the noise, faster most where Co is 16 or 17 (the context adjustment layer): docs/performance.md.
     {"skylake-avx512-AMD", ConvConfig{"direct", 4, 64, 8}},
     {"skylake-avx512", ConvConfig{"direct", 8, 32, 8}},
     // AVX2: 4 float16 accumulators (8 registers) instead of 16; the weight gradient's 3 x 1 (6 registers)

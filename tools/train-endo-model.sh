@@ -3,7 +3,7 @@
 # models/README.md): render the synthetic data, pre-train STTR-light on `things`, fine-tune it on `laparoscopy` with
 # STTR's losses + 0.05 L_OP, fine-tune its best checkpoint once more on more pairs, export that run's best
 # checkpoint (lowest validation MAE) as the weight file, train the specularity network on the laparoscopy pairs.
-# About 3.5 hours on 2 CPU cores.
+# About 2 hours on 2 AVX-512 CPU cores, 3.5 hours on 2 AVX2 ones (docs/training.md).
 #
 # Usage: tools/train-endo-model.sh WORK_DIR [ENDODEPTH_BINARY]
 #
