@@ -69,7 +69,7 @@ class BufferPool : public std::enable_shared_from_this<BufferPool> {
   // The slack above the high water of bytes in use: before a driver allocation, cached buffers are dropped,
   // largest first, until in use + cached + the request <= max(high water, in use + request) + slack, where
   // slack = max(`min_bytes`, high water / `divisor`) (`divisor` 0: no such bound, everything freed stays cached).
-  // Default: off (divisor 0). Training sets 32 MiB and 1/16 (train::boundPoolCacheForTraining): a 256x512 step
+  // Default: off (divisor 0). Training sets 32 MiB and 1/16 (train::TrainingPoolBound): a 256x512 step
   // then holds 1.57 GB for a 1.49 GB peak in use instead of 1.77 GB (docs/performance.md), for a few dozen more
   // driver allocations per step; an inference step, whose buffers have more sizes, would reallocate ~90 per call.
   void setCacheSlack(std::size_t min_bytes, std::size_t divisor);

@@ -26,8 +26,16 @@ StereoRig rigOf(const data::Camera& c, float disp_min) {
 
 }  // namespace
 
-void boundPoolCacheForTraining() {
-  Context::global().pool()->setCacheSlack(std::size_t{32} << 20, 16);
+namespace {
+int training_pool_bounds = 0;  // TrainingPoolBound objects alive
+}  // namespace
+
+TrainingPoolBound::TrainingPoolBound() {
+  if (training_pool_bounds++ == 0) Context::global().pool()->setCacheSlack(std::size_t{32} << 20, 16);
+}
+
+TrainingPoolBound::~TrainingPoolBound() {
+  if (--training_pool_bounds == 0) Context::global().pool()->setCacheSlack(0, 0);
 }
 
 SttrBatch makeSttrBatch(const std::vector<data::Sample>& samples) {

@@ -44,11 +44,20 @@ struct SttrBatch {
 // Samples must have GT (Sample::hasGt) and equal sizes (errors name the sample).
 SttrBatch makeSttrBatch(const std::vector<data::Sample>& samples);
 
-// A training process's buffer pool policy: cached buffers stay within max(32 MiB, 1/16) of the high water of bytes
-// in use (BufferPool::setCacheSlack), so the buffers of sizes the backward pass no longer asks for are not kept
-// next to the new ones (256x512: 1.57 instead of 1.77 GB held for a 1.49 GB peak; docs/performance.md). Called by
-// runTraining and the training step of `bench`; inference keeps every buffer (its steps reallocate otherwise).
-void boundPoolCacheForTraining();
+// Training's buffer pool policy, for as long as the object lives: cached buffers stay within max(32 MiB, 1/16) of
+// the high water of bytes in use (BufferPool::setCacheSlack), so the buffers of sizes the backward pass no longer
+// asks for are not kept next to the new ones (256x512: 1.57 instead of 1.77 GB held for a 1.49 GB peak;
+// docs/performance.md). Held by runTraining and by the training step of `bench`. When the last one ends, the pool
+// goes back to keeping every buffer, the inference setting (its steps reallocate otherwise), so what runs after a
+// training in the same process (`demo` and `ablation` evaluate) is not slowed by it. Not thread-safe (like the
+// global context).
+class TrainingPoolBound {
+ public:
+  TrainingPoolBound();
+  ~TrainingPoolBound();
+  TrainingPoolBound(const TrainingPoolBound&) = delete;
+  TrainingPoolBound& operator=(const TrainingPoolBound&) = delete;
+};
 
 // Which losses and with what weights. The four STTR losses are `sttr.w_*` (official weights 1); the OP loss adds
 // op_weight * (alpha1 * L_p2p + alpha2 * L_n2n) (the paper: 0.05, 1, 1, beta 0.1).

@@ -934,7 +934,7 @@ TrainResult TrainingRun::finish() {
 
 TrainResult runTraining(const TrainConfig& config) {
   config.validate();
-  boundPoolCacheForTraining();
+  const TrainingPoolBound pool_bound;
   TrainingRun run(config);
   // A run folder this call creates is removed again when the setup fails (data, weights, device), so a failed
   // start leaves nothing behind; once steps run, the folder holds the run's checkpoints and stays.

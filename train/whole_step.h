@@ -13,6 +13,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -64,7 +65,7 @@ class SttrBenchStep {
     nets::initSttrWeights(*model_, seed);
     cfg_.op_weight = op_weight;
     if (kind_ == Kind::kTrain) {
-      boundPoolCacheForTraining();
+      pool_bound_.emplace();
       model_->train();
       batch_ = makeSttrBatch({sample_});
       AdamWOptions o;
@@ -179,6 +180,7 @@ class SttrBenchStep {
   const nets::SttrInferStats& lastInferStats() const { return infer_stats_; }
 
  private:
+  std::optional<TrainingPoolBound> pool_bound_;  // training steps only; first in, last out
   Kind kind_;
   data::Sample sample_;
   std::unique_ptr<nets::SttrLight> model_;

@@ -25,9 +25,12 @@
 #include "eval/evaluation.h"
 #include "nets/checkpoint.h"
 #include "nets/sttr.h"
+#include "runtime/buffer_pool.h"
+#include "runtime/context.h"
 #include "runtime/safetensors.h"
 #include "tests/support/cli_run.h"
 #include "tests/support/fixtures.h"
+#include "train/objective.h"
 #include "train/specular_trainer.h"
 #include "train/trainer.h"
 
@@ -662,4 +665,44 @@ TEST(SpecularTrain, ResumeSkipsACorruptNewestCheckpoint) {
 }
 
 }  // namespace
+// Training's pool policy lasts as long as its TrainingPoolBound (runTraining holds one): with it, a cached 256 MiB
+// buffer that the next request cannot reuse is dropped before the driver allocation that would take the pool past
+// its high water + 32 MiB; once the last bound ends, everything released stays cached again, as inference wants
+// (demo and ablation evaluate in the training's process). Capacities as the pool reports them (guard zones, under
+// ENDODEPTH_POOL_GUARD, make them larger than the requests).
+TEST(Train, PoolBoundLastsAsLongAsTheTraining) {
+  BufferPool& pool = *Context::global().pool();
+  const std::size_t mb = std::size_t{1} << 20;
+  std::size_t big_cap = 0, small_cap = 0;
+  const auto cached_after_two_sizes = [&] {
+    pool.trim();
+    const cl::Buffer big = pool.acquire(256 * mb, &big_cap);
+    pool.release(big, big_cap, 256 * mb);
+    const cl::Buffer small = pool.acquire(64 * mb, &small_cap);  // too small to take the 256 MiB buffer
+    pool.release(small, small_cap, 64 * mb);
+    const std::size_t cached = pool.stats().bytes_cached;
+    pool.trim();
+    return cached;
+  };
+  std::size_t cached = cached_after_two_sizes();  // (the capacities are known once it has run)
+  EXPECT_EQ(cached, big_cap + small_cap) << "no bound before any training";
+  {
+    const TrainingPoolBound bound;
+    cached = cached_after_two_sizes();
+    EXPECT_EQ(cached, small_cap);
+    {
+      const TrainingPoolBound nested;
+      cached = cached_after_two_sizes();
+      EXPECT_EQ(cached, small_cap);
+    }
+    cached = cached_after_two_sizes();
+    EXPECT_EQ(cached, small_cap) << "an inner bound's end must not end the outer one";
+  }
+  cached = cached_after_two_sizes();
+  EXPECT_EQ(cached, big_cap + small_cap) << "the bound outlived the training";
+  EXPECT_GE(small_cap, 64 * mb);
+  EXPECT_LT(small_cap, big_cap);
+  Context::global().finish();
+}
+
 }  // namespace endodepth::train
