@@ -138,9 +138,9 @@ void BM_Launch(benchmark::State& state) {
     for (std::int64_t i = 0; i < launches; ++i) axpbyInto(1.0f, x, 0.0f, y);
     ctx.finish();
   }
-  state.counters["us_per_launch"] = benchmark::Counter(
-      static_cast<double>(state.iterations() * launches) * 1e-6,
-      benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  state.counters["us_per_launch"] =
+      benchmark::Counter(static_cast<double>(state.iterations() * launches) * 1e-6,
+                         benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
 }
 BENCHMARK(BM_Launch)->Arg(1000)->Unit(benchmark::kMillisecond)->UseRealTime();
 

@@ -176,10 +176,12 @@ INSTANTIATE_TEST_SUITE_P(DirectShapes, Conv2dPathGrad,
                                            ConvCase{1, 3, 6, 11, 9, 5, 3, 1, 1, 2, 1, true},
                                            ConvCase{2, 4, 3, 35, 5, 1, 3, 1, 1, 0, 1, false},
                                            ConvCase{1, 1, 1, 1, 1, 3, 3, 1, 1, 1, 1, true},
-                                           ConvCase{2, 2, 3, 64, 8, 3, 3, 1, 1, 1, 0, true},
-                                           // Rows of whole tiles: one 32-pixel tile, two, padding 2 and 0
-                                           // (whole tiles in the forward only), kernel height 5.
-                                           ConvCase{2, 3, 4, 32, 5, 3, 3, 1, 1, 1, 1, true},
+                                           ConvCase{2, 2, 3, 64, 8, 3, 3, 1, 1, 1, 0, true}),
+                         caseName);
+
+// Rows of whole tiles: one 32-pixel tile, two, padding 2 and 0 (whole tiles in the forward only), kernel height 5.
+INSTANTIATE_TEST_SUITE_P(WholeTileShapes, Conv2dPathGrad,
+                         ::testing::Values(ConvCase{2, 3, 4, 32, 5, 3, 3, 1, 1, 1, 1, true},
                                            ConvCase{1, 2, 3, 64, 3, 3, 3, 1, 1, 1, 1, false},
                                            ConvCase{1, 3, 5, 62, 4, 3, 3, 1, 1, 2, 2, true},
                                            ConvCase{1, 2, 4, 66, 3, 3, 3, 1, 1, 0, 0, true},
