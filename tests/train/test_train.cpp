@@ -664,7 +664,6 @@ TEST(SpecularTrain, ResumeSkipsACorruptNewestCheckpoint) {
   expectSameTensors(last, tmp.path / "uninterrupted.safetensors");
 }
 
-}  // namespace
 // Training's pool policy lasts as long as its TrainingPoolBound (runTraining holds one): with it, a cached 256 MiB
 // buffer that the next request cannot reuse is dropped before the driver allocation that would take the pool past
 // its high water + 32 MiB; once the last bound ends, everything released stays cached again, as inference wants
@@ -705,4 +704,5 @@ TEST(Train, PoolBoundLastsAsLongAsTheTraining) {
   Context::global().finish();
 }
 
+}  // namespace
 }  // namespace endodepth::train
