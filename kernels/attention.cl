@@ -4,12 +4,12 @@
 // columns of one [B * W, 3C] buffer. Logits are [B, E, W, W] (query i, key j). The relative encodings (2W - 1 rows,
 // offset i - j at row W - 1 - i + j, as PositionEncodingSine1DRelative) are projected once with the q/k weights
 // (table T, and R = T with its rows reversed). Every relative term then reads one table at row W - 1 + i - j, so
-// for a fixed i (or j) the rows it needs are consecutive: the banded products run as gemms batched over i (or j)
-// whose output is reversed along the other index, see runtime/ops_attention.cpp. The kernels here combine those
-// products, apply the mask and the softmax, and form the gradients of the banded products.
-// 1-D launches, local size 64, except the 16-wide block kernels (local size 8, see ops_attention.cpp) and the tile
-// transpose (16 x 16). The logits / softmax and softmax-backward kernels have a 16-wide path for W % 16 == 0
-// (attn_combine_softmax, attn_softmax_bwd_block: 16 x 16 blocks in registers) and a general one for any W.
+// for a fixed i (or j) the rows it needs are consecutive: for any W the banded products run as gemms batched over
+// i (or j) whose output is reversed along the other index (see runtime/ops_attention.cpp) and the kernels here
+// combine them and apply the mask and the softmax; for W % 16 == 0 one kernel computes the three products, the
+// combine and the softmax per row tile in registers (attn_logits_softmax). The rest form the gradients.
+// 1-D launches, local size 64, except the W % 16 == 0 kernels (attn_logits_softmax, attn_softmax_bwd_block with
+// its 16 x 16 blocks in registers; local size 8, see ops_attention.cpp) and the tile transpose (16 x 16).
 #include "colsum.h"
 #include "common.h"
 
@@ -55,7 +55,7 @@ __kernel void fill_block(__global float* y, const int rows, const int cols, cons
 
 // Per (b, e, i, j) (one work-item per logit, so that consecutive work-items read consecutive memory):
 //   L[b,e,i,j] = scale * (QK[b,e,i,j] + (QKR[b,e,i,W-1-j] + KQR[b,e,j,W-1-i]))  (-inf where causal && j > i)
-// in place in L (which holds QK). The general path (any W); attn_combine_softmax below is the W % 16 == 0 one.
+// in place in L (which holds QK). The general path (any W); attn_logits_softmax below is the W % 16 == 0 one.
 __kernel void attn_logits_combine(__global float* L, __global const float* QKR, __global const float* KQR,
                                   const int has_rel, const int BE, const int W, const float scale, const int causal) {
   const int id = get_global_id(0);
@@ -126,48 +126,101 @@ inline void softmax_row_v16(__global float* x, const int n) {
   for (int j = nv; j < n; ++j) x[j] = x[j] / s;
 }
 
-// The W % 16 == 0 path of attn_logits_combine + attn_softmax, fused: one work-item per (b, e, block of 16 rows
-// i0 .. i0 + 15) (global size BE * W / 16, the fixed local size kFusedLocal of ops_attention.cpp), per block of
-// 16 keys j0 .. j0 + 15:
-//   - QK: 16 row vectors L[i, j0 .. j0 + 15];
-//   - QKR[i, W-1-j]: one vload16 at n = W-16-j0 per row, reversed;
-//   - KQR[j, W-1-i]: the 16 x 16 block of rows j0 .. j0 + 15, columns n = W-16-i0 .. W-1-i0 (16 vload16, each a
-//     full 64-byte line), transposed in registers: column lane l of it is n = W-16-i0+l, i.e. row i = i0+15-l;
-// the same sum as attn_logits_combine (bit-identical logits), the causal mask as a select. The block's 16 rows
-// (16 W floats, 8 KB at W = 128, in L1) are then softmaxed in place when `softmax` (else left as logits, for
-// attn_raw_sum + attn_softmax).
-__kernel void attn_combine_softmax(__global float* L, __global const float* QKR, __global const float* KQR,
-                                   const int has_rel, const int BE, const int W, const float scale, const int causal,
-                                   const int softmax) {
-  const int nb = W / 16;
+// KT[b, c, j] = k[b, j, c] = QKV[(b * W + j) * 3C + C + c]: the keys transposed per sequence ([B, C, W]), so that
+// attn_logits_softmax loads 16 consecutive keys of one channel as a vector; W % 16 == 0. One work-item per block
+// of 16 keys x 16 channels (channel blocks fastest, so that neighbouring work-items read neighbouring lines):
+// 16 row loads, transposed in registers, 16 row stores; a last partial channel block (C % 16 != 0) element by
+// element.
+__kernel void attn_keys_transposed(__global const float* QKV, __global float* KT, const int B, const int W,
+                                   const int C) {
+  const int ncb = (C + 15) / 16, njb = W / 16;
   const int id = get_global_id(0);
-  if (id >= BE * nb) return;
-  const size_t base = (size_t)(id / nb) * W * W;
-  const int i0 = (id % nb) * 16;
-  __global float* Lb = L + base;
-  __global const float* Qb = QKR + base;
-  __global const float* Kb = KQR + base;
+  if (id >= B * njb * ncb) return;
+  const int c0 = (id % ncb) * 16;
+  const int j0 = (id / ncb) % njb * 16;
+  const int b = id / (ncb * njb);
+  __global const float* src = QKV + ((size_t)b * W + j0) * 3 * C + C + c0;  // k[j0 + jj, c0 + l]
+  __global float* dst = KT + ((size_t)b * C + c0) * W + j0;                  // KT[c0 + l, j0 + jj]
+  if (c0 + 16 <= C) {
+    float16 r[16];
+#pragma unroll
+    for (int jj = 0; jj < 16; ++jj) r[jj] = vload16(0, src + (size_t)jj * 3 * C);
+    transpose16(r);  // r[l].s(jj) = k[j0 + jj, c0 + l]
+#pragma unroll
+    for (int l = 0; l < 16; ++l) vstore16(r[l], 0, dst + (size_t)l * W);
+  } else {
+    for (int l = 0; l < C - c0; ++l)
+      for (int jj = 0; jj < 16; ++jj) dst[(size_t)l * W + jj] = src[(size_t)jj * 3 * C + l];
+  }
+}
+
+// Rows of attn_logits_softmax's register tile: 3 ATTN_ROWS float16 accumulators, 12 AVX2 registers at 2 (2, 4 and
+// 8 measured alike on AVX-512, see docs/kernels.md).
+#define ATTN_ROWS 2
+
+// The W % 16 == 0 logits computed and softmaxed in one pass, without the [B, E, W, W] products QK, QKR and KQR in
+// memory: one work-item per (b, e, group of ATTN_ROWS rows i0 ..) (global size B E W / ATTN_ROWS, local size
+// kFusedLocal), per block of 16 keys j0 .. j0 + 15, for d = 0 .. D - 1 in order (q, k from QKV [B W, 3C], head e
+// at columns e D and C + e D; KT from attn_keys_transposed; TT = the projected encodings transposed [2C, 2W - 1]
+// with the reversal that makes both banded terms read column W - 1 - i + j of it, see ops_attention.cpp):
+//   QK[i, j]  += q[i, d] * KT[d, j]                  (a broadcast times the key vector)
+//   QKR[i, j] += q[i, d] * TT[C + e D + d, W-1-i+j]   (a broadcast times a window of the k_r table)
+//   KQR[i, j] += KT[d, j] * TT[e D + d, W-1-i+j]      (the key vector times a window of the q_r table)
+// each an fma chain from zero, the order and operands of the products the other path runs as gemms (their
+// gemm_tile family computes every entry as the same chain), then scale * (QK + (QKR + KQR)), the causal mask and
+// softmax_row_v16 as attn_softmax does: on a CPU the same bits as the gemms + attn_logits_combine + attn_softmax.
+// With `softmax` 0 the logits are left in L (for attn_raw_sum + attn_softmax).
+__kernel void attn_logits_softmax(__global float* L, __global const float* QKV, __global const float* KT,
+                                  __global const float* TT, const int has_rel, const int B, const int E,
+                                  const int W, const int D, const float scale, const int causal,
+                                  const int softmax) {
+  const int ng = W / ATTN_ROWS;
+  const int id = get_global_id(0);
+  if (id >= B * E * ng) return;
+  const int be = id / ng;
+  const int b = be / E, e = be % E;
+  const int i0 = (id % ng) * ATTN_ROWS;
+  const int C = E * D, C3 = 3 * C, P = 2 * W - 1;
+  __global const float* q = QKV + ((size_t)b * W + i0) * C3 + e * D;  // q[i0 + r, d] at q[r * C3 + d]
+  __global const float* kt = KT + ((size_t)b * C + e * D) * W;          // KT[d, j] at kt[d * W + j]
+  __global const float* xq = TT + (size_t)(C + e * D) * P + (W - 1 - i0);  // row d, column W-1-i0+j: d * P + j
+  __global const float* xk = TT + (size_t)(e * D) * P + (W - 1 - i0);
+  __global float* Lb = L + ((size_t)be * W + i0) * W;
   const int16 lane = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
   for (int j0 = 0; j0 < W; j0 += 16) {
-    float16 k[16];
-    if (has_rel) {
+    float16 aq[ATTN_ROWS], ar[ATTN_ROWS], ak[ATTN_ROWS];
 #pragma unroll
-      for (int jj = 0; jj < 16; ++jj) k[jj] = vload16(0, Kb + (size_t)(j0 + jj) * W + (W - 16 - i0));
-      transpose16(k);  // k[l].s(jj) = KQR[j0 + jj, W-16-i0+l]: row i = i0 + 15 - l
+    for (int r = 0; r < ATTN_ROWS; ++r) aq[r] = ar[r] = ak[r] = (float16)(0.0f);
+    if (has_rel) {
+      for (int d = 0; d < D; ++d) {
+        const float16 kv = vload16(0, kt + d * W + j0);
+#pragma unroll
+        for (int r = 0; r < ATTN_ROWS; ++r) {
+          const float16 qs = (float16)(q[r * C3 + d]);
+          const int o = d * P + j0 - r;  // column W-1-(i0+r)+j0 of row d
+          aq[r] = fma(qs, kv, aq[r]);
+          ar[r] = fma(qs, vload16(0, xq + o), ar[r]);
+          ak[r] = fma(kv, vload16(0, xk + o), ak[r]);
+        }
+      }
+    } else {
+      for (int d = 0; d < D; ++d) {
+        const float16 kv = vload16(0, kt + d * W + j0);
+#pragma unroll
+        for (int r = 0; r < ATTN_ROWS; ++r) aq[r] = fma((float16)(q[r * C3 + d]), kv, aq[r]);
+      }
     }
 #pragma unroll
-    for (int r = 0; r < 16; ++r) {
-      const int i = i0 + r;
-      __global float* p = Lb + (size_t)i * W + j0;
-      float16 t = vload16(0, p);
-      if (has_rel) t += REVERSE16(vload16(0, Qb + (size_t)i * W + (W - 16 - j0))) + k[15 - r];
+    for (int r = 0; r < ATTN_ROWS; ++r) {
+      float16 t = aq[r];
+      if (has_rel) t += ar[r] + ak[r];
       t *= scale;
-      if (causal) t = select(t, (float16)(-INFINITY), lane + j0 > i);
-      vstore16(t, 0, p);
+      if (causal) t = select(t, (float16)(-INFINITY), lane + j0 > i0 + r);
+      vstore16(t, 0, Lb + r * W + j0);
     }
   }
   if (!softmax) return;
-  for (int r = 0; r < 16; ++r) softmax_row_v16(Lb + (size_t)(i0 + r) * W, W);
+  for (int r = 0; r < ATTN_ROWS; ++r) softmax_row_v16(Lb + (size_t)r * W, W);
 }
 
 // raw[b,i,j] = sum_e L[b,e,i,j] (the raw logits summed over heads, -inf where masked).
@@ -229,7 +282,7 @@ __kernel void attn_softmax_bwd(__global const float* A, __global const float* dA
 }
 
 // The W % 16 == 0 path of attn_softmax_bwd + attn_reverse_last + attn_transpose_reverse, fused: one work-item per
-// (b, e, block of 16 rows i0 .. i0 + 15) (global size BE * W / 16, the fixed local size of attn_combine_softmax):
+// (b, e, block of 16 rows i0 .. i0 + 15) (global size BE * W / 16, the fixed local size of attn_logits_softmax):
 //   1. the 16 row dots (row_dot_v16, as the general path);
 //   2. the 16 rows of G, 16-wide (the general path's expression);
 //   3. when has_rel, from the block just written (16 W floats, 8 KB at W = 128, in L1), per block of 16 columns

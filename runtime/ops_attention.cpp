@@ -7,8 +7,10 @@
 //   q.k_r: for a fixed i, rows i + n with n = W - 1 - j:  QKR[b,e,i,n] = q[b,i] . Xq_kr[i + n]
 //   k.q_r: for a fixed j, rows j + n with n = W - 1 - i:  KQR[b,e,j,n] = k[b,j] . Xk_qr[j + n]
 // Each is one gemm per head batched over i (or j), M = B sequences, N = W, K = D, with every operand a
-// strided view (no copies), costing exactly the q.k product; the combine reads them reversed (for W % 16 == 0
-// fused with the softmax, attn_combine_softmax). The backward of the banded products runs the same gemms on
+// strided view (no copies), costing exactly the q.k product; the combine reads them reversed. For W % 16 == 0
+// one kernel (attn_logits_softmax) forms the three products, the combine and the softmax per row tile without
+// writing the products: it reads the keys transposed and one transposed table in which both terms sit at column
+// W - 1 - i + j. The backward of the banded products runs the same gemms on
 // reversed / transposed copies of the logit gradient (for W % 16 == 0 written by the softmax backward itself,
 // attn_softmax_bwd_block), and the table gradient is formed per i as a gemm over the sequences followed by a band
 // reduction (attn_band_reduce), all without atomics.
@@ -47,10 +49,11 @@ bool useBlocks(int W) {
 // that a test can compare both paths), else 0 or 1.
 std::atomic<int> g_recompute{-1};
 
-// The W % 16 == 0 kernels (attn_combine_softmax, attn_softmax_bwd_block): a work-item does 16 whole rows, so the
-// groups are small; one fixed size, so that PoCL compiles each kernel once (1 to 64 measured within noise of
+// The W % 16 == 0 kernels (attn_logits_softmax, attn_softmax_bwd_block): a work-item does 2 or 16 whole rows, so
+// the groups are small; one fixed size, so that PoCL compiles each kernel once (1 to 64 measured within noise of
 // each other on PoCL's CPU device at B E = 512, W = 128, i.e. 4096 work-items).
 constexpr std::size_t kFusedLocal = 8;
+constexpr int kLogitRows = 2;  // ATTN_ROWS in attention.cl: rows per work-item of attn_logits_softmax
 
 GemmOperand view(const Tensor& t, int offset, int batch_stride, int row_stride, int col_stride) {
   return GemmOperand{&t.buffer(), offset, batch_stride, row_stride, col_stride};
@@ -149,11 +152,9 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
   const Tensor Xq = o.flip_pos ? PT : PR;  // read for q . k_r
   const Tensor Xk = o.flip_pos ? PR : PT;  // read for k . q_r
 
-  // The attention probabilities softmax_j(logits) [B, E, W, W], and with `raw` defined also the summed raw logits.
-  // The backward pass calls this again instead of keeping the probabilities of every call alive on the tape:
-  // the same launches in the same order give the same bits, and only attn_raw_sum is left out.
-  auto probabilities = [=](const Tensor& raw) {
-    Tensor A = Tensor::empty({B, E, W, W});
+  // The logits of the general path (any W) into A: q.k^T and the two banded products as gemms, combined by
+  // attn_logits_combine.
+  auto logitsByProducts = [=](const Tensor& A) {
     for (int e = 0; e < E; ++e) {
       gemm(B, W, W, D, 1.0f, view(QKV, e * D, W * C3, C3, 1), view(QKV, C + e * D, W * C3, 1, C3), 0.0f,
            outView(A, e * WW, E * WW, W));
@@ -177,15 +178,33 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
              outView(KQR, e * WW, W, E * WW));
       }
     }
-    const cl::Buffer& qkr = has_pos ? QKR.buffer() : A.buffer();
-    const cl::Buffer& kqr = has_pos ? KQR.buffer() : A.buffer();
-    const bool fused = useBlocks(W);  // attn_combine_softmax: 16 x 16 blocks
-    if (fused) {
-      launch1d({kFile, "attn_combine_softmax"}, static_cast<std::int64_t>(B) * E * (W / 16), kFusedLocal,
-               A.buffer(), qkr, kqr, has_pos ? 1 : 0, B * E, W, scale, o.causal ? 1 : 0, o.want_raw ? 0 : 1);
+    launch1d({kFile, "attn_logits_combine"}, static_cast<std::int64_t>(B) * E * WW, kLocal, A.buffer(),
+             has_pos ? QKR.buffer() : A.buffer(), has_pos ? KQR.buffer() : A.buffer(), has_pos ? 1 : 0, B * E,
+             W, scale, o.causal ? 1 : 0);
+  };
+  // The attention probabilities softmax_j(logits) [B, E, W, W], and with `raw` defined also the summed raw logits.
+  // The backward pass calls this again instead of keeping the probabilities of every call alive on the tape:
+  // the same launches in the same order give the same bits, and only attn_raw_sum is left out.
+  auto probabilities = [=](const Tensor& raw) {
+    Tensor A = Tensor::empty({B, E, W, W});
+    const bool fused = useBlocks(W);
+    if (fused) {  // attn_logits_softmax: the products, the combine and the softmax in one pass
+      const Tensor KT = Tensor::empty({B, C, W});
+      launch1d({kFile, "attn_keys_transposed"}, static_cast<std::int64_t>(B) * (W / 16) * ((C + 15) / 16),
+               kFusedLocal, QKV.buffer(), KT.buffer(), B, W, C);
+      // TT[c][p] = Xq[P-1-p][c] (c >= C, the k_r half) = Xk[p][c] (c < C, the q_r half): with the reversal
+      // removed from Xq's transpose both banded terms read column W - 1 - i + j.
+      Tensor TT;
+      if (has_pos) {
+        TT = Tensor::empty({C2, P});
+        launch1d({kFile, "transpose_rows"}, static_cast<std::int64_t>(P) * C2, kLocal, PT.buffer(),
+                 TT.buffer(), P, C2, o.flip_pos ? 1 : 0);
+      }
+      launch1d({kFile, "attn_logits_softmax"}, static_cast<std::int64_t>(B) * E * (W / kLogitRows),
+               kFusedLocal, A.buffer(), QKV.buffer(), KT.buffer(), has_pos ? TT.buffer() : KT.buffer(),
+               has_pos ? 1 : 0, B, E, W, D, scale, o.causal ? 1 : 0, o.want_raw ? 0 : 1);
     } else {
-      launch1d({kFile, "attn_logits_combine"}, static_cast<std::int64_t>(B) * E * WW, kLocal, A.buffer(), qkr,
-               kqr, has_pos ? 1 : 0, B * E, W, scale, o.causal ? 1 : 0);
+      logitsByProducts(A);
     }
     if (raw.defined())
       launch1d({kFile, "attn_raw_sum"}, static_cast<std::int64_t>(B) * WW, kLocal, A.buffer(), raw.buffer(),

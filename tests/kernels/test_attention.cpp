@@ -11,7 +11,9 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
+#include <optional>
 #include <string>
 #include <tuple>
 #include <utility>
@@ -155,8 +157,8 @@ INSTANTIATE_TEST_SUITE_P(Layers, AttentionGrad,
                                            Case{"self_no_pos", true, false, false, false, false}),
                          [](const ::testing::TestParamInfo<Case>& p) { return std::string(p.param.name); });
 
-// The 16-wide paths. W = 32 (a multiple of 16): the fused attn_combine_softmax (attn_combine_softmax as a plain
-// combine + attn_raw_sum + attn_softmax with want_raw) and attn_softmax_bwd_block (with the banded products'
+// The 16-wide paths. W = 32 (a multiple of 16): attn_logits_softmax (the logits only, then attn_raw_sum +
+// attn_softmax, with want_raw) and attn_softmax_bwd_block (with the banded products'
 // reversed and transposed gradients); W = 40 (not a multiple of 16): the general kernels, whose softmax and
 // softmax backward run two 16-wide vectors and an 8-entry scalar tail per row (the raw logits with the mask
 // cannot be finite-differenced: -inf; the kernels' masked combine is checked below). Tolerances (tighter than the
@@ -201,11 +203,10 @@ std::vector<float> randomFloats(std::size_t n, double lo, double hi, std::uint32
   return {v.begin(), v.end()};
 }
 
-// attn_combine_softmax (W % 16 == 0) and the general attn_logits_combine + attn_softmax on logits in [-4, 4) with
-// one row entirely -inf (zeros after the softmax) and scattered -inf entries, every has_rel / causal combination:
-// the combined logits bit-identical between the two paths, the probabilities within 1e-6 relative + 1e-7
-// absolute of the double-precision softmax of the double-precision sum (W = 40: the general path only, its 16-wide
-// softmax with an 8-entry tail).
+// The general path's attn_logits_combine + attn_softmax on logits in [-4, 4) with one row entirely -inf (zeros
+// after the softmax) and scattered -inf entries, every has_rel / causal combination: the combined logits within
+// 1e-6 relative + 1e-6 absolute, the probabilities within 1e-6 relative + 1e-7 absolute of the double-precision
+// softmax of the double-precision sum (W = 16, 40, 48: the 16-wide softmax with and without an 8-entry tail).
 TEST(AttentionKernels, CombineSoftmaxMatchesDouble) {
   const float scale = 0.35355339f;
   const float ninf = -std::numeric_limits<float>::infinity();
@@ -244,23 +245,81 @@ TEST(AttentionKernels, CombineSoftmaxMatchesDouble) {
         const Tensor Lg = Tensor::fromHost(qk, sh);
         launch1d({kFile, "attn_logits_combine"}, n, 64, Lg.buffer(), QKR.buffer(), KQR.buffer(), has_rel, BE,
                  W, scale, causal);
-        const std::vector<float> logits = Lg.toHost();
-        EXPECT_TRUE(testing::allClose(logits, ref_logit, 1e-6, 1e-6, what + " general logits"));
+        EXPECT_TRUE(testing::allClose(Lg.toHost(), ref_logit, 1e-6, 1e-6, what + " general logits"));
         launch1d({kFile, "attn_softmax"}, static_cast<std::int64_t>(BE) * W, 64, Lg.buffer(), BE * W, W);
         EXPECT_TRUE(testing::allClose(Lg.toHost(), ref_prob, 1e-6, 1e-7, what + " general probabilities"));
-        if (W % 16 != 0) continue;
-        // fused: logits only (the want_raw path), then with the softmax
-        const std::size_t items = roundUp(static_cast<std::size_t>(BE) * (W / 16), 8);
-        for (const int softmax : {0, 1}) {
-          const Tensor Lf = Tensor::fromHost(qk, sh);
-          launch1d({kFile, "attn_combine_softmax"}, items, 8, Lf.buffer(), QKR.buffer(), KQR.buffer(),
-                   has_rel, BE, W, scale, causal, softmax);
-          if (softmax) {
-            EXPECT_TRUE(testing::allClose(Lf.toHost(), ref_prob, 1e-6, 1e-7, what + " fused probabilities"));
-          } else {
-            EXPECT_TRUE(testing::bitwiseEqual(Lf.toHost(), logits, what + " fused logits vs general"));
-          }
-        }
+      }
+    }
+  }
+}
+
+// Sets an environment variable for its lifetime and restores the former value (or its absence) afterwards.
+class ScopedEnv {
+ public:
+  ScopedEnv(const char* name, const char* value) : name_(name) {
+    const char* before = std::getenv(name);
+    if (before != nullptr) before_ = before;
+    ::setenv(name, value, 1);
+  }
+  ~ScopedEnv() {
+    if (before_) {
+      ::setenv(name_.c_str(), before_->c_str(), 1);
+    } else {
+      ::unsetenv(name_.c_str());
+    }
+  }
+  ScopedEnv(const ScopedEnv&) = delete;
+  ScopedEnv& operator=(const ScopedEnv&) = delete;
+
+ private:
+  std::string name_;
+  std::optional<std::string> before_;
+};
+
+// attn_logits_softmax (W % 16 == 0: the three products, the combine and the softmax in one kernel) against the
+// general path (ENDODEPTH_ATTN_BLOCKS=0: the products as gemms, attn_logits_combine, attn_softmax) through
+// multiheadAttentionRelative: the output and the raw logits bit for bit (every entry of each is formed in the same
+// order by both), at W = 16, 32, 48 with head dims 5 (shorter than the gemms' k unroll of 4 plus a tail), 32 and
+// 32 over three heads, for self and cross attention, with and without the encodings, flipped and masked.
+TEST(AttentionKernels, LogitsSoftmaxMatchesTheProductsPathBitForBit) {
+  struct Size {
+    int W, C, E;
+  };
+  for (const Size z : {Size{16, 10, 2}, Size{48, 64, 2}, Size{32, 96, 3}}) {
+    const int B = 3, C = z.C, P = 2 * z.W - 1;
+    const auto input = [&](std::int64_t n, std::uint32_t seed, double range) {
+      return randomFloats(static_cast<std::size_t>(n), -range, range, seed);
+    };
+    const Tensor q = Tensor::fromHost(input(B * z.W * C, 61, 1), {B, z.W, C});
+    const Tensor kv = Tensor::fromHost(input(B * z.W * C, 62, 1), {B, z.W, C});
+    const RelAttentionWeights w{Tensor::fromHost(input(3 * C * C, 63, 0.6), {3 * C, C}),
+                                Tensor::fromHost(input(3 * C, 64, 0.5), {3 * C}),
+                                Tensor::fromHost(input(C * C, 65, 0.6), {C, C}),
+                                Tensor::fromHost(input(C, 66, 0.5), {C})};
+    const Tensor pos = Tensor::fromHost(input(P * C, 67, 1), {P, C});
+    for (const Case& c : {Case{"self", true, true, false, false, false},
+                          Case{"cross_flipped_raw", false, true, true, false, true},
+                          Case{"cross_masked", false, true, false, true, false},
+                          Case{"self_masked_raw_flipped", true, true, true, true, true},
+                          Case{"self_no_pos", true, false, false, false, false},
+                          Case{"cross_no_pos_masked_raw", false, false, false, true, true}}) {
+      const std::string what = fmt::format("W {} C {} heads {} {}", z.W, C, z.E, c.name);
+      RelAttentionOptions opt;
+      opt.num_heads = z.E;
+      opt.flip_pos = c.flip;
+      opt.causal = c.causal;
+      opt.want_raw = c.want_raw;
+      const auto run = [&](const char* blocks) {
+        const ScopedEnv env("ENDODEPTH_ATTN_BLOCKS", blocks);
+        const RelAttentionResult r =
+            multiheadAttentionRelative(q, c.self ? q : kv, c.has_pos ? pos : Tensor(), w, opt);
+        return std::pair{r.out.toHost(), c.want_raw ? r.raw.toHost() : std::vector<float>{}};
+      };
+      const auto [out_fused, raw_fused] = run("1");
+      const auto [out_general, raw_general] = run("0");
+      EXPECT_TRUE(testing::bitwiseEqual(out_fused, out_general, what + " out"));
+      if (c.want_raw) {
+        EXPECT_TRUE(testing::bitwiseEqual(raw_fused, raw_general, what + " raw"));
       }
     }
   }
