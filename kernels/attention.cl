@@ -126,26 +126,26 @@ inline void softmax_row_v16(__global float* x, const int n) {
   for (int j = nv; j < n; ++j) x[j] = x[j] / s;
 }
 
-// KT[b, c, j] = k[b, j, c] = QKV[(b * W + j) * 3C + C + c]: the keys transposed per sequence ([B, C, W]), so that
-// attn_logits_softmax loads 16 consecutive keys of one channel as a vector; W % 16 == 0. One work-item per block
-// of 16 keys x 16 channels (channel blocks fastest, so that neighbouring work-items read neighbouring lines):
-// 16 row loads, transposed in registers, 16 row stores; a last partial channel block (C % 16 != 0) element by
-// element.
-__kernel void attn_keys_transposed(__global const float* QKV, __global float* KT, const int B, const int W,
-                                   const int C) {
+// XT[b, c, j] = QKV[(b * W + j) * 3C + part C + c]: the keys (part 1) or the values (part 2) transposed per
+// sequence ([B, C, W]), so that attn_logits_softmax and attn_softmax_bwd_block load 16 consecutive tokens of one
+// channel as a vector; W % 16 == 0. One work-item per block of 16 tokens x 16 channels (channel blocks fastest, so
+// that neighbouring work-items read neighbouring lines): 16 row loads, transposed in registers, 16 row stores; a
+// last partial channel block (C % 16 != 0) element by element.
+__kernel void attn_qkv_transposed(__global const float* QKV, __global float* XT, const int B, const int W,
+                                  const int C, const int part) {
   const int ncb = (C + 15) / 16, njb = W / 16;
   const int id = get_global_id(0);
   if (id >= B * njb * ncb) return;
   const int c0 = (id % ncb) * 16;
   const int j0 = (id / ncb) % njb * 16;
   const int b = id / (ncb * njb);
-  __global const float* src = QKV + ((size_t)b * W + j0) * 3 * C + C + c0;  // k[j0 + jj, c0 + l]
-  __global float* dst = KT + ((size_t)b * C + c0) * W + j0;                  // KT[c0 + l, j0 + jj]
+  __global const float* src = QKV + ((size_t)b * W + j0) * 3 * C + part * C + c0;  // x[j0 + jj, c0 + l]
+  __global float* dst = XT + ((size_t)b * C + c0) * W + j0;                        // XT[c0 + l, j0 + jj]
   if (c0 + 16 <= C) {
     float16 r[16];
 #pragma unroll
     for (int jj = 0; jj < 16; ++jj) r[jj] = vload16(0, src + (size_t)jj * 3 * C);
-    transpose16(r);  // r[l].s(jj) = k[j0 + jj, c0 + l]
+    transpose16(r);  // r[l].s(jj) = x[j0 + jj, c0 + l]
 #pragma unroll
     for (int l = 0; l < 16; ++l) vstore16(r[l], 0, dst + (size_t)l * W);
   } else {
@@ -161,8 +161,9 @@ __kernel void attn_keys_transposed(__global const float* QKV, __global float* KT
 // The W % 16 == 0 logits computed and softmaxed in one pass, without the [B, E, W, W] products QK, QKR and KQR in
 // memory: one work-item per (b, e, group of ATTN_ROWS rows i0 ..) (global size B E W / ATTN_ROWS, local size
 // kFusedLocal), per block of 16 keys j0 .. j0 + 15, for d = 0 .. D - 1 in order (q, k from QKV [B W, 3C], head e
-// at columns e D and C + e D; KT from attn_keys_transposed; TT = the projected encodings transposed [2C, 2W - 1]
-// with the reversal that makes both banded terms read column W - 1 - i + j of it, see ops_attention.cpp):
+// at columns e D and C + e D; KT from attn_qkv_transposed, part 1; TT = the projected encodings transposed
+// [2C, 2W - 1] with the reversal that makes both banded terms read column W - 1 - i + j of it, see
+// ops_attention.cpp):
 //   QK[i, j]  += q[i, d] * KT[d, j]                  (a broadcast times the key vector)
 //   QKR[i, j] += q[i, d] * TT[C + e D + d, W-1-i+j]   (a broadcast times a window of the k_r table)
 //   KQR[i, j] += KT[d, j] * TT[e D + d, W-1-i+j]      (the key vector times a window of the q_r table)
@@ -281,20 +282,23 @@ __kernel void attn_softmax_bwd(__global const float* A, __global const float* dA
   }
 }
 
-// The W % 16 == 0 path of attn_softmax_bwd + attn_reverse_last + attn_transpose_reverse, fused: one work-item per
-// (b, e, block of 16 rows i0 .. i0 + 15) (global size BE * W / 16, the fixed local size of attn_logits_softmax):
-//   1. the 16 row dots (row_dot_v16, as the general path);
-//   2. the 16 rows of G, 16-wide (the general path's expression);
-//   3. when has_rel, from the block just written (16 W floats, 8 KB at W = 128, in L1), per block of 16 columns
+// The W % 16 == 0 path of the dA product, attn_softmax_bwd, attn_reverse_last and attn_transpose_reverse, fused:
+// one work-item per (b, e, block of 16 rows i0 .. i0 + 15) (global size BE * W / 16, the fixed local size of
+// attn_logits_softmax):
+//   1. when has_dA, the block of dA = dO v^T (dO [B W, C], head e at columns e D; VT from attn_qkv_transposed,
+//      part 2) into the block's rows of G: per 4 rows (8 AVX2 registers) and 16 keys, for d = 0 .. D - 1 in order,
+//      dA[i, j..] += dO[i, d] * VT[d, j..], the fma chain from zero of the gemm the general path runs;
+//   2. the 16 row dots (row_dot_v16, as the general path) of A and dA;
+//   3. the 16 rows of G, 16-wide (the general path's expression), over dA in place;
+//   4. when has_rel, from the block just written (16 W floats, 8 KB at W = 128, in L1), per block of 16 columns
 //      j0: RG[i, W-16-j0 ..] = the row vector reversed, and the 16 x 16 block transposed in registers to
 //      GT[j0 + l, W-16-i0 ..] (GT[j, n] = G[W-1-n, j]: lane m of that vector is row i = i0+15-m, so the
 //      transposed column is stored reversed).
-// RG may be dA's buffer (the host reuses it): the rows a work-item overwrites are its own and are read only in
-// steps 1 and 2. Bit-identical to the general path.
-__kernel void attn_softmax_bwd_block(__global const float* A, __global const float* dA, const int has_dA,
-                                     __global const float* graw, const int has_graw, __global float* G,
-                                     __global float* RG, __global float* GT, const int has_rel, const int BE,
-                                     const int E, const int W, const float scale) {
+// Bit-identical to the general path (its gemm for dA, then the three kernels).
+__kernel void attn_softmax_bwd_block(__global const float* A, __global const float* dO, __global const float* VT,
+                                     const int has_dA, __global const float* graw, const int has_graw,
+                                     __global float* G, __global float* RG, __global float* GT, const int has_rel,
+                                     const int BE, const int E, const int W, const int D, const float scale) {
   const int nb = W / 16;
   const int id = get_global_id(0);
   if (id >= BE * nb) return;
@@ -302,14 +306,32 @@ __kernel void attn_softmax_bwd_block(__global const float* A, __global const flo
   const int i0 = (id % nb) * 16;
   const size_t base = (size_t)be * W * W + (size_t)i0 * W;  // row i0 of the block
   __global const float* ab = A + base;
-  __global const float* db = dA + base;
   __global const float* rb = graw + (size_t)(be / E) * W * W + (size_t)i0 * W;
   __global float* gb = G + base;
+  if (has_dA) {
+    const int b = be / E, e = be % E, C = E * D;
+    __global const float* go = dO + ((size_t)b * W + i0) * C + e * D;  // dO[i0 + r, d] at go[r * C + d]
+    __global const float* vt = VT + ((size_t)b * C + e * D) * W;       // VT[d, j] at vt[d * W + j]
+    for (int r0 = 0; r0 < 16; r0 += 4) {
+      for (int j0 = 0; j0 < W; j0 += 16) {
+        float16 acc[4];
+#pragma unroll
+        for (int r = 0; r < 4; ++r) acc[r] = (float16)(0.0f);
+        for (int d = 0; d < D; ++d) {
+          const float16 v = vload16(0, vt + d * W + j0);
+#pragma unroll
+          for (int r = 0; r < 4; ++r) acc[r] = fma((float16)(go[(r0 + r) * C + d]), v, acc[r]);
+        }
+#pragma unroll
+        for (int r = 0; r < 4; ++r) vstore16(acc[r], 0, gb + (r0 + r) * W + j0);
+      }
+    }
+  }
   for (int r = 0; r < 16; ++r) {
     const int o = r * W;
-    const float d = has_dA ? row_dot_v16(ab + o, db + o, W) : 0.0f;
+    const float d = has_dA ? row_dot_v16(ab + o, gb + o, W) : 0.0f;
     for (int j = 0; j < W; j += 16) {
-      const float16 sm = has_dA ? vload16(0, ab + o + j) * (vload16(0, db + o + j) - d) : (float16)(0.0f);
+      const float16 sm = has_dA ? vload16(0, ab + o + j) * (vload16(0, gb + o + j) - d) : (float16)(0.0f);
       vstore16(scale * (sm + (has_graw ? vload16(0, rb + o + j) : (float16)(0.0f))), 0, gb + o + j);
     }
   }

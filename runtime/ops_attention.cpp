@@ -152,6 +152,13 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
   const Tensor Xq = o.flip_pos ? PT : PR;  // read for q . k_r
   const Tensor Xk = o.flip_pos ? PR : PT;  // read for k . q_r
 
+  // Keys (part 1) or values (part 2) transposed per sequence, [B, C, W] (attn_qkv_transposed; W % 16 == 0).
+  auto qkvTransposed = [=](int part) {
+    Tensor XT = Tensor::empty({B, C, W});
+    launch1d({kFile, "attn_qkv_transposed"}, static_cast<std::int64_t>(B) * (W / 16) * ((C + 15) / 16),
+             kFusedLocal, QKV.buffer(), XT.buffer(), B, W, C, part);
+    return XT;
+  };
   // The logits of the general path (any W) into A: q.k^T and the two banded products as gemms, combined by
   // attn_logits_combine.
   auto logitsByProducts = [=](const Tensor& A) {
@@ -189,9 +196,7 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
     Tensor A = Tensor::empty({B, E, W, W});
     const bool fused = useBlocks(W);
     if (fused) {  // attn_logits_softmax: the products, the combine and the softmax in one pass
-      const Tensor KT = Tensor::empty({B, C, W});
-      launch1d({kFile, "attn_keys_transposed"}, static_cast<std::int64_t>(B) * (W / 16) * ((C + 15) / 16),
-               kFusedLocal, QKV.buffer(), KT.buffer(), B, W, C);
+      const Tensor KT = qkvTransposed(1);
       // TT[c][p] = Xq[P-1-p][c] (c >= C, the k_r half) = Xk[p][c] (c < C, the q_r half): with the reversal
       // removed from Xq's transpose both banded terms read column W - 1 - i + j.
       Tensor TT;
@@ -260,18 +265,20 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
       Tensor dQKV = Tensor::empty({R, C3});
       Tensor G = Tensor::empty({B, E, W, W});
       // The banded products' gradients: RG = G reversed along j, GT[j, n] = G[W-1-n, j]. With W % 16 == 0 they
-      // come out of attn_softmax_bwd_block (RG in dA's buffer), else from attn_reverse_last and
-      // attn_transpose_reverse.
+      // come out of attn_softmax_bwd_block, which also forms dA = dO v^T itself, else from the dA gemms,
+      // attn_softmax_bwd, attn_reverse_last and attn_transpose_reverse.
       const bool blocked = useBlocks(W);
       Tensor RG, GT;
       {
         Tensor dA;
         if (has_go) {
-          dA = Tensor::empty({B, E, W, W});
+          if (!blocked) dA = Tensor::empty({B, E, W, W});
           for (int e = 0; e < E; ++e) {
             // dA = dO_e v_e^T, dv_e = A_e^T dO_e
-            gemm(B, W, W, D, 1.0f, view(dO, e * D, W * C, C, 1), view(QKV, C2 + e * D, W * C3, 1, C3), 0.0f,
-                 outView(dA, e * WW, E * WW, W));
+            if (!blocked) {
+              gemm(B, W, W, D, 1.0f, view(dO, e * D, W * C, C, 1), view(QKV, C2 + e * D, W * C3, 1, C3), 0.0f,
+                   outView(dA, e * WW, E * WW, W));
+            }
             gemm(B, W, D, W, 1.0f, view(A, e * WW, E * WW, 1, W), view(dO, e * D, W * C, C, 1), 0.0f,
                  outView(dQKV, C2 + e * D, W * C3, C3));
           }
@@ -279,20 +286,22 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
           launch1d({kFile, "fill_block"}, static_cast<std::int64_t>(R) * C, kLocal, dQKV.buffer(), R, C, C3,
                    C2, 0.0f);
         }
-        const cl::Buffer& dAb = has_go ? dA.buffer() : A.buffer();
         const cl::Buffer& grb = has_gr ? gRaw.buffer() : A.buffer();
         if (blocked) {
           if (has_pos) {
-            RG = has_go ? dA : Tensor::empty({B, E, W, W});
+            RG = Tensor::empty({B, E, W, W});
             GT = Tensor::empty({B, E, W, W});
           }
+          const Tensor VT = has_go ? qkvTransposed(2) : Tensor();
           launch1d({kFile, "attn_softmax_bwd_block"}, static_cast<std::int64_t>(B) * E * (W / 16),
-                   kFusedLocal, A.buffer(), dAb, has_go ? 1 : 0, grb, has_gr ? 1 : 0, G.buffer(),
+                   kFusedLocal, A.buffer(), has_go ? dO.buffer() : A.buffer(),
+                   has_go ? VT.buffer() : A.buffer(), has_go ? 1 : 0, grb, has_gr ? 1 : 0, G.buffer(),
                    has_pos ? RG.buffer() : G.buffer(), has_pos ? GT.buffer() : G.buffer(), has_pos ? 1 : 0,
-                   B * E, E, W, scale);
+                   B * E, E, W, D, scale);
         } else {
-          launch1d({kFile, "attn_softmax_bwd"}, static_cast<std::int64_t>(B) * E * W, kLocal, A.buffer(), dAb,
-                   has_go ? 1 : 0, grb, has_gr ? 1 : 0, G.buffer(), B * E * W, E, W, scale);
+          launch1d({kFile, "attn_softmax_bwd"}, static_cast<std::int64_t>(B) * E * W, kLocal, A.buffer(),
+                   has_go ? dA.buffer() : A.buffer(), has_go ? 1 : 0, grb, has_gr ? 1 : 0, G.buffer(),
+                   B * E * W, E, W, scale);
         }
       }
       for (int e = 0; e < E; ++e) {  // dq = G k, dk = G^T q

@@ -276,98 +276,82 @@ class ScopedEnv {
   std::optional<std::string> before_;
 };
 
-// attn_logits_softmax (W % 16 == 0: the three products, the combine and the softmax in one kernel) against the
-// general path (ENDODEPTH_ATTN_BLOCKS=0: the products as gemms, attn_logits_combine, attn_softmax) through
-// multiheadAttentionRelative: the output and the raw logits bit for bit (every entry of each is formed in the same
-// order by both), at W = 16, 32, 48 with head dims 5 (shorter than the gemms' k unroll of 4 plus a tail), 32 and
-// 32 over three heads, for self and cross attention, with and without the encodings, flipped and masked.
-TEST(AttentionKernels, LogitsSoftmaxMatchesTheProductsPathBitForBit) {
+// The W % 16 == 0 kernels against the general path (ENDODEPTH_ATTN_BLOCKS=0) through multiheadAttentionRelative,
+// bit for bit: attn_logits_softmax (the three products, the combine and the softmax in one kernel) against the
+// products as gemms + attn_logits_combine + attn_softmax, and attn_softmax_bwd_block (the dA product, the softmax
+// backward and the banded terms' reversed and transposed gradients in one kernel) against the dA gemms +
+// attn_softmax_bwd + attn_reverse_last + attn_transpose_reverse. Compared: the output, the raw logits and the
+// gradients of every input and weight, with the gradient from the output, from the raw logits, or from both.
+// Every entry of each is formed in the same order by both paths. At W = 16, 32, 48 with head dims 5 (shorter
+// than the gemms' k unroll of 4 plus a tail), 32, and 32 over three heads; self and cross attention, with and
+// without the encodings, flipped and masked.
+TEST(AttentionKernels, BlockKernelsMatchTheGeneralPathBitForBit) {
   struct Size {
     int W, C, E;
   };
+  enum class From { kOut, kRaw, kBoth };
   for (const Size z : {Size{16, 10, 2}, Size{48, 64, 2}, Size{32, 96, 3}}) {
     const int B = 3, C = z.C, P = 2 * z.W - 1;
     const auto input = [&](std::int64_t n, std::uint32_t seed, double range) {
       return randomFloats(static_cast<std::size_t>(n), -range, range, seed);
     };
-    const Tensor q = Tensor::fromHost(input(B * z.W * C, 61, 1), {B, z.W, C});
-    const Tensor kv = Tensor::fromHost(input(B * z.W * C, 62, 1), {B, z.W, C});
-    const RelAttentionWeights w{Tensor::fromHost(input(3 * C * C, 63, 0.6), {3 * C, C}),
-                                Tensor::fromHost(input(3 * C, 64, 0.5), {3 * C}),
-                                Tensor::fromHost(input(C * C, 65, 0.6), {C, C}),
-                                Tensor::fromHost(input(C, 66, 0.5), {C})};
+    const std::vector<std::vector<float>> values{input(B * z.W * C, 61, 1), input(B * z.W * C, 62, 1),
+                                                 input(3 * C * C, 63, 0.6), input(3 * C, 64, 0.5),
+                                                 input(C * C, 65, 0.6),     input(C, 66, 0.5)};
+    const std::vector<Shape> shapes{{B, z.W, C}, {B, z.W, C}, {3 * C, C}, {3 * C}, {C, C}, {C}};
     const Tensor pos = Tensor::fromHost(input(P * C, 67, 1), {P, C});
+    const Tensor g_out = Tensor::fromHost(input(B * z.W * C, 68, 1), {B, z.W, C});
+    const Tensor g_raw = Tensor::fromHost(input(B * z.W * z.W, 69, 1), {B, z.W, z.W});
     for (const Case& c : {Case{"self", true, true, false, false, false},
                           Case{"cross_flipped_raw", false, true, true, false, true},
                           Case{"cross_masked", false, true, false, true, false},
                           Case{"self_masked_raw_flipped", true, true, true, true, true},
                           Case{"self_no_pos", true, false, false, false, false},
                           Case{"cross_no_pos_masked_raw", false, false, false, true, true}}) {
-      const std::string what = fmt::format("W {} C {} heads {} {}", z.W, C, z.E, c.name);
       RelAttentionOptions opt;
       opt.num_heads = z.E;
       opt.flip_pos = c.flip;
       opt.causal = c.causal;
       opt.want_raw = c.want_raw;
-      const auto run = [&](const char* blocks) {
+      // the output, the raw logits (with want_raw) and the gradients of q, kv (cross), Win, bin, Wo, bo (none for
+      // Wo, bo when only the raw logits have one)
+      const auto run = [&](const char* blocks, From from) {
         const ScopedEnv env("ENDODEPTH_ATTN_BLOCKS", blocks);
+        std::vector<Tensor> t;
+        for (std::size_t i = 0; i < values.size(); ++i)
+          t.push_back(Tensor::fromHost(values[i], shapes[i], true));
+        const RelAttentionWeights w{t[2], t[3], t[4], t[5]};
         const RelAttentionResult r =
-            multiheadAttentionRelative(q, c.self ? q : kv, c.has_pos ? pos : Tensor(), w, opt);
-        return std::pair{r.out.toHost(), c.want_raw ? r.raw.toHost() : std::vector<float>{}};
-      };
-      const auto [out_fused, raw_fused] = run("1");
-      const auto [out_general, raw_general] = run("0");
-      EXPECT_TRUE(testing::bitwiseEqual(out_fused, out_general, what + " out"));
-      if (c.want_raw) {
-        EXPECT_TRUE(testing::bitwiseEqual(raw_fused, raw_general, what + " raw"));
-      }
-    }
-  }
-}
-
-// attn_softmax_bwd_block (W % 16 == 0, RG written over dA's buffer as the host does) against the general
-// attn_softmax_bwd + attn_reverse_last + attn_transpose_reverse: G, RG and GT bit-identical, G within 1e-6 relative
-// + 1e-7 absolute of double, for every has_dA / has_graw combination.
-TEST(AttentionKernels, SoftmaxBackwardBlockMatchesGeneral) {
-  const float scale = 0.35355339f;
-  for (int W : {16, 48}) {
-    const int B = 2, E = 2, BE = B * E;
-    const std::size_t n = static_cast<std::size_t>(BE) * W * W, nraw = static_cast<std::size_t>(B) * W * W;
-    const std::vector<float> a = randomFloats(n, 0, 0.1, 51), da = randomFloats(n, -1, 1, 52),
-                             graw = randomFloats(nraw, -1, 1, 53);
-    const Shape sh{static_cast<std::int64_t>(n)};
-    const Tensor A = Tensor::fromHost(a, sh), GR = Tensor::fromHost(graw, {static_cast<std::int64_t>(nraw)});
-    for (const auto& [has_dA, has_graw] : {std::pair{1, 1}, std::pair{1, 0}, std::pair{0, 1}}) {
-      const std::string what = fmt::format("W {} has_dA {} has_graw {}", W, has_dA, has_graw);
-      Vec ref(n);
-      for (int r = 0; r < BE * W; ++r) {
-        const std::size_t row = static_cast<std::size_t>(r) * W;
-        const std::size_t rrow = (static_cast<std::size_t>(r / (E * W)) * W + r % W) * W;
-        double d = 0;
-        for (int j = 0; j < W; ++j) d += static_cast<double>(a[row + j]) * da[row + j];
-        for (int j = 0; j < W; ++j) {
-          const double sm = has_dA ? a[row + j] * (da[row + j] - d) : 0.0;
-          ref[row + j] = scale * (sm + (has_graw ? graw[rrow + j] : 0.0));
+            multiheadAttentionRelative(t[0], c.self ? t[0] : t[1], c.has_pos ? pos : Tensor(), w, opt);
+        std::vector<std::vector<float>> got{r.out.toHost()};
+        if (c.want_raw) got.push_back(r.raw.toHost());
+        if (from == From::kRaw) {
+          r.raw.backward(g_raw);
+        } else {
+          if (from == From::kBoth) {  // L = sum(g_out * out) + sum(g_raw * raw): seed raw, run from out
+            r.raw.retainGrad();
+            GradSlot s = gradSlot(r.raw);
+            axpbyInto(1.0f, g_raw, 0.0f, s.grad);
+          }
+          r.out.backward(g_out);
         }
+        for (std::size_t i = 0; i < t.size(); ++i) {
+          if (i == 1 && c.self) continue;
+          got.push_back(t[i].grad().defined() ? t[i].grad().toHost() : std::vector<float>{});
+        }
+        return got;
+      };
+      for (const From from : {From::kOut, From::kRaw, From::kBoth}) {
+        if (from != From::kOut && !c.want_raw) continue;
+        const std::string what = fmt::format("W {} C {} heads {} {} gradient from {}", z.W, C, z.E, c.name,
+                                             from == From::kOut   ? "out"
+                                             : from == From::kRaw ? "raw"
+                                                                  : "both");
+        const auto blocked = run("1", from), general = run("0", from);
+        ASSERT_EQ(blocked.size(), general.size());
+        for (std::size_t i = 0; i < blocked.size(); ++i)
+          EXPECT_TRUE(testing::bitwiseEqual(blocked[i], general[i], what + fmt::format(" result {}", i)));
       }
-      // general
-      const Tensor dA = Tensor::fromHost(da, sh), G = Tensor::empty(sh), RG = Tensor::empty(sh),
-                   GT = Tensor::empty(sh);
-      launch1d({kFile, "attn_softmax_bwd"}, static_cast<std::int64_t>(BE) * W, 64, A.buffer(), dA.buffer(),
-               has_dA, GR.buffer(), has_graw, G.buffer(), BE * W, E, W, scale);
-      launch1d({kFile, "attn_reverse_last"}, n, 64, G.buffer(), RG.buffer(), BE, W);
-      Context::global().run({kFile, "attn_transpose_reverse"},
-                            cl::NDRange(roundUp(W, 16), roundUp(W, 16), BE), cl::NDRange(16, 16, 1),
-                            G.buffer(), GT.buffer(), W);
-      EXPECT_TRUE(testing::allClose(G.toHost(), ref, 1e-6, 1e-7, what + " general G"));
-      // blocked, RG in dA's buffer
-      const Tensor dA2 = Tensor::fromHost(da, sh), G2 = Tensor::empty(sh), GT2 = Tensor::empty(sh);
-      launch1d({kFile, "attn_softmax_bwd_block"}, static_cast<std::int64_t>(BE) * (W / 16), 8, A.buffer(),
-               dA2.buffer(), has_dA, GR.buffer(), has_graw, G2.buffer(), dA2.buffer(), GT2.buffer(), 1, BE, E,
-               W, scale);
-      EXPECT_TRUE(testing::bitwiseEqual(G2.toHost(), G.toHost(), what + " blocked G"));
-      EXPECT_TRUE(testing::bitwiseEqual(dA2.toHost(), RG.toHost(), what + " blocked RG (over dA)"));
-      EXPECT_TRUE(testing::bitwiseEqual(GT2.toHost(), GT.toHost(), what + " blocked GT"));
     }
   }
 }
