@@ -155,32 +155,36 @@ __kernel void attn_qkv_transposed(__global const float* QKV, __global float* XT,
 }
 
 // Rows of attn_logits_softmax's register tile: 3 ATTN_ROWS float16 accumulators, 12 AVX2 registers at 2 (2, 4 and
-// 8 measured alike on AVX-512, see docs/kernels.md).
+// 8 measured alike on AVX-512, see docs/kernels.md). A work-item does a block of ATTN_BLOCK rows.
 #define ATTN_ROWS 2
+#define ATTN_BLOCK 16
 
 // The W % 16 == 0 logits computed and softmaxed in one pass, without the [B, E, W, W] products QK, QKR and KQR in
-// memory: one work-item per (b, e, group of ATTN_ROWS rows i0 ..) (global size B E W / ATTN_ROWS, local size
-// kFusedLocal), per block of 16 keys j0 .. j0 + 15, for d = 0 .. D - 1 in order (q, k from QKV [B W, 3C], head e
-// at columns e D and C + e D; KT from attn_qkv_transposed, part 1; TT = the projected encodings transposed
-// [2C, 2W - 1] with the reversal that makes both banded terms read column W - 1 - i + j of it, see
-// ops_attention.cpp):
+// memory: one work-item per (b, e, block of ATTN_BLOCK rows i0 ..) (global size B E W / ATTN_BLOCK, local size
+// kFusedLocal). Per block of 16 keys j0 .. j0 + 15, per ATTN_ROWS rows of the block, for d = 0 .. D - 1 in order
+// (q, k from QKV [B W, 3C], head e at columns e D and C + e D; KT from attn_qkv_transposed, part 1; TT = the
+// projected encodings transposed [2C, 2W - 1] with the reversal that makes both banded terms read column
+// W - 1 - i + j of it, see ops_attention.cpp):
 //   QK[i, j]  += q[i, d] * KT[d, j]                  (a broadcast times the key vector)
 //   QKR[i, j] += q[i, d] * TT[C + e D + d, W-1-i+j]   (a broadcast times a window of the k_r table)
 //   KQR[i, j] += KT[d, j] * TT[e D + d, W-1-i+j]      (the key vector times a window of the q_r table)
 // each an fma chain from zero, the order and operands of the products the other path runs as gemms (their
-// gemm_tile family computes every entry as the same chain), then scale * (QK + (QKR + KQR)), the causal mask and
-// softmax_row_v16 as attn_softmax does: on a CPU the same bits as the gemms + attn_logits_combine + attn_softmax.
-// With `softmax` 0 the logits are left in L (for attn_raw_sum + attn_softmax).
+// gemm_tile family computes every entry as the same chain), then scale * (QK + (QKR + KQR)) and the causal mask.
+// The key block outside the rows keeps what they share in L1 (KT's 16 columns, the tables' windows: 31 columns
+// for 16 rows), where a loop over all keys per row pair streams all of KT and both tables from L2 for every pair
+// (at W = 320, 1280x1024 inference: 79 against 36 ms a launch, profiled). The block's rows (16 W floats, 20 KB at W = 320) are then softmaxed as attn_softmax
+// does (softmax_row_v16): on a CPU the same bits as the gemms + attn_logits_combine + attn_softmax. With `softmax`
+// 0 the logits are left in L (for attn_raw_sum + attn_softmax).
 __kernel void attn_logits_softmax(__global float* L, __global const float* QKV, __global const float* KT,
                                   __global const float* TT, const int has_rel, const int B, const int E,
                                   const int W, const int D, const float scale, const int causal,
                                   const int softmax) {
-  const int ng = W / ATTN_ROWS;
+  const int nb = W / ATTN_BLOCK;
   const int id = get_global_id(0);
-  if (id >= B * E * ng) return;
-  const int be = id / ng;
+  if (id >= B * E * nb) return;
+  const int be = id / nb;
   const int b = be / E, e = be % E;
-  const int i0 = (id % ng) * ATTN_ROWS;
+  const int i0 = (id % nb) * ATTN_BLOCK;
   const int C = E * D, C3 = 3 * C, P = 2 * W - 1;
   __global const float* q = QKV + ((size_t)b * W + i0) * C3 + e * D;  // q[i0 + r, d] at q[r * C3 + d]
   __global const float* kt = KT + ((size_t)b * C + e * D) * W;          // KT[d, j] at kt[d * W + j]
@@ -189,39 +193,41 @@ __kernel void attn_logits_softmax(__global float* L, __global const float* QKV, 
   __global float* Lb = L + ((size_t)be * W + i0) * W;
   const int16 lane = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
   for (int j0 = 0; j0 < W; j0 += 16) {
-    float16 aq[ATTN_ROWS], ar[ATTN_ROWS], ak[ATTN_ROWS];
+    for (int g = 0; g < ATTN_BLOCK; g += ATTN_ROWS) {  // rows i0 + g + r
+      float16 aq[ATTN_ROWS], ar[ATTN_ROWS], ak[ATTN_ROWS];
 #pragma unroll
-    for (int r = 0; r < ATTN_ROWS; ++r) aq[r] = ar[r] = ak[r] = (float16)(0.0f);
-    if (has_rel) {
-      for (int d = 0; d < D; ++d) {
-        const float16 kv = vload16(0, kt + d * W + j0);
+      for (int r = 0; r < ATTN_ROWS; ++r) aq[r] = ar[r] = ak[r] = (float16)(0.0f);
+      if (has_rel) {
+        for (int d = 0; d < D; ++d) {
+          const float16 kv = vload16(0, kt + d * W + j0);
 #pragma unroll
-        for (int r = 0; r < ATTN_ROWS; ++r) {
-          const float16 qs = (float16)(q[r * C3 + d]);
-          const int o = d * P + j0 - r;  // column W-1-(i0+r)+j0 of row d
-          aq[r] = fma(qs, kv, aq[r]);
-          ar[r] = fma(qs, vload16(0, xq + o), ar[r]);
-          ak[r] = fma(kv, vload16(0, xk + o), ak[r]);
+          for (int r = 0; r < ATTN_ROWS; ++r) {
+            const float16 qs = (float16)(q[(g + r) * C3 + d]);
+            const int o = d * P + j0 - (g + r);  // column W-1-(i0+g+r)+j0 of row d
+            aq[r] = fma(qs, kv, aq[r]);
+            ar[r] = fma(qs, vload16(0, xq + o), ar[r]);
+            ak[r] = fma(kv, vload16(0, xk + o), ak[r]);
+          }
+        }
+      } else {
+        for (int d = 0; d < D; ++d) {
+          const float16 kv = vload16(0, kt + d * W + j0);
+#pragma unroll
+          for (int r = 0; r < ATTN_ROWS; ++r) aq[r] = fma((float16)(q[(g + r) * C3 + d]), kv, aq[r]);
         }
       }
-    } else {
-      for (int d = 0; d < D; ++d) {
-        const float16 kv = vload16(0, kt + d * W + j0);
 #pragma unroll
-        for (int r = 0; r < ATTN_ROWS; ++r) aq[r] = fma((float16)(q[r * C3 + d]), kv, aq[r]);
+      for (int r = 0; r < ATTN_ROWS; ++r) {
+        float16 t = aq[r];
+        if (has_rel) t += ar[r] + ak[r];
+        t *= scale;
+        if (causal) t = select(t, (float16)(-INFINITY), lane + j0 > i0 + g + r);
+        vstore16(t, 0, Lb + (size_t)(g + r) * W + j0);
       }
-    }
-#pragma unroll
-    for (int r = 0; r < ATTN_ROWS; ++r) {
-      float16 t = aq[r];
-      if (has_rel) t += ar[r] + ak[r];
-      t *= scale;
-      if (causal) t = select(t, (float16)(-INFINITY), lane + j0 > i0 + r);
-      vstore16(t, 0, Lb + r * W + j0);
     }
   }
   if (!softmax) return;
-  for (int r = 0; r < ATTN_ROWS; ++r) softmax_row_v16(Lb + (size_t)r * W, W);
+  for (int r = 0; r < ATTN_BLOCK; ++r) softmax_row_v16(Lb + (size_t)r * W, W);
 }
 
 // raw[b,i,j] = sum_e L[b,e,i,j] (the raw logits summed over heads, -inf where masked).

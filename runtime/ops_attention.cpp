@@ -49,11 +49,11 @@ bool useBlocks(int W) {
 // that a test can compare both paths), else 0 or 1.
 std::atomic<int> g_recompute{-1};
 
-// The W % 16 == 0 kernels (attn_logits_softmax, attn_softmax_bwd_block): a work-item does 2 or 16 whole rows, so
+// The W % 16 == 0 kernels (attn_logits_softmax, attn_softmax_bwd_block): a work-item does 16 whole rows, so
 // the groups are small; one fixed size, so that PoCL compiles each kernel once (1 to 64 measured within noise of
 // each other on PoCL's CPU device at B E = 512, W = 128, i.e. 4096 work-items).
 constexpr std::size_t kFusedLocal = 8;
-constexpr int kLogitRows = 2;  // ATTN_ROWS in attention.cl: rows per work-item of attn_logits_softmax
+constexpr int kLogitRows = 16;  // ATTN_BLOCK in attention.cl: rows per work-item of attn_logits_softmax
 
 GemmOperand view(const Tensor& t, int offset, int batch_stride, int row_stride, int col_stride) {
   return GemmOperand{&t.buffer(), offset, batch_stride, row_stride, col_stride};
