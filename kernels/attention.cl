@@ -155,7 +155,7 @@ __kernel void attn_qkv_transposed(__global const float* QKV, __global float* XT,
 }
 
 // Rows of attn_logits_softmax's register tile: 3 ATTN_ROWS float16 accumulators, 12 AVX2 registers at 2 (2, 4 and
-// 8 measured alike on AVX-512, see docs/kernels.md). A work-item does a block of ATTN_BLOCK rows.
+// 8 measured alike on AVX-512 as one tile per work-item). A work-item does a block of ATTN_BLOCK rows.
 #define ATTN_ROWS 2
 #define ATTN_BLOCK 16
 
@@ -172,9 +172,9 @@ __kernel void attn_qkv_transposed(__global const float* QKV, __global float* XT,
 // gemm_tile family computes every entry as the same chain), then scale * (QK + (QKR + KQR)) and the causal mask.
 // The key block outside the rows keeps what they share in L1 (KT's 16 columns, the tables' windows: 31 columns
 // for 16 rows), where a loop over all keys per row pair streams all of KT and both tables from L2 for every pair
-// (at W = 320, 1280x1024 inference: 79 against 36 ms a launch, profiled). The block's rows (16 W floats, 20 KB at W = 320) are then softmaxed as attn_softmax
-// does (softmax_row_v16): on a CPU the same bits as the gemms + attn_logits_combine + attn_softmax. With `softmax`
-// 0 the logits are left in L (for attn_raw_sum + attn_softmax).
+// (at W = 320: 79 against 36 ms a launch, profiled). The block's rows (16 W floats, 20 KB at W = 320) are then
+// softmaxed as attn_softmax does (softmax_row_v16): on a CPU the same bits as the gemms + attn_logits_combine +
+// attn_softmax. With `softmax` 0 the logits are left in L (for attn_raw_sum + attn_softmax).
 __kernel void attn_logits_softmax(__global float* L, __global const float* QKV, __global const float* KT,
                                   __global const float* TT, const int has_rel, const int B, const int E,
                                   const int W, const int D, const float scale, const int causal,
