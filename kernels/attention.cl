@@ -4,12 +4,13 @@
 // columns of one [B * W, 3C] buffer. Logits are [B, E, W, W] (query i, key j). The relative encodings (2W - 1 rows,
 // offset i - j at row W - 1 - i + j, as PositionEncodingSine1DRelative) are projected once with the q/k weights
 // (table T, and R = T with its rows reversed). Every relative term then reads one table at row W - 1 + i - j, so
-// for a fixed i (or j) the rows it needs are consecutive: for any W the banded products run as gemms batched over
-// i (or j) whose output is reversed along the other index (see runtime/ops_attention.cpp) and the kernels here
-// combine them and apply the mask and the softmax; for W % 16 == 0 one kernel computes the three products, the
-// combine and the softmax per row tile in registers (attn_logits_softmax). The rest form the gradients.
-// 1-D launches, local size 64, except the W % 16 == 0 kernels (attn_logits_softmax, attn_softmax_bwd_block with
-// its 16 x 16 blocks in registers; local size 8, see ops_attention.cpp) and the tile transpose (16 x 16).
+// for a fixed i (or j) the rows it needs are consecutive: on the general path the banded products run as gemms
+// batched over i (or j) whose output is reversed along the other index (see runtime/ops_attention.cpp) and the
+// kernels here combine them and apply the mask and the softmax; one kernel computes the three products, the
+// combine and the softmax per row tile in registers for any W (attn_logits_softmax). The rest form the gradients
+// (for W % 16 == 0 mostly attn_softmax_bwd_block). 1-D launches, local size 64, except the block kernels
+// (attn_qkv_transposed, attn_logits_softmax, attn_softmax_bwd_block with its 16 x 16 blocks in registers; local
+// size 8, see ops_attention.cpp) and the tile transpose (16 x 16).
 #include "colsum.h"
 #include "common.h"
 
@@ -34,15 +35,16 @@ __kernel void reverse_rows(__global const float* src, __global float* dst, const
   dst[id] = src[(rows - 1 - r) * cols + c];
 }
 
-// dst[c, r] = src[reverse ? rows - 1 - r : r, c] (dst [cols, rows], src [rows, cols], distinct): a table transposed,
-// optionally with its rows reversed first. One work-item per element of dst (writes contiguous).
+// dst[c * ld + r] = src[reverse ? rows - 1 - r : r, c] for r < rows, 0 for rows <= r < ld (dst [cols, ld], src
+// [rows, cols], distinct): a table transposed, optionally with its rows reversed first, its rows padded to ld.
+// One work-item per element of dst (writes contiguous).
 __kernel void transpose_rows(__global const float* src, __global float* dst, const int rows, const int cols,
-                             const int reverse) {
+                             const int reverse, const int ld) {
   const int id = get_global_id(0);
-  if (id >= rows * cols) return;
-  const int c = id / rows;
-  const int r = id % rows;
-  dst[id] = src[(reverse ? rows - 1 - r : r) * cols + c];
+  if (id >= ld * cols) return;
+  const int c = id / ld;
+  const int r = id % ld;
+  dst[id] = r < rows ? src[(reverse ? rows - 1 - r : r) * cols + c] : 0.0f;
 }
 
 // y[r * ld + off + c] = value for r < rows, c < cols.
@@ -55,7 +57,8 @@ __kernel void fill_block(__global float* y, const int rows, const int cols, cons
 
 // Per (b, e, i, j) (one work-item per logit, so that consecutive work-items read consecutive memory):
 //   L[b,e,i,j] = scale * (QK[b,e,i,j] + (QKR[b,e,i,W-1-j] + KQR[b,e,j,W-1-i]))  (-inf where causal && j > i)
-// in place in L (which holds QK). The general path (any W); attn_logits_softmax below is the W % 16 == 0 one.
+// in place in L (which holds QK). The general path (ENDODEPTH_ATTN_BLOCKS=0); attn_logits_softmax below is the
+// one that runs.
 __kernel void attn_logits_combine(__global float* L, __global const float* QKR, __global const float* KQR,
                                   const int has_rel, const int BE, const int W, const float scale, const int causal) {
   const int id = get_global_id(0);
@@ -126,31 +129,33 @@ inline void softmax_row_v16(__global float* x, const int n) {
   for (int j = nv; j < n; ++j) x[j] = x[j] / s;
 }
 
-// XT[b, c, j] = QKV[(b * W + j) * 3C + part C + c]: the keys (part 1) or the values (part 2) transposed per
-// sequence ([B, C, W]), so that attn_logits_softmax and attn_softmax_bwd_block load 16 consecutive tokens of one
-// channel as a vector; W % 16 == 0. One work-item per block of 16 tokens x 16 channels (channel blocks fastest, so
-// that neighbouring work-items read neighbouring lines): 16 row loads, transposed in registers, 16 row stores; a
-// last partial channel block (C % 16 != 0) element by element.
+// XT[b, c, j] = QKV[(b * W + j) * 3C + part C + c] for j < W, 0 for W <= j < Wp: the keys (part 1) or the values
+// (part 2) transposed per sequence ([B, C, Wp], Wp = W rounded up to 16), so that attn_logits_softmax and
+// attn_softmax_bwd_block load 16 consecutive tokens of one channel as a vector. One work-item per block of 16
+// tokens x 16 channels (channel blocks fastest, so that neighbouring work-items read neighbouring lines): 16 row
+// loads (zeros past W), transposed in registers, 16 row stores; a last partial channel block (C % 16 != 0)
+// element by element.
 __kernel void attn_qkv_transposed(__global const float* QKV, __global float* XT, const int B, const int W,
-                                  const int C, const int part) {
-  const int ncb = (C + 15) / 16, njb = W / 16;
+                                  const int Wp, const int C, const int part) {
+  const int ncb = (C + 15) / 16, njb = Wp / 16;
   const int id = get_global_id(0);
   if (id >= B * njb * ncb) return;
   const int c0 = (id % ncb) * 16;
   const int j0 = (id / ncb) % njb * 16;
   const int b = id / (ncb * njb);
+  const int nj = min(16, W - j0);  // tokens of the block inside the sequence
   __global const float* src = QKV + ((size_t)b * W + j0) * 3 * C + part * C + c0;  // x[j0 + jj, c0 + l]
-  __global float* dst = XT + ((size_t)b * C + c0) * W + j0;                        // XT[c0 + l, j0 + jj]
+  __global float* dst = XT + ((size_t)b * C + c0) * Wp + j0;                       // XT[c0 + l, j0 + jj]
   if (c0 + 16 <= C) {
     float16 r[16];
 #pragma unroll
-    for (int jj = 0; jj < 16; ++jj) r[jj] = vload16(0, src + (size_t)jj * 3 * C);
+    for (int jj = 0; jj < 16; ++jj) r[jj] = jj < nj ? vload16(0, src + (size_t)jj * 3 * C) : (float16)(0.0f);
     transpose16(r);  // r[l].s(jj) = x[j0 + jj, c0 + l]
 #pragma unroll
-    for (int l = 0; l < 16; ++l) vstore16(r[l], 0, dst + (size_t)l * W);
+    for (int l = 0; l < 16; ++l) vstore16(r[l], 0, dst + (size_t)l * Wp);
   } else {
     for (int l = 0; l < C - c0; ++l)
-      for (int jj = 0; jj < 16; ++jj) dst[(size_t)l * W + jj] = src[(size_t)jj * 3 * C + l];
+      for (int jj = 0; jj < 16; ++jj) dst[(size_t)l * Wp + jj] = jj < nj ? src[(size_t)jj * 3 * C + l] : 0.0f;
   }
 }
 
@@ -159,17 +164,19 @@ __kernel void attn_qkv_transposed(__global const float* QKV, __global float* XT,
 #define ATTN_ROWS 2
 #define ATTN_BLOCK 16
 
-// The W % 16 == 0 logits computed and softmaxed in one pass, without the [B, E, W, W] products QK, QKR and KQR in
-// memory: one work-item per (b, e, block of ATTN_BLOCK rows i0 ..) (global size B E W / ATTN_BLOCK, local size
-// kFusedLocal). Per block of 16 keys j0 .. j0 + 15, per ATTN_ROWS rows of the block, for d = 0 .. D - 1 in order
-// (q, k from QKV [B W, 3C], head e at columns e D and C + e D; KT from attn_qkv_transposed, part 1; TT = the
-// projected encodings transposed [2C, 2W - 1] with the reversal that makes both banded terms read column
-// W - 1 - i + j of it, see ops_attention.cpp):
+// The logits computed and softmaxed in one pass, any W, without the [B, E, W, W] products QK, QKR and KQR in
+// memory: one work-item per (b, e, block of ATTN_BLOCK rows i0 ..) (global size B E ceil(W / ATTN_BLOCK), local
+// size kFusedLocal). Per block of 16 keys j0 .. j0 + 15, per ATTN_ROWS rows of the block, for d = 0 .. D - 1 in
+// order (q, k from QKV [B W, 3C], head e at columns e D and C + e D; KT from attn_qkv_transposed, part 1, rows
+// padded to Wp = W rounded up to 16; TT = the projected encodings transposed, [2C, Pt] with Pt >= W + Wp - 1,
+// with the reversal that makes both banded terms read column W - 1 - i + j of it, see ops_attention.cpp):
 //   QK[i, j]  += q[i, d] * KT[d, j]                  (a broadcast times the key vector)
 //   QKR[i, j] += q[i, d] * TT[C + e D + d, W-1-i+j]   (a broadcast times a window of the k_r table)
 //   KQR[i, j] += KT[d, j] * TT[e D + d, W-1-i+j]      (the key vector times a window of the q_r table)
 // each an fma chain from zero, the order and operands of the products the other path runs as gemms (their
 // gemm_tile family computes every entry as the same chain), then scale * (QK + (QKR + KQR)) and the causal mask.
+// Lanes of a last partial key block (keys from W on: KT's and TT's zero padding) are computed and not stored;
+// rows of a last partial row block past W are computed as row W - 1 and not stored.
 // The key block outside the rows keeps what they share in L1 (KT's 16 columns, the tables' windows: 31 columns
 // for 16 rows), where a loop over all keys per row pair streams all of KT and both tables from L2 for every pair
 // (at W = 320: 79 against 36 ms a launch, profiled). The block's rows (16 W floats, 20 KB at W = 320) are then
@@ -177,33 +184,37 @@ __kernel void attn_qkv_transposed(__global const float* QKV, __global float* XT,
 // attn_softmax. With `softmax` 0 the logits are left in L (for attn_raw_sum + attn_softmax).
 __kernel void attn_logits_softmax(__global float* L, __global const float* QKV, __global const float* KT,
                                   __global const float* TT, const int has_rel, const int B, const int E,
-                                  const int W, const int D, const float scale, const int causal,
-                                  const int softmax) {
-  const int nb = W / ATTN_BLOCK;
+                                  const int W, const int Wp, const int Pt, const int D, const float scale,
+                                  const int causal, const int softmax) {
+  const int nb = (W + ATTN_BLOCK - 1) / ATTN_BLOCK;
   const int id = get_global_id(0);
   if (id >= B * E * nb) return;
   const int be = id / nb;
   const int b = be / E, e = be % E;
   const int i0 = (id % nb) * ATTN_BLOCK;
-  const int C = E * D, C3 = 3 * C, P = 2 * W - 1;
+  const int rows = min(ATTN_BLOCK, W - i0);  // rows of the block inside the sequence
+  const int C = E * D, C3 = 3 * C;
   __global const float* q = QKV + ((size_t)b * W + i0) * C3 + e * D;  // q[i0 + r, d] at q[r * C3 + d]
-  __global const float* kt = KT + ((size_t)b * C + e * D) * W;          // KT[d, j] at kt[d * W + j]
-  __global const float* xq = TT + (size_t)(C + e * D) * P + (W - 1 - i0);  // row d, column W-1-i0+j: d * P + j
-  __global const float* xk = TT + (size_t)(e * D) * P + (W - 1 - i0);
+  __global const float* kt = KT + ((size_t)b * C + e * D) * Wp;         // KT[d, j] at kt[d * Wp + j]
+  __global const float* xq = TT + (size_t)(C + e * D) * Pt + (W - 1 - i0);  // row d, column W-1-i0+j: d * Pt + j
+  __global const float* xk = TT + (size_t)(e * D) * Pt + (W - 1 - i0);
   __global float* Lb = L + ((size_t)be * W + i0) * W;
   const int16 lane = (int16)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
   for (int j0 = 0; j0 < W; j0 += 16) {
-    for (int g = 0; g < ATTN_BLOCK; g += ATTN_ROWS) {  // rows i0 + g + r
+    for (int g = 0; g < rows; g += ATTN_ROWS) {  // rows i0 + g + r
+      int rr[ATTN_ROWS];                         // the row each accumulator computes (clamped to the block)
+#pragma unroll
+      for (int r = 0; r < ATTN_ROWS; ++r) rr[r] = min(g + r, rows - 1);
       float16 aq[ATTN_ROWS], ar[ATTN_ROWS], ak[ATTN_ROWS];
 #pragma unroll
       for (int r = 0; r < ATTN_ROWS; ++r) aq[r] = ar[r] = ak[r] = (float16)(0.0f);
       if (has_rel) {
         for (int d = 0; d < D; ++d) {
-          const float16 kv = vload16(0, kt + d * W + j0);
+          const float16 kv = vload16(0, kt + d * Wp + j0);
 #pragma unroll
           for (int r = 0; r < ATTN_ROWS; ++r) {
-            const float16 qs = (float16)(q[(g + r) * C3 + d]);
-            const int o = d * P + j0 - (g + r);  // column W-1-(i0+g+r)+j0 of row d
+            const float16 qs = (float16)(q[rr[r] * C3 + d]);
+            const int o = d * Pt + j0 - rr[r];  // column W-1-(i0+rr)+j0 of row d
             aq[r] = fma(qs, kv, aq[r]);
             ar[r] = fma(qs, vload16(0, xq + o), ar[r]);
             ak[r] = fma(kv, vload16(0, xk + o), ak[r]);
@@ -211,23 +222,31 @@ __kernel void attn_logits_softmax(__global float* L, __global const float* QKV, 
         }
       } else {
         for (int d = 0; d < D; ++d) {
-          const float16 kv = vload16(0, kt + d * W + j0);
+          const float16 kv = vload16(0, kt + d * Wp + j0);
 #pragma unroll
-          for (int r = 0; r < ATTN_ROWS; ++r) aq[r] = fma((float16)(q[(g + r) * C3 + d]), kv, aq[r]);
+          for (int r = 0; r < ATTN_ROWS; ++r) aq[r] = fma((float16)(q[rr[r] * C3 + d]), kv, aq[r]);
         }
       }
 #pragma unroll
       for (int r = 0; r < ATTN_ROWS; ++r) {
+        if (g + r >= rows) break;
         float16 t = aq[r];
         if (has_rel) t += ar[r] + ak[r];
         t *= scale;
         if (causal) t = select(t, (float16)(-INFINITY), lane + j0 > i0 + g + r);
-        vstore16(t, 0, Lb + (size_t)(g + r) * W + j0);
+        __global float* out = Lb + (size_t)(g + r) * W + j0;
+        if (j0 + 16 <= W) {
+          vstore16(t, 0, out);
+        } else {
+          float v[16];
+          vstore16(t, 0, v);
+          for (int l = 0; l < W - j0; ++l) out[l] = v[l];
+        }
       }
     }
   }
   if (!softmax) return;
-  for (int r = 0; r < ATTN_BLOCK; ++r) softmax_row_v16(Lb + (size_t)r * W, W);
+  for (int r = 0; r < rows; ++r) softmax_row_v16(Lb + (size_t)r * W, W);
 }
 
 // raw[b,i,j] = sum_e L[b,e,i,j] (the raw logits summed over heads, -inf where masked).

@@ -7,10 +7,10 @@
 //   q.k_r: for a fixed i, rows i + n with n = W - 1 - j:  QKR[b,e,i,n] = q[b,i] . Xq_kr[i + n]
 //   k.q_r: for a fixed j, rows j + n with n = W - 1 - i:  KQR[b,e,j,n] = k[b,j] . Xk_qr[j + n]
 // Each is one gemm per head batched over i (or j), M = B sequences, N = W, K = D, with every operand a
-// strided view (no copies), costing exactly the q.k product; the combine reads them reversed. For W % 16 == 0
-// one kernel (attn_logits_softmax) forms the three products, the combine and the softmax per row tile without
-// writing the products: it reads the keys transposed and one transposed table in which both terms sit at column
-// W - 1 - i + j. The backward of the banded products runs the same gemms on
+// strided view (no copies), costing exactly the q.k product; the combine reads them reversed (the general path).
+// One kernel (attn_logits_softmax) forms the three products, the combine and the softmax per row tile without
+// writing the products, for any W: it reads the keys transposed and one transposed table in which both terms sit
+// at column W - 1 - i + j. The backward of the banded products runs the same gemms on
 // reversed / transposed copies of the logit gradient (for W % 16 == 0 written by the softmax backward itself,
 // attn_softmax_bwd_block), and the table gradient is formed per i as a gemm over the sequences followed by a band
 // reduction (attn_band_reduce), all without atomics.
@@ -37,20 +37,24 @@ constexpr const char* kFile = "attention.cl";
 constexpr std::size_t kLocal = 64;
 constexpr std::size_t kTile = 16;  // TR_TILE in attention.cl
 
-// Whether the 16-row block kernels run for this width: W % 16 == 0, unless ENDODEPTH_ATTN_BLOCKS=0 forces the
-// general kernels (read on every call, so a test can compare the two paths through a whole network).
-bool useBlocks(int W) {
-  if (W % 16 != 0) return false;
+// Whether the block kernels run: attn_logits_softmax for any width, attn_softmax_bwd_block (useBlocks) for
+// W % 16 == 0, unless ENDODEPTH_ATTN_BLOCKS=0 forces the general kernels (read on every call, so a test can
+// compare the two paths through a whole network).
+bool blocksAllowed() {
   const char* env = std::getenv("ENDODEPTH_ATTN_BLOCKS");
   return env == nullptr || std::string(env) != "0";
+}
+
+bool useBlocks(int W) {
+  return W % 16 == 0 && blocksAllowed();
 }
 
 // setAttentionRecompute's choice: -1 until it is called (then the environment decides, read on every call so
 // that a test can compare both paths), else 0 or 1.
 std::atomic<int> g_recompute{-1};
 
-// The W % 16 == 0 kernels (attn_logits_softmax, attn_softmax_bwd_block): a work-item does 16 whole rows, so
-// the groups are small; one fixed size, so that PoCL compiles each kernel once (1 to 64 measured within noise of
+// The block kernels (attn_logits_softmax, attn_softmax_bwd_block): a work-item does 16 whole rows, so the
+// groups are small; one fixed size, so that PoCL compiles each kernel once (1 to 64 measured within noise of
 // each other on PoCL's CPU device at B E = 512, W = 128, i.e. 4096 work-items).
 constexpr std::size_t kFusedLocal = 8;
 constexpr int kLogitRows = 16;  // ATTN_BLOCK in attention.cl: rows per work-item of attn_logits_softmax
@@ -152,11 +156,13 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
   const Tensor Xq = o.flip_pos ? PT : PR;  // read for q . k_r
   const Tensor Xk = o.flip_pos ? PR : PT;  // read for k . q_r
 
-  // Keys (part 1) or values (part 2) transposed per sequence, [B, C, W] (attn_qkv_transposed; W % 16 == 0).
+  // Keys (part 1) or values (part 2) transposed per sequence, [B, C, Wp] with the rows padded to a multiple of
+  // 16 (zeros; attn_qkv_transposed).
+  const int Wp = (W + 15) / 16 * 16;
   auto qkvTransposed = [=](int part) {
-    Tensor XT = Tensor::empty({B, C, W});
-    launch1d({kFile, "attn_qkv_transposed"}, static_cast<std::int64_t>(B) * (W / 16) * ((C + 15) / 16),
-             kFusedLocal, QKV.buffer(), XT.buffer(), B, W, C, part);
+    Tensor XT = Tensor::empty({B, C, Wp});
+    launch1d({kFile, "attn_qkv_transposed"}, static_cast<std::int64_t>(B) * (Wp / 16) * ((C + 15) / 16),
+             kFusedLocal, QKV.buffer(), XT.buffer(), B, W, Wp, C, part);
     return XT;
   };
   // The logits of the general path (any W) into A: q.k^T and the two banded products as gemms, combined by
@@ -175,9 +181,9 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
       // packing 2W - 1 rows per entry.
       const Tensor XqT = Tensor::empty({C2, P}), XkT = Tensor::empty({C2, P});
       launch1d({kFile, "transpose_rows"}, static_cast<std::int64_t>(P) * C2, kLocal, PT.buffer(),
-               XqT.buffer(), P, C2, o.flip_pos ? 0 : 1);
+               XqT.buffer(), P, C2, o.flip_pos ? 0 : 1, P);
       launch1d({kFile, "transpose_rows"}, static_cast<std::int64_t>(P) * C2, kLocal, PT.buffer(),
-               XkT.buffer(), P, C2, o.flip_pos ? 1 : 0);
+               XkT.buffer(), P, C2, o.flip_pos ? 1 : 0, P);
       for (int e = 0; e < E; ++e) {
         gemm(W, B, W, D, 1.0f, view(QKV, e * D, C3, W * C3, 1), view(XqT, (C + e * D) * P, 1, P, 1), 0.0f,
              outView(QKR, e * WW, W, E * WW));
@@ -194,20 +200,23 @@ RelAttentionResult multiheadAttentionRelative(const Tensor& query, const Tensor&
   // the same launches in the same order give the same bits, and only attn_raw_sum is left out.
   auto probabilities = [=](const Tensor& raw) {
     Tensor A = Tensor::empty({B, E, W, W});
-    const bool fused = useBlocks(W);
+    const bool fused = blocksAllowed();
     if (fused) {  // attn_logits_softmax: the products, the combine and the softmax in one pass
       const Tensor KT = qkvTransposed(1);
       // TT[c][p] = Xq[P-1-p][c] (c >= C, the k_r half) = Xk[p][c] (c < C, the q_r half): with the reversal
-      // removed from Xq's transpose both banded terms read column W - 1 - i + j.
+      // removed from Xq's transpose both banded terms read column W - 1 - i + j, up to W + Wp - 2 in a last
+      // partial key block (zeros from P on).
+      const int Pt = W + Wp - 1;
       Tensor TT;
       if (has_pos) {
-        TT = Tensor::empty({C2, P});
-        launch1d({kFile, "transpose_rows"}, static_cast<std::int64_t>(P) * C2, kLocal, PT.buffer(),
-                 TT.buffer(), P, C2, o.flip_pos ? 1 : 0);
+        TT = Tensor::empty({C2, Pt});
+        launch1d({kFile, "transpose_rows"}, static_cast<std::int64_t>(Pt) * C2, kLocal, PT.buffer(),
+                 TT.buffer(), P, C2, o.flip_pos ? 1 : 0, Pt);
       }
-      launch1d({kFile, "attn_logits_softmax"}, static_cast<std::int64_t>(B) * E * (W / kLogitRows),
-               kFusedLocal, A.buffer(), QKV.buffer(), KT.buffer(), has_pos ? TT.buffer() : KT.buffer(),
-               has_pos ? 1 : 0, B, E, W, D, scale, o.causal ? 1 : 0, o.want_raw ? 0 : 1);
+      launch1d({kFile, "attn_logits_softmax"},
+               static_cast<std::int64_t>(B) * E * ((W + kLogitRows - 1) / kLogitRows), kFusedLocal,
+               A.buffer(), QKV.buffer(), KT.buffer(), has_pos ? TT.buffer() : KT.buffer(), has_pos ? 1 : 0, B,
+               E, W, Wp, Pt, D, scale, o.causal ? 1 : 0, o.want_raw ? 0 : 1);
     } else {
       logitsByProducts(A);
     }

@@ -158,10 +158,11 @@ INSTANTIATE_TEST_SUITE_P(Layers, AttentionGrad,
                          [](const ::testing::TestParamInfo<Case>& p) { return std::string(p.param.name); });
 
 // The 16-wide paths. W = 32 (a multiple of 16): attn_logits_softmax (the logits only, then attn_raw_sum +
-// attn_softmax, with want_raw) and attn_softmax_bwd_block (with the banded products'
-// reversed and transposed gradients); W = 40 (not a multiple of 16): the general kernels, whose softmax and
-// softmax backward run two 16-wide vectors and an 8-entry scalar tail per row (the raw logits with the mask
-// cannot be finite-differenced: -inf; the kernels' masked combine is checked below). Tolerances (tighter than the
+// attn_softmax, with want_raw) and attn_softmax_bwd_block (with the banded products' reversed and transposed
+// gradients); W = 40 (not a multiple of 16): attn_logits_softmax with a partial key block and row block, and the
+// general backward kernels, whose softmax backward runs two 16-wide vectors and an 8-entry scalar tail per row
+// (the raw logits with the mask cannot be finite-differenced: -inf; the kernels' masked combine is checked
+// below). Tolerances (tighter than the
 // W = 5 check's): forward 2e-6 relative + 1e-6 absolute against double, gradients the project's 1e-3 relative
 // with a 1e-5 (not 1e-4) scale-aware floor.
 class AttentionGradWide : public ::testing::TestWithParam<std::tuple<int, Case>> {};
@@ -276,21 +277,22 @@ class ScopedEnv {
   std::optional<std::string> before_;
 };
 
-// The W % 16 == 0 kernels against the general path (ENDODEPTH_ATTN_BLOCKS=0) through multiheadAttentionRelative,
-// bit for bit: attn_logits_softmax (the three products, the combine and the softmax in one kernel) against the
-// products as gemms + attn_logits_combine + attn_softmax, and attn_softmax_bwd_block (the dA product, the softmax
-// backward and the banded terms' reversed and transposed gradients in one kernel) against the dA gemms +
-// attn_softmax_bwd + attn_reverse_last + attn_transpose_reverse. Compared: the output, the raw logits and the
+// The block kernels against the general path (ENDODEPTH_ATTN_BLOCKS=0) through multiheadAttentionRelative, bit
+// for bit: attn_logits_softmax (the three products, the combine and the softmax in one kernel, any W) against the
+// products as gemms + attn_logits_combine + attn_softmax, and attn_softmax_bwd_block (W % 16 == 0: the dA product,
+// the softmax backward and the banded terms' reversed and transposed gradients in one kernel) against the dA gemms
+// + attn_softmax_bwd + attn_reverse_last + attn_transpose_reverse. Compared: the output, the raw logits and the
 // gradients of every input and weight, with the gradient from the output, from the raw logits, or from both.
 // Every entry of each is formed in the same order by both paths. At W = 16, 32, 48 with head dims 5 (shorter
-// than the gemms' k unroll of 4 plus a tail), 32, and 32 over three heads; self and cross attention, with and
-// without the encodings, flipped and masked.
+// than the gemms' k unroll of 4 plus a tail), 32, and 32 over three heads; W = 24 and 37 (a partial key block
+// and a partial row block, 37 also an odd last row pair; the general backward); self and cross attention, with
+// and without the encodings, flipped and masked.
 TEST(AttentionKernels, BlockKernelsMatchTheGeneralPathBitForBit) {
   struct Size {
     int W, C, E;
   };
   enum class From { kOut, kRaw, kBoth };
-  for (const Size z : {Size{16, 10, 2}, Size{48, 64, 2}, Size{32, 96, 3}}) {
+  for (const Size z : {Size{16, 10, 2}, Size{48, 64, 2}, Size{32, 96, 3}, Size{24, 10, 2}, Size{37, 64, 2}}) {
     const int B = 3, C = z.C, P = 2 * z.W - 1;
     const auto input = [&](std::int64_t n, std::uint32_t seed, double range) {
       return randomFloats(static_cast<std::size_t>(n), -range, range, seed);
