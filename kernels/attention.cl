@@ -175,8 +175,9 @@ __kernel void attn_qkv_transposed(__global const float* QKV, __global float* XT,
 //   KQR[i, j] += KT[d, j] * TT[e D + d, W-1-i+j]      (the key vector times a window of the q_r table)
 // each an fma chain from zero, the order and operands of the products the other path runs as gemms (their
 // gemm_tile family computes every entry as the same chain), then scale * (QK + (QKR + KQR)) and the causal mask.
-// Lanes of a last partial key block (keys from W on: KT's and TT's zero padding) are computed and not stored;
-// rows of a last partial row block past W are computed as row W - 1 and not stored.
+// Lanes of a last partial key block (keys from W on: KT's zero padding, TT's columns up to W + Wp - 2, zeros from
+// 2W - 1 on) are computed and not stored; rows of a last partial row block past W are computed as row W - 1 and
+// not stored.
 // The key block outside the rows keeps what they share in L1 (KT's 16 columns, the tables' windows: 31 columns
 // for 16 rows), where a loop over all keys per row pair streams all of KT and both tables from L2 for every pair
 // (at W = 320: 79 against 36 ms a launch, profiled). The block's rows (16 W floats, 20 KB at W = 320) are then
