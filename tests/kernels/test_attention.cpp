@@ -11,9 +11,7 @@
 
 #include <chrono>
 #include <cmath>
-#include <cstdlib>
 #include <limits>
-#include <optional>
 #include <string>
 #include <tuple>
 #include <utility>
@@ -25,6 +23,7 @@
 #include "tests/kernels/attn_fixture.h"
 #include "tests/support/compare.h"
 #include "tests/support/gradcheck.h"
+#include "tests/support/scoped_env.h"
 
 namespace endodepth {
 namespace {
@@ -254,29 +253,6 @@ TEST(AttentionKernels, CombineSoftmaxMatchesDouble) {
   }
 }
 
-// Sets an environment variable for its lifetime and restores the former value (or its absence) afterwards.
-class ScopedEnv {
- public:
-  ScopedEnv(const char* name, const char* value) : name_(name) {
-    const char* before = std::getenv(name);
-    if (before != nullptr) before_ = before;
-    ::setenv(name, value, 1);
-  }
-  ~ScopedEnv() {
-    if (before_) {
-      ::setenv(name_.c_str(), before_->c_str(), 1);
-    } else {
-      ::unsetenv(name_.c_str());
-    }
-  }
-  ScopedEnv(const ScopedEnv&) = delete;
-  ScopedEnv& operator=(const ScopedEnv&) = delete;
-
- private:
-  std::string name_;
-  std::optional<std::string> before_;
-};
-
 // The block kernels against the general path (ENDODEPTH_ATTN_BLOCKS=0) through multiheadAttentionRelative, bit
 // for bit: attn_logits_softmax (the three products, the combine and the softmax in one kernel, any W) against the
 // products as gemms + attn_logits_combine + attn_softmax, and attn_softmax_bwd_block (W % 16 == 0: the dA product,
@@ -318,7 +294,7 @@ TEST(AttentionKernels, BlockKernelsMatchTheGeneralPathBitForBit) {
       // the output, the raw logits (with want_raw) and the gradients of q, kv (cross), Win, bin, Wo, bo (none for
       // Wo, bo when only the raw logits have one)
       const auto run = [&](const char* blocks, From from) {
-        const ScopedEnv env("ENDODEPTH_ATTN_BLOCKS", blocks);
+        const testing::ScopedEnv env("ENDODEPTH_ATTN_BLOCKS", blocks);
         std::vector<Tensor> t;
         for (std::size_t i = 0; i < values.size(); ++i)
           t.push_back(Tensor::fromHost(values[i], shapes[i], true));

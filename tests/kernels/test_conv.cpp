@@ -15,6 +15,7 @@
 #include "runtime/ops_tensor.h"
 #include "tests/kernels/cnn_fixture.h"
 #include "tests/support/gradcheck.h"
+#include "tests/support/scoped_env.h"
 
 namespace endodepth {
 namespace {
@@ -132,26 +133,6 @@ INSTANTIATE_TEST_SUITE_P(Shapes, Conv2dGrad,
 // device's default. Shapes at the edges of the direct kernels' tiles (8 output channels x 32 pixels, 4-row
 // weight-gradient blocks): channels not multiples of 8, widths 1 past a tile, odd heights, batch 1 and 3,
 // padding 0 / 1 / 2, kernel heights 1 and 5, non-square padding.
-class ScopedConvVariant {
- public:
-  explicit ScopedConvVariant(const char* v) {
-    if (const char* old = std::getenv("ENDODEPTH_CONV")) old_ = old, had_ = true;
-    ::setenv("ENDODEPTH_CONV", v, 1);
-  }
-  ~ScopedConvVariant() {
-    if (had_)
-      ::setenv("ENDODEPTH_CONV", old_.c_str(), 1);
-    else
-      ::unsetenv("ENDODEPTH_CONV");
-  }
-  ScopedConvVariant(const ScopedConvVariant&) = delete;
-  ScopedConvVariant& operator=(const ScopedConvVariant&) = delete;
-
- private:
-  std::string old_;
-  bool had_ = false;
-};
-
 class Conv2dPathGrad : public ::testing::TestWithParam<ConvCase> {};
 
 TEST_P(Conv2dPathGrad, ForwardAndGradients) {
@@ -159,7 +140,7 @@ TEST_P(Conv2dPathGrad, ForwardAndGradients) {
   const Conv2dGeometry geo{c.sh, c.sw, c.ph, c.pw};
   for (const char* variant : {"direct", "gemm"}) {
     SCOPED_TRACE(variant);
-    const ScopedConvVariant scoped(variant);
+    const testing::ScopedEnv scoped("ENDODEPTH_CONV", variant);
     EXPECT_TRUE(testing::gradCheck(
         std::string("conv2d ") + variant,
         [&](const std::vector<Tensor>& t) { return conv2d(t[0], t[1], c.bias ? t[2] : Tensor(), geo); },
@@ -195,7 +176,7 @@ TEST(Conv2d, DirectMatchesGemmPath) {
   const auto in = convInputs(c, false, 97);
   std::vector<std::vector<float>> res[2];
   for (int v = 0; v < 2; ++v) {
-    const ScopedConvVariant scoped(v == 0 ? "direct" : "gemm");
+    const testing::ScopedEnv scoped("ENDODEPTH_CONV", v == 0 ? "direct" : "gemm");
     std::vector<Tensor> t;
     for (const auto& i : in) t.push_back(Tensor::fromHost({i.values.begin(), i.values.end()}, i.shape, true));
     const Tensor y = conv2d(t[0], t[1], t[2], 1, 1);
@@ -229,7 +210,7 @@ TEST(Conv2d, WeightGradientTileWidthKeepsTheBits) {
   std::vector<std::vector<float>> res[3];
   const char* variants[3] = {"direct:4x16x8x1", "direct:4x16x8x3", "direct:4x16x8x8"};
   for (int v = 0; v < 3; ++v) {
-    const ScopedConvVariant scoped(variants[v]);
+    const testing::ScopedEnv scoped("ENDODEPTH_CONV", variants[v]);
     std::vector<Tensor> t;
     for (const auto& i : in) t.push_back(Tensor::fromHost({i.values.begin(), i.values.end()}, i.shape, true));
     const Tensor y = conv2d(t[0], t[1], t[2], 1, 1);
@@ -302,7 +283,7 @@ TEST(Conv2dRelu, EqualsConvThenReluBitForBit) {
   const ConvCase c{2, 3, 9, 37, 5, 3, 3, 1, 1, 1, 1, true};
   const auto in = convInputs(c, false, 93);
   for (const char* variant : {"direct", "gemm"}) {
-    const ScopedConvVariant scoped(variant);
+    const testing::ScopedEnv scoped("ENDODEPTH_CONV", variant);
     for (const int stride : {1, 2}) {
       std::vector<std::vector<float>> res[2];
       for (int fused = 0; fused < 2; ++fused) {
@@ -452,7 +433,7 @@ TEST(ConvReference, Conv2dMatchesPyTorch) {
 // The stride-1 3x3 fixtures (gen_cnn.py, the direct kernels' tile edges) under both conv paths.
 TEST(ConvReference, Conv2dStride1BothPathsMatchPyTorch) {
   for (const char* variant : {"direct", "gemm"}) {
-    const ScopedConvVariant scoped(variant);
+    const testing::ScopedEnv scoped("ENDODEPTH_CONV", variant);
     for (const char* name : {"conv_k3s1p1", "conv_k3s1p0", "conv_direct_odd", "conv_direct_n1",
                              "conv_direct_p2", "conv_direct_p0"}) {
       SCOPED_TRACE(std::string(variant) + " " + name);

@@ -21,6 +21,7 @@
 #include "tests/kernels/attn_fixture.h"
 #include "tests/support/compare.h"
 #include "tests/support/gradcheck.h"
+#include "tests/support/scoped_env.h"
 
 namespace endodepth {
 namespace {
@@ -127,21 +128,14 @@ TEST(OptimalTransport, RowsAndGroupVariantsAgree) {
   const Tensor G = Tensor::fromHost(std::vector<float>(g.begin(), g.end()), {S, n, n});
   std::vector<float> plan[2], grad[2], dphi[2];
   // Restored afterwards: SinkhornVariant.group runs this binary with ENDODEPTH_SINKHORN=group for the tests after.
-  const char* before = std::getenv("ENDODEPTH_SINKHORN");
-  const std::string saved = before != nullptr ? before : "";
   for (int v = 0; v < 2; ++v) {
-    ::setenv("ENDODEPTH_SINKHORN", v == 0 ? "rows" : "group", 1);
+    const testing::ScopedEnv scoped("ENDODEPTH_SINKHORN", v == 0 ? "rows" : "group");
     const Tensor A = Tensor::fromHost(a, {S, W, W}, true), phi = Tensor::fromHost({0.4f}, {1}, true);
     const Tensor P = optimalTransport(A, phi);
     P.backward(G);
     plan[v] = P.toHost();
     grad[v] = A.grad().toHost();
     dphi[v] = phi.grad().toHost();
-  }
-  if (before != nullptr) {
-    ::setenv("ENDODEPTH_SINKHORN", saved.c_str(), 1);
-  } else {
-    ::unsetenv("ENDODEPTH_SINKHORN");
   }
   EXPECT_TRUE(testing::allClose(plan[0], std::vector<double>(plan[1].begin(), plan[1].end()), 1e-5, 1e-7,
                                 "plan rows vs group"));

@@ -5,7 +5,7 @@
 
 #include <cmath>
 #include <cstdlib>
-#include <optional>
+#include <deque>
 #include <string>
 #include <utility>
 #include <vector>
@@ -15,6 +15,7 @@
 #include "runtime/autograd.h"
 #include "runtime/error.h"
 #include "runtime/ops_tensor.h"
+#include "tests/support/scoped_env.h"
 #include "train/objective.h"
 
 namespace endodepth::train {
@@ -163,12 +164,8 @@ struct LossAndGrads {
 
 LossAndGrads objectiveUnder(nets::SttrLight& model, const SttrBatch& batch, const SttrLossConfig& cfg,
                             const std::vector<std::pair<std::string, std::string>>& env) {
-  std::vector<std::pair<std::string, std::optional<std::string>>> saved;
-  for (const auto& [name, value] : env) {
-    const char* before = std::getenv(name.c_str());
-    saved.emplace_back(name, before != nullptr ? std::optional<std::string>(before) : std::nullopt);
-    ::setenv(name.c_str(), value.c_str(), 1);
-  }
+  std::deque<testing::ScopedEnv> scoped;
+  for (const auto& [name, value] : env) scoped.emplace_back(name, value);
   LossAndGrads r;
   for (const auto& [name, p] : model.namedParameters()) p.zeroGrad();
   const SttrObjective o = sttrObjective(model, batch, cfg);
@@ -177,13 +174,6 @@ LossAndGrads objectiveUnder(nets::SttrLight& model, const SttrBatch& batch, cons
   for (const auto& [name, p] : model.namedParameters())
     r.grads.push_back(p.grad().defined() ? p.grad().toHost() : std::vector<float>{});
   clearTape();
-  for (const auto& [name, value] : saved) {
-    if (value) {
-      ::setenv(name.c_str(), value->c_str(), 1);
-    } else {
-      ::unsetenv(name.c_str());
-    }
-  }
   return r;
 }
 
